@@ -1,0 +1,259 @@
+"""Run configuration: one frozen dataclass, loaded from TOML, validated, with named presets.
+
+Reduced units throughout: length d (small-disk diameter), mass m (small-disk mass),
+time tau_c (binary collision time of two small disks). A TOML file may group keys in the
+tables [cell], [contact], [drive], [integration], [protocol]; every key name is unique, so
+`--set samples=50000` and `--set protocol.samples=50000` mean the same.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+
+import tomli_w
+
+from stickslip.errors import ConfigError
+
+PRESETS = ("paper", "demo")
+
+GROUPS = {
+    "cell": (
+        "n_particles",
+        "large_fraction",
+        "large_diameter",
+        "box_width",
+        "top_wall_particles",
+        "top_wall_mass",
+        "seed",
+    ),
+    "contact": (
+        "k_n",
+        "k_t_over_k_n",
+        "restitution",
+        "damping",
+        "gamma_t_over_gamma_n",
+        "mu",
+        "mu_wall",
+    ),
+    "drive": ("pressure", "k_s", "v_s"),
+    "integration": ("dt", "integrator", "skin", "threads"),
+    "protocol": (
+        "relax_ratio",
+        "relax_max_steps",
+        "prepare_steps",
+        "discard_steps",
+        "samples",
+        "sample_every",
+        "frame_every",
+        "checkpoint_every",
+        "max_overlap",
+    ),
+}
+
+
+@dataclass(frozen=True)
+class Config:
+    """Every parameter of a run. Defaults are the paper's values (Sec. 2)."""
+
+    # cell
+    n_particles: int = 2500  # system particles N
+    large_fraction: float = 0.25  # number fraction of large disks
+    large_diameter: float = 1.25  # units d
+    box_width: float = 50.0  # Lx, periodic, units d
+    top_wall_particles: int = 45  # small disks in the top wall, evenly spaced over Lx
+    top_wall_mass: float = 0.0  # units m; 0 means the sum of its particles' masses
+    seed: int = 1
+    # contact
+    k_n: float = math.pi**2 / 2  # units m / tau_c^2
+    k_t_over_k_n: float = 6 / 7
+    restitution: float = 0.5
+    damping: str = "kondic"  # "kondic": -2 ln(e)/tau_c; "exact": exact e; "none": elastic
+    gamma_t_over_gamma_n: float = 0.5
+    mu: float = 0.7  # particle-particle Coulomb coefficient
+    mu_wall: float = 2.0  # particle-wall Coulomb coefficient
+    # drive
+    pressure: float = 0.02  # force per unit length on the top wall, units m / tau_c^2
+    k_s: float = math.pi**2 / 2 / 400  # pulling spring, units m / tau_c^2
+    v_s: float = 1.5e-3  # speed of the spring's end, units d / tau_c
+    # integration
+    dt: float = 0.02  # units tau_c
+    integrator: str = "gear"  # "gear" (5-value predictor-corrector) or "verlet"
+    skin: float = 0.3  # Verlet-list skin, units d
+    threads: int = 0  # 0: all cores
+    # protocol
+    relax_ratio: float = 1e-5  # relaxation ends when E_k / E_p drops below this
+    relax_max_steps: int = 2_000_000
+    prepare_steps: int = 600_000  # shearing before production
+    discard_steps: int = 30_000
+    samples: int = 300_000  # production samples
+    sample_every: int = 10  # steps between samples
+    frame_every: int = 1  # store particles and contacts every k-th sample
+    checkpoint_every: int = 5_000  # samples between checkpoints
+    max_overlap: float = 0.25  # blow-up if an overlap exceeds this fraction of d
+
+    @property
+    def k_t(self) -> float:
+        return self.k_t_over_k_n * self.k_n
+
+    def replace(self, **changes) -> Config:
+        return validate(dataclasses.replace(self, **changes))
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def to_toml(self) -> str:
+        flat = self.to_dict()
+        return tomli_w.dumps({g: {k: flat[k] for k in keys} for g, keys in GROUPS.items()})
+
+
+_FIELDS = {f.name: f for f in fields(Config)}
+_GROUP_OF = {k: g for g, keys in GROUPS.items() for k in keys}
+assert set(_GROUP_OF) == set(_FIELDS), "every Config field belongs to exactly one group"
+
+
+def _flatten(data: dict, source: str) -> dict:
+    flat = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            if key not in GROUPS:
+                raise ConfigError(f"{source}: unknown table [{key}]")
+            for sub, v in value.items():
+                if _GROUP_OF.get(sub) != key:
+                    raise ConfigError(f"{source}: unknown key '{key}.{sub}'")
+                flat[sub] = v
+        else:
+            flat[key] = value
+    return flat
+
+
+def _coerce(key: str, value, source: str):
+    if key not in _FIELDS:
+        raise ConfigError(f"{source}: unknown key '{key}'")
+    kind = _FIELDS[key].type
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{source}: '{key}' must be an integer, got {value!r}")
+        return value
+    if kind == "float":
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{source}: '{key}' must be a number, got {value!r}")
+        return float(value)
+    if not isinstance(value, str):
+        raise ConfigError(f"{source}: '{key}' must be a string, got {value!r}")
+    return value
+
+
+def from_dict(data: dict, base: Config | None = None, source: str = "config") -> Config:
+    """A validated Config from a (possibly grouped) mapping, on top of `base`."""
+    flat = {k: _coerce(k, v, source) for k, v in _flatten(data, source).items()}
+    return validate(dataclasses.replace(base or Config(), **flat), source)
+
+
+def _parse_value(text: str):
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text  # a bare word such as verlet
+
+
+def apply_overrides(cfg: Config, assignments: list[str]) -> Config:
+    """Apply `key=value` strings (values in TOML syntax; bare words are strings)."""
+    data = {}
+    for item in assignments:
+        key, sep, text = item.partition("=")
+        if not sep:
+            raise ConfigError(f"--set {item!r}: expected key=value")
+        key = key.strip().split(".")[-1]
+        data[key] = _parse_value(text.strip())
+    return from_dict(data, cfg, source="--set")
+
+
+def load_preset(name: str) -> Config:
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset '{name}' (choose from {', '.join(PRESETS)})")
+    text = resources.files("stickslip.presets").joinpath(f"{name}.toml").read_text()
+    return from_dict(tomllib.loads(text), source=f"preset {name}")
+
+
+def load(spec: str | Path) -> Config:
+    """A preset name or the path of a TOML file."""
+    if str(spec) in PRESETS:
+        return load_preset(str(spec))
+    path = Path(spec)
+    if path.suffix != ".toml" and not path.exists():
+        raise ConfigError(f"unknown preset '{spec}' (choose from {', '.join(PRESETS)})")
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    return from_dict(data, source=str(path))
+
+
+def estimated_height(cfg: Config) -> float:
+    """Bed height (units d) of N disks at a packing fraction of 0.84 over width Lx."""
+    mean_area = math.pi / 4 * (
+        (1 - cfg.large_fraction) + cfg.large_fraction * cfg.large_diameter**2
+    )
+    return cfg.n_particles * mean_area / (0.84 * cfg.box_width)
+
+
+def _checks(cfg: Config):
+    spacing = cfg.box_width / max(cfg.top_wall_particles, 1)
+    yield "k_n", cfg.k_n > 0, "must be positive"
+    yield "k_t_over_k_n", cfg.k_t_over_k_n >= 0, "must be >= 0"
+    yield "restitution", 0 < cfg.restitution < 1, "must lie in (0, 1)"
+    yield "damping", cfg.damping in ("kondic", "exact", "none"), (
+        "must be 'kondic', 'exact' or 'none'"
+    )
+    yield "gamma_t_over_gamma_n", cfg.gamma_t_over_gamma_n >= 0, "must be >= 0"
+    yield "mu", cfg.mu >= 0, "must be >= 0"
+    yield "mu_wall", cfg.mu_wall >= 0, "must be >= 0"
+    yield "pressure", cfg.pressure >= 0, "must be >= 0"
+    yield "k_s", cfg.k_s >= 0, "must be >= 0"
+    yield "n_particles", cfg.n_particles >= 1, "must be positive"
+    yield "large_fraction", 0 <= cfg.large_fraction <= 1, "must lie in [0, 1]"
+    yield "large_diameter", cfg.large_diameter >= 1, "must be >= 1 (units of the small d)"
+    yield "box_width", cfg.box_width >= 4 * cfg.large_diameter, "must be at least 4 d_large"
+    yield "top_wall_particles", 1 <= spacing <= 1.5, (
+        f"gives a spacing of {spacing:.3g} d; it must lie in [1, 1.5]"
+    )
+    yield "top_wall_mass", cfg.top_wall_mass >= 0, "must be >= 0 (0: sum of its particles)"
+    yield "n_particles", estimated_height(cfg) >= 4 * cfg.large_diameter, (
+        f"fills a bed only {estimated_height(cfg):.2g} d high in a box "
+        f"{cfg.box_width:g} d wide (too few particles for the box)"
+    )
+    yield "dt", 0 < cfg.dt <= 0.1 * collision_time(cfg), (
+        f"is too large for the shortest collision time "
+        f"{collision_time(cfg):.3g} tau_c (need dt <= a tenth of it)"
+    )
+    yield "integrator", cfg.integrator in ("gear", "verlet"), "must be 'gear' or 'verlet'"
+    yield "skin", 0 < cfg.skin <= 1, "must lie in (0, 1] d"
+    yield "threads", cfg.threads >= 0, "must be >= 0"
+    yield "relax_ratio", cfg.relax_ratio > 0, "must be positive"
+    for key in ("relax_max_steps", "prepare_steps", "discard_steps", "samples"):
+        yield key, getattr(cfg, key) >= 0, "must be >= 0"
+    for key in ("sample_every", "frame_every", "checkpoint_every"):
+        yield key, getattr(cfg, key) >= 1, "must be >= 1"
+    yield "max_overlap", 0 < cfg.max_overlap < 1, "must lie in (0, 1)"
+
+
+def collision_time(cfg: Config) -> float:
+    """Undamped duration of the stiffest (lightest) contact, two small disks: pi/sqrt(2 k_n)."""
+    return math.pi / math.sqrt(cfg.k_n / 0.5) if cfg.k_n > 0 else math.inf
+
+
+def validate(cfg: Config, source: str = "config") -> Config:
+    """Return cfg if every value is physical, else raise ConfigError naming the key."""
+    for key, ok, message in _checks(cfg):
+        if not ok:
+            raise ConfigError(f"{source}: '{key}' = {getattr(cfg, key)!r} {message}")
+    return cfg

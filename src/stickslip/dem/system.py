@@ -1,0 +1,282 @@
+"""The simulated cell as a Python object: build it, advance it, read it (orchestration only).
+
+    system = System.from_config(cfg)
+    system.advance(1000)                 # compiled loop; nothing is copied while stepping
+    system.positions, system.wall, system.contacts()
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba import njit
+
+from stickslip.config import Config, collision_time
+from stickslip.dem import neighbors, step
+from stickslip.dem.contact import N_PARAMS
+from stickslip.dem.packing import build_cell
+from stickslip.errors import InstabilityError
+from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
+
+# arrays that, with the scalars, make a complete restart state
+STATE_ARRAYS = ("g", "gw", "pi", "pj", "hist", "ref_pos", "ref_wall", "clock", "step")
+
+
+def contact_parameters(cfg: Config) -> np.ndarray:
+    """The kernel parameter vector (see dem.contact) for a config."""
+    log_e = math.log(cfg.restitution)
+    if cfg.damping == "kondic":
+        g0, g1 = -2.0 * log_e / collision_time(cfg), 0.0
+    elif cfg.damping == "exact":
+        g0, g1 = 0.0, 2.0 * -log_e / math.sqrt(math.pi**2 + log_e**2)
+    else:
+        g0, g1 = 0.0, 0.0
+    par = np.array([cfg.k_n, cfg.k_t, g0, g1, cfg.gamma_t_over_gamma_n, cfg.mu, cfg.mu_wall,
+                    cfg.dt, cfg.box_width])  # fmt: skip
+    assert par.shape == (N_PARAMS,)
+    return par
+
+
+class System:
+    """A cell of system disks between an optional fixed bottom row and a rigid top row.
+
+    positions (n, 2), radii (n,), kind (n,) ordered SYSTEM, BOTTOM, TOP; the top-wall disks
+    share one y. masses default to (2R)^2 (mass proportional to area, small disk = 1).
+    """
+
+    def __init__(self, cfg: Config, positions, radii, kind, velocities=None, omega=None,
+                 masses=None):  # fmt: skip
+        kind = np.asarray(kind, np.int8)
+        order = np.diff(kind)
+        if np.any(order < 0):
+            raise ValueError("particles must be ordered system, bottom, top")
+        self.cfg = cfg
+        self.n_sys = int(np.count_nonzero(kind == SYSTEM))
+        self.first_top = int(np.searchsorted(kind, TOP))
+        n = len(kind)
+        radii = np.asarray(radii, float)
+        masses = (2 * radii) ** 2 if masses is None else np.asarray(masses, float)
+        self.cell = Cell(radii, masses, kind, cfg.box_width, cfg.mu, cfg.mu_wall, cfg.k_n)
+        positions = np.asarray(positions, float)
+        velocities = np.zeros((n, 2)) if velocities is None else np.asarray(velocities, float)
+        omega = np.zeros(n) if omega is None else np.asarray(omega, float)
+        self._init_integrator(positions, velocities, omega)
+        self.pi, self.pj, self.hist = np.empty(0, np.int32), np.empty(0, np.int32), np.empty(0)
+        self.rebuild()
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> System:
+        """A fresh cell: random bidisperse placement from cfg.seed (see dem.packing)."""
+        positions, radii, kind = build_cell(cfg.n_particles, cfg.large_fraction,
+                                            cfg.large_diameter, cfg.box_width,
+                                            cfg.top_wall_particles, cfg.seed)  # fmt: skip
+        return cls(cfg, positions, radii, kind)
+
+    # ---- construction -------------------------------------------------------------------
+    def _init_integrator(self, positions, velocities, omega):
+        cfg, ns, ft = self.cfg, self.n_sys, self.first_top
+        dt = cfg.dt
+        self.g = np.zeros((5, ns, 3))
+        self.g[0, :, :2] = positions[:ns]
+        self.g[0, :, 0] %= cfg.box_width
+        self.g[1, :, :2] = dt * velocities[:ns]
+        self.g[1, :, 2] = dt * omega[:ns]
+        n_top = len(self.cell.kind) - ft
+        self.gw = np.zeros((5, 1 if n_top else 0, 2))
+        self.top_off = positions[ft:, 0] - (positions[ft, 0] if n_top else 0.0)
+        if n_top:
+            if np.ptp(positions[ft:, 1]) > 0:
+                raise ValueError("top-wall particles must share one y")
+            self.gw[0, 0] = positions[ft]
+            self.gw[1, 0] = dt * velocities[ft]
+        m = self.cell.masses[:ns]
+        r = self.cell.radii[:ns]
+        self.inv_mass = 1.0 / m
+        self.inv_inertia = 1.0 / (0.5 * m * r**2)
+        wall_mass = cfg.top_wall_mass or float(self.cell.masses[ft:].sum())
+        self.par = contact_parameters(cfg)
+        self.drive = np.array([cfg.pressure * cfg.box_width, cfg.k_s, 0.0, wall_mass or 1.0])
+        self.clock = np.array([0.0, self.gw[0, 0, 0] if n_top else 0.0])
+        self.step = np.zeros(1, np.int64)
+        has_bottom = bool(np.any(self.cell.kind == BOTTOM))
+        y_low = positions[:, 1].min() - 2.0 * r.max() - 1.0 if has_bottom else -np.inf
+        self.limits = np.array([cfg.max_overlap, cfg.skin, y_low, 2.0])
+        self.pos = positions.copy()
+        self.vel = velocities.copy()
+        self.omg = omega.copy()
+        self._sync()
+
+    # ---- stepping -----------------------------------------------------------------------
+    def rebuild(self):
+        """New pair list at the current positions, carrying every tangential history."""
+        cfg = self.cfg
+        pi, pj, self.start, overflow = neighbors.build_pairs(self.pos, self.cell.radii,
+                                                             self.n_sys, cfg.box_width,
+                                                             cfg.skin)  # fmt: skip
+        if overflow:
+            raise InstabilityError(f"step {self.step_count}: {overflow} particles have too "
+                                   "many neighbours (the packing has collapsed)")  # fmt: skip
+        self.hist = neighbors.carry_history(self.pi, self.pj, self.hist, pi, pj, len(self.pos))
+        self.pi, self.pj = pi, pj
+        self.tstart, self.tlist = neighbors.transpose_pairs(pj, len(self.pos))
+        self.fx, self.fy = np.zeros(len(pi)), np.zeros(len(pi))
+        self.fn, self.ft = np.zeros(len(pi)), np.zeros(len(pi))
+        self.ref_pos = self.pos[: self.n_sys].copy()
+        self.ref_wall = self.gw[0, 0].copy() if self.gw.shape[1] else np.zeros(2)
+
+    def advance(self, n_steps: int) -> None:
+        """Integrate n_steps time steps; raises InstabilityError on a blow-up."""
+        _set_threads(self.cfg.threads)
+        mid, left = False, int(n_steps)
+        while left > 0:
+            status, done, bad = step.advance(
+                left, mid, self.cfg.integrator == "gear", self.g, self.gw, self.pos, self.vel,
+                self.omg, self.cell.radii, self.cell.masses, self.inv_mass, self.inv_inertia,
+                self.n_sys, self.first_top, self.top_off, self.pi, self.pj, self.start,
+                self.tstart, self.tlist, self.hist, self.ref_pos, self.ref_wall, self.par,
+                self.drive, self.clock, self.limits, self.fx, self.fy, self.fn, self.ft,
+                self.step)  # fmt: skip
+            left -= done
+            mid = status == step.REBUILD
+            if mid:
+                self.rebuild()
+            elif status != step.OK:
+                raise InstabilityError(self._blowup_message(status, bad))
+
+    def _blowup_message(self, status, bad):
+        what = {step.OVERLAP: "an overlap larger than max_overlap",
+                step.NOT_FINITE: "a non-finite position or velocity",
+                step.ESCAPED: "a particle left the cell"}[status]  # fmt: skip
+        return f"unstable at step {self.step_count}: {what} (particle {bad})"
+
+    # ---- driving ------------------------------------------------------------------------
+    @property
+    def drive_speed(self) -> float:
+        """Speed of the spring's end (units d / tau_c); 0 holds the anchor still."""
+        return float(self.drive[step.V_S])
+
+    @drive_speed.setter
+    def drive_speed(self, v: float) -> None:
+        self.drive[step.V_S] = v
+
+    def attach_spring(self) -> None:
+        """Put the spring's end at the wall's x (zero stretch)."""
+        self.clock[step.ANCHOR] = self.gw[0, 0, 0] if self.gw.shape[1] else 0.0
+
+    # ---- reading ------------------------------------------------------------------------
+    @property
+    def step_count(self) -> int:
+        return int(self.step[0])
+
+    @property
+    def time(self) -> float:
+        return float(self.clock[step.TIME])
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(n, 2) positions of all particles after the last step, x in [0, Lx)."""
+        pos = self.pos.copy()
+        pos[: self.n_sys] = self.g[0, :, :2]
+        pos[self.first_top :, 1] = self.gw[0, 0, 1] if self.gw.shape[1] else 0.0
+        if self.gw.shape[1]:
+            pos[self.first_top :, 0] = (self.gw[0, 0, 0] + self.top_off) % self.cfg.box_width
+        return pos
+
+    @property
+    def velocities(self) -> np.ndarray:
+        vel = np.zeros_like(self.pos)
+        vel[: self.n_sys] = self.g[1, :, :2] / self.cfg.dt
+        if self.gw.shape[1]:
+            vel[self.first_top :] = self.gw[1, 0] / self.cfg.dt
+        return vel
+
+    @property
+    def omega(self) -> np.ndarray:
+        omg = np.zeros(len(self.pos))
+        omg[: self.n_sys] = self.g[1, :, 2] / self.cfg.dt
+        return omg
+
+    @property
+    def wall(self) -> Wall:
+        if not self.gw.shape[1]:
+            return Wall(*([math.nan] * 6), 0.0, 0.0)
+        dt = self.cfg.dt
+        x, y = self.gw[0, 0]
+        spring = self.drive[step.K_S] * (self.clock[step.ANCHOR] - x)
+        return Wall(float(x), float(y), *(self.gw[1, 0] / dt), *(self.gw[2, 0] * 2 / dt**2),
+                    float(spring), float(self.clock[step.ANCHOR]))  # fmt: skip
+
+    def contacts(self) -> Contacts:
+        """Touching pairs and their forces as evaluated in the last step."""
+        i, j, fn, ft = _touching(self.pos, self.cell.radii, self.pi, self.pj, self.fn,
+                                 self.ft, self.cfg.box_width)  # fmt: skip
+        return Contacts(i, j, fn, ft, j >= self.n_sys)
+
+    def frame(self) -> Frame:
+        return Frame(self.step_count, self.time, self.positions, self.velocities, self.omega,
+                     self.contacts(), self.wall)  # fmt: skip
+
+    def energies(self) -> tuple[float, float]:
+        """(E_k, E_p): translational kinetic energy of the system disks and k_n delta^2/2
+        summed over system-system contacts (the paper's Appendix)."""
+        return _energies(self.g, self.cell.masses, self.pos, self.cell.radii, self.pi, self.pj,
+                         self.n_sys, self.cfg.dt, self.cfg.box_width, self.cfg.k_n)  # fmt: skip
+
+    # ---- restart state ------------------------------------------------------------------
+    def state(self) -> dict[str, np.ndarray]:
+        """Copies of every array needed to continue bit for bit (see restore)."""
+        return {name: getattr(self, name).copy() for name in STATE_ARRAYS} | {
+            "drive": self.drive.copy()
+        }
+
+    def restore(self, arrays: dict[str, np.ndarray]) -> None:
+        for name in STATE_ARRAYS + ("drive",):
+            setattr(self, name, np.array(arrays[name]))
+        self.tstart, self.tlist = neighbors.transpose_pairs(self.pj, len(self.pos))
+        self.start = np.searchsorted(self.pi, np.arange(self.n_sys + 1)).astype(np.int64)
+        n_pairs = len(self.pi)
+        self.fx, self.fy, self.fn, self.ft = (np.zeros(n_pairs) for _ in range(4))
+        self._sync()
+
+    def _sync(self):
+        """pos, vel, omg of every particle from the integrator state."""
+        self.pos[:] = self.positions
+        self.vel[:] = self.velocities
+        self.omg[:] = self.omega
+
+
+def _set_threads(threads: int) -> None:
+    want = threads or numba.config.NUMBA_NUM_THREADS
+    if numba.get_num_threads() != want:
+        numba.set_num_threads(min(want, numba.config.NUMBA_NUM_THREADS))
+
+
+@njit(cache=True)
+def _touching(pos, radius, pi, pj, fn, ft, lx):
+    keep = np.zeros(pi.shape[0], np.bool_)
+    for k in range(pi.shape[0]):
+        dx = pos[pi[k], 0] - pos[pj[k], 0]
+        dx -= lx * round(dx / lx)
+        dy = pos[pi[k], 1] - pos[pj[k], 1]
+        keep[k] = dx * dx + dy * dy < (radius[pi[k]] + radius[pj[k]]) ** 2
+    return pi[keep], pj[keep], fn[keep], ft[keep]
+
+
+@njit(cache=True)
+def _energies(g, mass, pos, radius, pi, pj, n_sys, dt, lx, kn):
+    ek = 0.0
+    for i in range(n_sys):
+        ek += 0.5 * mass[i] * (g[1, i, 0] ** 2 + g[1, i, 1] ** 2) / dt**2
+    ep = 0.0
+    for k in range(pi.shape[0]):
+        if pj[k] >= n_sys:
+            continue
+        dx = pos[pi[k], 0] - pos[pj[k], 0]
+        dx -= lx * round(dx / lx)
+        dy = pos[pi[k], 1] - pos[pj[k], 1]
+        delta = radius[pi[k]] + radius[pj[k]] - math.sqrt(dx * dx + dy * dy)
+        if delta > 0:
+            ep += 0.5 * kn * delta * delta
+    return ek, ep
