@@ -200,8 +200,8 @@ def load(spec: str | Path) -> Config:
 
 def estimated_height(cfg: Config) -> float:
     """Bed height (units d) of N disks at a packing fraction of 0.84 over width Lx."""
-    mean_area = math.pi / 4 * (
-        (1 - cfg.large_fraction) + cfg.large_fraction * cfg.large_diameter**2
+    mean_area = (
+        math.pi / 4 * ((1 - cfg.large_fraction) + cfg.large_fraction * cfg.large_diameter**2)
     )
     return cfg.n_particles * mean_area / (0.84 * cfg.box_width)
 
@@ -211,8 +211,10 @@ def _checks(cfg: Config):
     yield "k_n", cfg.k_n > 0, "must be positive"
     yield "k_t_over_k_n", cfg.k_t_over_k_n >= 0, "must be >= 0"
     yield "restitution", 0 < cfg.restitution < 1, "must lie in (0, 1)"
-    yield "damping", cfg.damping in ("kondic", "exact", "none"), (
-        "must be 'kondic', 'exact' or 'none'"
+    yield (
+        "damping",
+        cfg.damping in ("kondic", "exact", "none"),
+        ("must be 'kondic', 'exact' or 'none'"),
     )
     yield "gamma_t_over_gamma_n", cfg.gamma_t_over_gamma_n >= 0, "must be >= 0"
     yield "mu", cfg.mu >= 0, "must be >= 0"
@@ -223,17 +225,27 @@ def _checks(cfg: Config):
     yield "large_fraction", 0 <= cfg.large_fraction <= 1, "must lie in [0, 1]"
     yield "large_diameter", cfg.large_diameter >= 1, "must be >= 1 (units of the small d)"
     yield "box_width", cfg.box_width >= 4 * cfg.large_diameter, "must be at least 4 d_large"
-    yield "top_wall_particles", 1 <= spacing <= 1.5, (
-        f"gives a spacing of {spacing:.3g} d; it must lie in [1, 1.5]"
+    yield (
+        "top_wall_particles",
+        1 <= spacing <= 1.5,
+        (f"gives a spacing of {spacing:.3g} d; it must lie in [1, 1.5]"),
     )
     yield "top_wall_mass", cfg.top_wall_mass >= 0, "must be >= 0 (0: sum of its particles)"
-    yield "n_particles", estimated_height(cfg) >= 4 * cfg.large_diameter, (
-        f"fills a bed only {estimated_height(cfg):.2g} d high in a box "
-        f"{cfg.box_width:g} d wide (too few particles for the box)"
+    yield (
+        "n_particles",
+        estimated_height(cfg) >= 4 * cfg.large_diameter,
+        (
+            f"fills a bed only {estimated_height(cfg):.2g} d high in a box "
+            f"{cfg.box_width:g} d wide (too few particles for the box)"
+        ),
     )
-    yield "dt", 0 < cfg.dt <= 0.1 * collision_time(cfg), (
-        f"is too large for the shortest collision time "
-        f"{collision_time(cfg):.3g} tau_c (need dt <= a tenth of it)"
+    yield (
+        "dt",
+        0 < cfg.dt <= 0.1 * collision_time(cfg),
+        (
+            f"is too large for the shortest collision time "
+            f"{collision_time(cfg):.3g} tau_c (need dt <= a tenth of it)"
+        ),
     )
     yield "integrator", cfg.integrator in ("gear", "verlet"), "must be 'gear' or 'verlet'"
     yield "skin", 0 < cfg.skin <= 1, "must lie in (0, 1] d"

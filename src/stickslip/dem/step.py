@@ -146,6 +146,24 @@ def advance(n_steps, mid_step, gear, g, gw, pos, vel, omg, radius, mass, inv_mas
 
 
 @njit(cache=True)
+def set_accelerations(g, gw, pos, vel, omg, radius, mass, inv_mass, inv_inertia, n_sys,
+                      first_top, pi, pj, start, tstart, tlist, hist, par, drive, clock,
+                      fx, fy, fn, ft):  # fmt: skip
+    """Store dt^2/2 a of the current state in g[2] and gw[2] (histories untouched)."""
+    h = 0.5 * par[DT] ** 2
+    pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist.copy(), par, fx, fy, fn, ft)
+    for i in range(n_sys):
+        sx, sy, st = particle_force(i, start, tstart, tlist, fx, fy, ft)
+        g[2, i, 0] = h * sx * inv_mass[i]
+        g[2, i, 1] = h * sy * inv_mass[i]
+        g[2, i, 2] = -h * radius[i] * st * inv_inertia[i]
+    if gw.shape[1] > 0:
+        wx, wy = body_force(first_top, pos.shape[0], tstart, tlist, fx, fy)
+        gw[2, 0, 0] = h * (wx + drive[K_S] * (clock[ANCHOR] - gw[0, 0, 0])) / drive[WALL_MASS]
+        gw[2, 0, 1] = h * (wy - drive[P_FORCE]) / drive[WALL_MASS]
+
+
+@njit(cache=True)
 def _deepest(pos, radius, pi, pj, lx):
     best = -1
     deepest = 0.0

@@ -1,8 +1,8 @@
 """The simulated cell as a Python object: build it, advance it, read it (orchestration only).
 
-    system = System.from_config(cfg)
-    system.advance(1000)                 # compiled loop; nothing is copied while stepping
-    system.positions, system.wall, system.contacts()
+system = System.from_config(cfg)
+system.advance(1000)                 # compiled loop; nothing is copied while stepping
+system.positions, system.wall, system.contacts()
 """
 
 from __future__ import annotations
@@ -65,6 +65,7 @@ class System:
         self._init_integrator(positions, velocities, omega)
         self.pi, self.pj, self.hist = np.empty(0, np.int32), np.empty(0, np.int32), np.empty(0)
         self.rebuild()
+        self.set_accelerations()
 
     @classmethod
     def from_config(cls, cfg: Config) -> System:
@@ -125,6 +126,14 @@ class System:
         self.fn, self.ft = np.zeros(len(pi)), np.zeros(len(pi))
         self.ref_pos = self.pos[: self.n_sys].copy()
         self.ref_wall = self.gw[0, 0].copy() if self.gw.shape[1] else np.zeros(2)
+
+    def set_accelerations(self) -> None:
+        """Start the integrator from the accelerations of the current forces."""
+        step.set_accelerations(self.g, self.gw, self.pos, self.vel, self.omg, self.cell.radii,
+                               self.cell.masses, self.inv_mass, self.inv_inertia, self.n_sys,
+                               self.first_top, self.pi, self.pj, self.start, self.tstart,
+                               self.tlist, self.hist, self.par, self.drive, self.clock,
+                               self.fx, self.fy, self.fn, self.ft)  # fmt: skip
 
     def advance(self, n_steps: int) -> None:
         """Integrate n_steps time steps; raises InstabilityError on a blow-up."""
@@ -221,7 +230,8 @@ class System:
     def energies(self) -> tuple[float, float]:
         """(E_k, E_p): translational kinetic energy of the system disks and k_n delta^2/2
         summed over system-system contacts (the paper's Appendix)."""
-        return _energies(self.g, self.cell.masses, self.pos, self.cell.radii, self.pi, self.pj,
+        return _energies(self.g, self.cell.masses, self.positions, self.cell.radii, self.pi,
+                         self.pj,
                          self.n_sys, self.cfg.dt, self.cfg.box_width, self.cfg.k_n)  # fmt: skip
 
     # ---- restart state ------------------------------------------------------------------

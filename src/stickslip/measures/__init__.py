@@ -1,0 +1,62 @@
+"""Measures of the force network and of the cell, per frame and per pair of frames.
+
+Stable public API: `persistence`, `total_persistence`, `wasserstein` (persistent homology,
+`topology`), `percolation_thresholds`, the per-frame measure functions and the pipeline
+(`measure_table`, `MeasureAccumulator`, `write_table`).
+"""
+
+from .contacts import broken_contacts, coordination, friction_measures
+from .kinematics import energies, kinetic_energy, potential_energy, speed_stats
+from .networks import (
+    SystemContacts,
+    contact_network,
+    differential_force_network,
+    force_network,
+    system_contacts,
+)
+from .percolation import percolation_thresholds
+from .pipeline import (
+    COLUMNS,
+    PAIR_COLUMNS,
+    MeasureAccumulator,
+    dfn_percolation,
+    frame_diagrams,
+    frame_measures,
+    measure_table,
+    measure_table_parallel,
+    pair_measures,
+    write_table,
+)
+from .stress import cauchy_stress, cell_area
+from .topology import persistence, total_persistence, wasserstein
+
+__all__ = [
+    "COLUMNS",
+    "PAIR_COLUMNS",
+    "MeasureAccumulator",
+    "SystemContacts",
+    "broken_contacts",
+    "cauchy_stress",
+    "cell_area",
+    "contact_network",
+    "coordination",
+    "dfn_percolation",
+    "differential_force_network",
+    "energies",
+    "force_network",
+    "frame_diagrams",
+    "frame_measures",
+    "friction_measures",
+    "kinetic_energy",
+    "measure_table",
+    "measure_table_parallel",
+    "pair_measures",
+    "percolation_thresholds",
+    "persistence",
+    "potential_energy",
+    "speed_stats",
+    "system_contacts",
+    "total_persistence",
+    "wasserstein",
+    "write_table",
+]

@@ -1,0 +1,660 @@
+"""Numba kernels for persistent homology of weighted networks and exact W2 matching.
+
+No I/O, no validation: `topology.py` checks the inputs and documents the conventions.
+Superlevel filtration throughout: edges enter strongest first (rank 0 = strongest).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# --------------------------------------------------------------------------- persistence
+
+
+@njit(cache=True)
+def _find(parent, x):
+    """Root of x with path halving."""
+    while parent[x] != x:
+        parent[x] = parent[parent[x]]
+        x = parent[x]
+    return x
+
+
+@njit(cache=True)
+def _adjacency(n, src, dst):
+    """CSR adjacency (indptr (n+1,), nbr, erank) of the edges given in rank order.
+
+    Returns also a flag: 0 ok, 1 self-loop, 2 duplicate edge.
+    """
+    n_e = len(src)
+    deg = np.zeros(n + 1, dtype=np.int64)
+    for r in range(n_e):
+        deg[src[r] + 1] += 1
+        deg[dst[r] + 1] += 1
+    indptr = np.cumsum(deg)
+    fill = indptr[:-1].copy()
+    nbr = np.empty(2 * n_e, dtype=np.int64)
+    erank = np.empty(2 * n_e, dtype=np.int64)
+    for r in range(n_e):
+        u, v = src[r], dst[r]
+        nbr[fill[u]] = v
+        erank[fill[u]] = r
+        fill[u] += 1
+        nbr[fill[v]] = u
+        erank[fill[v]] = r
+        fill[v] += 1
+    stamp = np.full(n, -1, dtype=np.int64)
+    flag = 0
+    for u in range(n):
+        for k in range(indptr[u], indptr[u + 1]):
+            x = nbr[k]
+            if x == u:
+                flag = 1
+            elif stamp[x] == u:
+                flag = 2
+            stamp[x] = u
+    return indptr, nbr, erank, flag
+
+
+@njit(cache=True)
+def _union_find_pass(n, src, dst, w):
+    """Elder-rule PD0 and the cycle-closing ('positive') edges, edges in rank order.
+
+    Returns pd0 (k, 2) and positive (E,) bool. Zero-length pairs are not emitted.
+    """
+    parent = np.arange(n)
+    birth = np.full(n, -1.0)  # birth of the component (valid at roots); -1: absent
+    seen = np.zeros(n, dtype=np.bool_)
+    positive = np.zeros(len(src), dtype=np.bool_)
+    pts = np.empty((n, 2))
+    k = 0
+    for r in range(len(src)):
+        u, v, wr = src[r], dst[r], w[r]
+        if not seen[u] and not seen[v]:
+            seen[u] = True
+            seen[v] = True
+            parent[v] = u
+            birth[u] = wr
+            continue
+        if not seen[u] or not seen[v]:  # a new vertex joins at once: zero length
+            new, old = (u, v) if not seen[u] else (v, u)
+            seen[new] = True
+            parent[new] = _find(parent, old)
+            continue
+        ru = _find(parent, u)
+        rv = _find(parent, v)
+        if ru == rv:
+            positive[r] = True
+            continue
+        # elder rule: the younger (lower birth) dies; equal births: rv dies
+        if birth[ru] < birth[rv]:
+            ru, rv = rv, ru
+        if birth[rv] > wr:
+            pts[k, 0] = birth[rv]
+            pts[k, 1] = wr
+            k += 1
+        parent[rv] = ru
+    for x in range(n):
+        if seen[x] and parent[x] == x and birth[x] > 0.0:
+            pts[k, 0] = birth[x]
+            pts[k, 1] = 0.0
+            k += 1
+    return pts[:k].copy(), positive
+
+
+@njit(cache=True)
+def _triangle_columns(r, lo, src, dst, indptr, nbr, erank, stamp, other, out):
+    """Triangles whose youngest edge is rank r, as columns of their edge ranks >= lo.
+
+    Writes rows (3 slots, -1 padded, descending) into out starting at 0; returns the count.
+    stamp/other are (n,) work arrays (stamp uses the value r + 1).
+    """
+    u, v = src[r], dst[r]
+    for k in range(indptr[u], indptr[u + 1]):
+        if erank[k] < r:
+            stamp[nbr[k]] = r + 1
+            other[nbr[k]] = erank[k]
+    cnt = 0
+    for k in range(indptr[v], indptr[v + 1]):
+        y = nbr[k]
+        if erank[k] < r and stamp[y] == r + 1:
+            if cnt >= out.shape[0]:
+                return -1
+            r1, r2 = other[y], erank[k]
+            if r1 < r2:
+                r1, r2 = r2, r1
+            out[cnt, 0] = r
+            out[cnt, 1] = r1 if r1 >= lo else -1
+            out[cnt, 2] = r2 if r2 >= lo else -1
+            cnt += 1
+    return cnt
+
+
+@njit(cache=True)
+def _has_triangle(r, src, dst, indptr, nbr, erank, stamp):
+    """True iff edge rank r is the youngest edge of some triangle."""
+    u, v = src[r], dst[r]
+    for k in range(indptr[u], indptr[u + 1]):
+        if erank[k] < r:
+            stamp[nbr[k]] = r + 1
+    for k in range(indptr[v], indptr[v + 1]):
+        if erank[k] < r and stamp[nbr[k]] == r + 1:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _symdiff_desc(a, na, b, nb, out):
+    """Symmetric difference of two strictly descending int arrays; returns its length."""
+    i = 0
+    j = 0
+    k = 0
+    while i < na and j < nb:
+        if a[i] > b[j]:
+            out[k] = a[i]
+            i += 1
+            k += 1
+        elif a[i] < b[j]:
+            out[k] = b[j]
+            j += 1
+            k += 1
+        else:
+            i += 1
+            j += 1
+    while i < na:
+        out[k] = a[i]
+        i += 1
+        k += 1
+    while j < nb:
+        out[k] = b[j]
+        j += 1
+        k += 1
+    return k
+
+
+@njit(cache=True)
+def _gf2_rank(cols, n_cols, lo, hi):
+    """GF(2) rank of sparse columns (rows of `cols`, descending ranks in [lo, hi), -1 pad).
+
+    Standard column reduction with pivot = largest rank; reduced columns are kept in a
+    pool so that later columns can be reduced by them.
+    """
+    size = hi - lo
+    owner_start = np.full(size, -1, dtype=np.int64)
+    owner_len = np.zeros(size, dtype=np.int64)
+    pool = np.empty(max(16, 3 * n_cols), dtype=np.int64)
+    used = 0
+    cur = np.empty(size, dtype=np.int64)
+    tmp = np.empty(size, dtype=np.int64)
+    rank = 0
+    for c in range(n_cols):
+        ncur = 0
+        for s in range(3):
+            if cols[c, s] >= 0:
+                cur[ncur] = cols[c, s]
+                ncur += 1
+        while ncur > 0 and owner_start[cur[0] - lo] >= 0:
+            p = cur[0] - lo
+            st = owner_start[p]
+            ncur = _symdiff_desc(cur, ncur, pool[st:], owner_len[p], tmp)
+            cur, tmp = tmp, cur
+        if ncur > 0:
+            if used + ncur > len(pool):
+                bigger = np.empty(2 * (used + ncur), dtype=np.int64)
+                bigger[:used] = pool[:used]
+                pool = bigger
+            pool[used : used + ncur] = cur[:ncur]
+            owner_start[cur[0] - lo] = used
+            owner_len[cur[0] - lo] = ncur
+            used += ncur
+            rank += 1
+    return rank
+
+
+@njit(cache=True)
+def _level_survivors(lo, hi, n_pos, src, dst, indptr, nbr, erank, stamp, other):
+    """Number of loops born at the level of ranks [lo, hi) that outlive it (flag complex).
+
+    = (#positive edges of the level) - rank_GF2(triangles of the level restricted to the
+    level's edges); a single-edge level needs only the existence of one triangle.
+    """
+    if hi - lo == 1:
+        return 0 if _has_triangle(lo, src, dst, indptr, nbr, erank, stamp) else 1
+    buf = np.empty((64, 3), dtype=np.int64)
+    cols = np.empty((64, 3), dtype=np.int64)
+    n_cols = 0
+    for r in range(lo, hi):
+        while True:
+            cnt = _triangle_columns(r, lo, src, dst, indptr, nbr, erank, stamp, other, buf)
+            if cnt >= 0:
+                break
+            buf = np.empty((2 * buf.shape[0], 3), dtype=np.int64)
+        if n_cols + cnt > cols.shape[0]:
+            bigger = np.empty((2 * (n_cols + cnt), 3), dtype=np.int64)
+            bigger[:n_cols] = cols[:n_cols]
+            cols = bigger
+        cols[n_cols : n_cols + cnt] = buf[:cnt]
+        n_cols += cnt
+    return n_pos - _gf2_rank(cols, n_cols, lo, hi)
+
+
+@njit(cache=True)
+def persistence_kernel(n, src, dst, w, flag):
+    """PD0 and PD1 of the superlevel filtration; edges pre-sorted strongest first.
+
+    n: number of vertices; src, dst: (E,) int64; w: (E,) float64 non-increasing;
+    flag: fill triangles (clique complex) or not (plain graph).
+    Returns (pd0 (k0, 2), pd1 (k1, 2), status) with status 0 ok, 1 self-loop, 2 duplicate.
+    PD1 deaths are 0 (the paper's convention); zero-length points are dropped.
+    """
+    indptr, nbr, erank, status = _adjacency(n, src, dst)
+    if status != 0:
+        return np.empty((0, 2)), np.empty((0, 2)), status
+    pd0, positive = _union_find_pass(n, src, dst, w)
+    n_e = len(src)
+    pd1 = np.zeros((n_e, 2))
+    k = 0
+    stamp = np.full(n, -1, dtype=np.int64)
+    other = np.empty(n, dtype=np.int64)
+    lo = 0
+    while lo < n_e:
+        hi = lo + 1
+        while hi < n_e and w[hi] == w[lo]:
+            hi += 1
+        n_pos = 0
+        for r in range(lo, hi):
+            if positive[r]:
+                n_pos += 1
+        if n_pos > 0 and w[lo] > 0.0:
+            keep = n_pos
+            if flag:
+                keep = _level_survivors(lo, hi, n_pos, src, dst, indptr, nbr, erank, stamp, other)
+            for _ in range(keep):
+                pd1[k, 0] = w[lo]
+                k += 1
+        lo = hi
+    return pd0, pd1[:k].copy(), 0
+
+
+# ----------------------------------------------------------------------------- matching
+#
+# W2^2 = min over partial matchings M of  sum_M c_ij + sum_{i free} da_i + sum_{j free} db_j,
+# with c_ij the squared L-inf distance and da, db the squared distances to the diagonal.
+# Equivalently maximise the gain sum_M g_ij, g_ij = da_i + db_j - c_ij, over matchings of
+# the edges with g_ij > 0. LP dual: y_i >= 0, z_j >= 0, y_i + z_j >= g_ij; complementary
+# slackness: free vertices have zero potential, matched edges are tight.
+
+
+@njit(cache=True)
+def _heap_push(hk, hv, size, key, val):
+    i = size
+    hk[i] = key
+    hv[i] = val
+    while i > 0:
+        p = (i - 1) >> 1
+        if hk[p] <= hk[i]:
+            break
+        hk[p], hk[i] = hk[i], hk[p]
+        hv[p], hv[i] = hv[i], hv[p]
+        i = p
+    return size + 1
+
+
+@njit(cache=True)
+def _heap_pop(hk, hv, size):
+    """Remove the minimum (moved to index `size - 1`); returns the new size."""
+    size -= 1
+    hk[0], hk[size] = hk[size], hk[0]
+    hv[0], hv[size] = hv[size], hv[0]
+    i = 0
+    while True:
+        left = 2 * i + 1
+        if left >= size:
+            break
+        c = left
+        if left + 1 < size and hk[left + 1] < hk[left]:
+            c = left + 1
+        if hk[i] <= hk[c]:
+            break
+        hk[c], hk[i] = hk[i], hk[c]
+        hv[c], hv[i] = hv[i], hv[c]
+        i = c
+    return size
+
+
+@njit(cache=True)
+def _flip_path(j, root, pred, mate_a, mate_b):
+    """Augment along the search tree: B_j is matched to pred[j], and so on up to root."""
+    while True:
+        i = pred[j]
+        nxt = mate_a[i]
+        mate_a[i] = j
+        mate_b[j] = i
+        if i == root:
+            return
+        j = nxt
+
+
+@njit(cache=True)
+def _max_gain_matching(n, m, indptr, cols, gain):
+    """Maximum-gain matching on a sparse bipartite graph with optimal duals.
+
+    indptr (n+1,), cols, gain: CSR of the candidate edges (gain > 0) of each A vertex.
+    A vertices are added one at a time (primal-dual, Dijkstra on reduced costs
+    y_i + z_j - g_ij >= 0). A search from root A_r ends at a free B (augment) or when some
+    tree vertex A_k reaches y_k = 0 (A_k becomes free; possibly the root itself).
+    Returns (mate_a, mate_b, y, z).
+    """
+    mate_a = np.full(n, -1, dtype=np.int64)
+    mate_b = np.full(m, -1, dtype=np.int64)
+    y = np.zeros(n)
+    z = np.zeros(m)
+    dist_b = np.full(m, np.inf)
+    done_b = np.zeros(m, dtype=np.bool_)
+    pred = np.empty(m, dtype=np.int64)
+    touched = np.empty(m, dtype=np.int64)
+    tree_a = np.empty(n, dtype=np.int64)
+    dist_a = np.empty(n)
+    cap = len(cols) + 1
+    hk = np.empty(cap)
+    hv = np.empty(cap, dtype=np.int64)
+    for root in range(n):
+        best = 0.0
+        arg = -1
+        for k in range(indptr[root], indptr[root + 1]):
+            val = gain[k] - z[cols[k]]
+            if val > best:
+                best = val
+                arg = cols[k]
+        y[root] = best
+        if arg < 0:
+            continue  # stays free with y = 0
+        if mate_b[arg] < 0:  # tight edge to a free B: match at once
+            mate_a[root] = arg
+            mate_b[arg] = root
+            continue
+        n_touch = 0
+        n_tree = 1
+        tree_a[0] = root
+        dist_a[root] = 0.0
+        tau = y[root]  # distance at which some tree A reaches y = 0
+        tau_a = root
+        size = 0
+        i = root
+        sink = -1
+        while True:
+            di = dist_a[i]
+            for k in range(indptr[i], indptr[i + 1]):
+                j = cols[k]
+                if done_b[j]:
+                    continue
+                d = di + y[i] + z[j] - gain[k]
+                if d < dist_b[j]:
+                    if dist_b[j] == np.inf:
+                        touched[n_touch] = j
+                        n_touch += 1
+                    dist_b[j] = d
+                    pred[j] = i
+                    size = _heap_push(hk, hv, size, d, j)
+            j = -1
+            while size > 0:
+                if hk[0] >= tau:
+                    break
+                size = _heap_pop(hk, hv, size)
+                cand = hv[size]
+                if not done_b[cand] and hk[size] == dist_b[cand]:
+                    j = cand
+                    break
+            if j < 0:
+                break  # tau is the nearest terminal
+            done_b[j] = True
+            if mate_b[j] < 0:
+                sink = j
+                break
+            i = mate_b[j]
+            dist_a[i] = dist_b[j]
+            tree_a[n_tree] = i
+            n_tree += 1
+            if dist_a[i] + y[i] < tau:
+                tau = dist_a[i] + y[i]
+                tau_a = i
+        big_d = dist_b[sink] if sink >= 0 else tau
+        for t in range(n_tree):
+            a = tree_a[t]
+            y[a] -= big_d - dist_a[a]
+            if y[a] < 0.0:
+                y[a] = 0.0
+        for t in range(n_touch):
+            j = touched[t]
+            if done_b[j]:
+                z[j] += big_d - dist_b[j]
+            dist_b[j] = np.inf
+            done_b[j] = False
+        if sink >= 0:
+            _flip_path(sink, root, pred, mate_a, mate_b)
+        else:
+            y[tau_a] = 0.0
+            if tau_a != root:
+                j = mate_a[tau_a]
+                mate_a[tau_a] = -1
+                _flip_path(j, root, pred, mate_a, mate_b)
+    return mate_a, mate_b, y, z
+
+
+@njit(cache=True)
+def _diag_cost(b, d):
+    h = 0.5 * (b - d)
+    return h * h
+
+
+@njit(cache=True)
+def _pair_cost(b1, d1, b2, d2):
+    h = max(abs(b1 - b2), abs(d1 - d2))
+    return h * h
+
+
+@njit(cache=True)
+def _build_csr(n, pi, pj, npairs, ab, ad, bb, bd):
+    """CSR of the candidate pairs with positive gain (duplicates removed per row)."""
+    cnt = np.zeros(n + 1, dtype=np.int64)
+    for p in range(npairs):
+        cnt[pi[p] + 1] += 1
+    indptr = np.cumsum(cnt)
+    fill = indptr[:-1].copy()
+    cols = np.empty(npairs, dtype=np.int64)
+    for p in range(npairs):
+        cols[fill[pi[p]]] = pj[p]
+        fill[pi[p]] += 1
+    out_ptr = np.zeros(n + 1, dtype=np.int64)
+    out_cols = np.empty(npairs, dtype=np.int64)
+    gain = np.empty(npairs)
+    k = 0
+    for i in range(n):
+        seg = np.sort(cols[indptr[i] : indptr[i + 1]])
+        da = _diag_cost(ab[i], ad[i])
+        last = -1
+        for j in seg:
+            if j == last:
+                continue
+            last = j
+            g = da + _diag_cost(bb[j], bd[j]) - _pair_cost(ab[i], ad[i], bb[j], bd[j])
+            if g > 0.0:
+                out_cols[k] = j
+                gain[k] = g
+                k += 1
+        out_ptr[i + 1] = k
+    return out_ptr, out_cols[:k].copy(), gain[:k].copy()
+
+
+@njit(cache=True)
+def _window_pairs(key_a, key_b, half):
+    """Pairs (i, j) with j among the 2*half nearest ranks of key_a[i] in sorted key_b."""
+    oa = np.argsort(key_a)
+    ob = np.argsort(key_b)
+    n, m = len(key_a), len(key_b)
+    pi = np.empty(n * 2 * half, dtype=np.int64)
+    pj = np.empty(n * 2 * half, dtype=np.int64)
+    k = 0
+    p = 0
+    for t in range(n):
+        i = oa[t]
+        while p < m and key_b[ob[p]] < key_a[i]:
+            p += 1
+        for q in range(max(0, p - half), min(m, p + half)):
+            pi[k] = i
+            pj[k] = ob[q]
+            k += 1
+    return pi[:k], pj[:k]
+
+
+@njit(cache=True)
+def _violations_dense(ab, ad, bb, bd, y, z, tol, out_i, out_j):
+    """Most violated dual constraint y_i + z_j >= g_ij of each A row, over all j."""
+    nv = 0
+    for i in range(len(ab)):
+        da = _diag_cost(ab[i], ad[i])
+        worst = -tol
+        arg = -1
+        for j in range(len(bb)):
+            slack = y[i] + z[j] + _pair_cost(ab[i], ad[i], bb[j], bd[j])
+            slack -= da + _diag_cost(bb[j], bd[j])
+            if slack < worst:
+                worst = slack
+                arg = j
+        if arg >= 0:
+            out_i[nv] = i
+            out_j[nv] = arg
+            nv += 1
+    return nv
+
+
+@njit(cache=True)
+def _violations_1d(a, b, y, z, tol, out_i, out_j):
+    """Same as _violations_dense for diagrams with all deaths 0, in O((n + m) log).
+
+    Slack of (i, j) = y_i - a_i^2/4 + [(a_i - b_j)^2 + h_j], h_j = z_j - b_j^2/4; the min
+    over j is a lower envelope of unit parabolas (distance transform), queried at sorted a.
+    """
+    ob = np.argsort(b)
+    m = len(b)
+    env = np.empty(m, dtype=np.int64)
+    bound = np.empty(m + 1)
+    ne = 0
+    for t in range(m):
+        q = ob[t]
+        hq = z[q] - 0.25 * b[q] * b[q]
+        if ne > 0 and b[env[ne - 1]] == b[q]:  # same position: keep the lower parabola
+            last = env[ne - 1]
+            if z[last] - 0.25 * b[last] * b[last] <= hq:
+                continue
+            ne -= 1
+        while ne > 0:
+            p = env[ne - 1]
+            hp = z[p] - 0.25 * b[p] * b[p]
+            s = ((hq + b[q] * b[q]) - (hp + b[p] * b[p])) / (2.0 * (b[q] - b[p]))
+            if s <= bound[ne - 1] and ne > 1:
+                ne -= 1
+                continue
+            bound[ne] = s
+            break
+        if ne == 0:
+            bound[0] = -np.inf
+        env[ne] = q
+        ne += 1
+    bound[ne] = np.inf
+    oa = np.argsort(a)
+    nv = 0
+    k = 0
+    for t in range(len(a)):
+        i = oa[t]
+        x = a[i]
+        while k + 1 < ne and bound[k + 1] < x:
+            k += 1
+        worst = -tol
+        arg = -1
+        for kk in range(max(0, k - 1), min(ne, k + 2)):
+            j = env[kk]
+            dx = x - b[j]
+            slack = y[i] + z[j] + dx * dx - 0.25 * (x * x + b[j] * b[j])
+            if slack < worst:
+                worst = slack
+                arg = j
+        if arg >= 0:
+            out_i[nv] = i
+            out_j[nv] = arg
+            nv += 1
+    return nv
+
+
+@njit(cache=True)
+def _matching_cost(ab, ad, bb, bd, mate_a, mate_b):
+    """Sum of squared costs of a partial matching (free points go to the diagonal)."""
+    total = 0.0
+    for i in range(len(ab)):
+        j = mate_a[i]
+        if j >= 0:
+            total += _pair_cost(ab[i], ad[i], bb[j], bd[j])
+        else:
+            total += _diag_cost(ab[i], ad[i])
+    for j in range(len(bb)):
+        if mate_b[j] < 0:
+            total += _diag_cost(bb[j], bd[j])
+    return total
+
+
+@njit(cache=True)
+def w2_squared_kernel(ab, ad, bb, bd, one_dim, half, max_rounds):
+    """Exact W2^2 (L-inf ground metric) between diagrams A = (ab, ad) and B = (bb, bd).
+
+    Solves the maximum-gain matching on a candidate set (the `half` nearest births on each
+    side), then certifies optimality with the duals against ALL pairs; violated pairs are
+    added and the problem re-solved until none remain. one_dim: all deaths are 0 (uses the
+    O((n+m) log) envelope check). Returns (w2^2, rounds, worst violation on candidate
+    edges relative to the cost scale); rounds = -1 if max_rounds was exhausted.
+    """
+    n, m = len(ab), len(bb)
+    pi, pj = _window_pairs(ab, bb, half)
+    if not one_dim:
+        qi, qj = _window_pairs(ad, bd, half)
+        pi = np.concatenate((pi, qi))
+        pj = np.concatenate((pj, qj))
+    scale = 0.0
+    for i in range(n):
+        scale = max(scale, _diag_cost(ab[i], ad[i]))
+    for j in range(m):
+        scale = max(scale, _diag_cost(bb[j], bd[j]))
+    tol = 8.0 * 2.220446049250313e-16 * max(scale, 1e-300)
+    out_i = np.empty(n, dtype=np.int64)
+    out_j = np.empty(n, dtype=np.int64)
+    rounds = 0
+    while True:
+        rounds += 1
+        indptr, cols, gain = _build_csr(n, pi, pj, len(pi), ab, ad, bb, bd)
+        mate_a, mate_b, y, z = _max_gain_matching(n, m, indptr, cols, gain)
+        if one_dim:
+            nv = _violations_1d(ab, bb, y, z, tol, out_i, out_j)
+        else:
+            nv = _violations_dense(ab, ad, bb, bd, y, z, tol, out_i, out_j)
+        new = 0
+        worst_in = 0.0
+        for t in range(nv):
+            i, j = out_i[t], out_j[t]
+            present = False
+            for k in range(indptr[i], indptr[i + 1]):
+                if cols[k] == j:
+                    present = True
+            if present:  # rounding on an edge the solver already saw
+                g = _diag_cost(ab[i], ad[i]) + _diag_cost(bb[j], bd[j])
+                g -= _pair_cost(ab[i], ad[i], bb[j], bd[j])
+                worst_in = max(worst_in, (g - y[i] - z[j]) / max(scale, 1e-300))
+            else:
+                out_i[new] = i
+                out_j[new] = j
+                new += 1
+        if new == 0:
+            return _matching_cost(ab, ad, bb, bd, mate_a, mate_b), rounds, worst_in
+        if rounds >= max_rounds:
+            return _matching_cost(ab, ad, bb, bd, mate_a, mate_b), -1, worst_in
+        pi = np.concatenate((pi, out_i[:new]))
+        pj = np.concatenate((pj, out_j[:new]))

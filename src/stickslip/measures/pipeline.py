@@ -1,0 +1,239 @@
+"""Every measure of a frame and of a pair of consecutive frames, in one table.
+
+Rows are samples; pair measures in row t compare frames t and t+1 (the paper's
+W2(FN(t), FN(t + tau_c/5))); the last row has NaN for them. Units are reduced: length d,
+mass m, time tau_c; forces m d / tau_c^2.
+
+============  =================  ==========================================================
+column        units              meaning
+============  =================  ==========================================================
+time          tau_c              sample time
+wall_x        d                  top-wall x
+wall_y        d                  top-wall y
+wall_vx       d / tau_c          top-wall x velocity
+wall_ax       d / tau_c^2        top-wall x acceleration
+spring_force  m d / tau_c^2      driving spring force k_s (anchor - x)
+Z             1                  2 * system-system contacts / n_system
+Ft_Fn         1                  mean |ft| / fn over system-system contacts with fn > 0
+RMN           1                  mobile / non-mobile contacts (mobile: |ft|/fn > mu - 1e-3)
+TP0, TP1      m d / tau_c^2      total persistence of PD0, PD1 of FN(t)
+W2B0, W2B1    m d / tau_c^2      2-Wasserstein distance PD(FN(t)) to PD(FN(t+1))  [pair]
+f_plr, f_ptb  m d / tau_c^2      left-right / top-bottom percolation threshold of DFN(t)
+                                 [pair]
+r_bc          1                  broken contacts / contacts at t  [pair]
+f_bc          m d / tau_c^2      mean fn at t of the broken contacts, 0 if none  [pair]
+v_mean        d / tau_c          mean speed of the system particles
+v_std         d / tau_c          standard deviation (ddof 0) of their speed
+Ek, Ep        m d^2 / tau_c^2    translational kinetic energy; elastic normal energy
+Ek_Ep         1                  Ek / Ep
+sxx .. syy    m / tau_c^2        Cauchy stress of system-system contacts (tension > 0)
+============  =================  ==========================================================
+
+Persistence is computed once per frame and reused for both pairs the frame belongs to.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..frame import Cell, Frame
+from .contacts import broken_contacts, coordination, friction_measures
+from .kinematics import energies, speed_stats
+from .networks import (
+    SystemContacts,
+    differential_force_network,
+    force_network,
+    resolve,
+    system_contacts,
+)
+from .percolation import percolation_thresholds
+from .stress import cauchy_stress
+from .topology import persistence, total_persistence, wasserstein
+
+COLUMNS = (
+    "time wall_x wall_y wall_vx wall_ax spring_force Z Ft_Fn RMN TP0 TP1 W2B0 W2B1 "
+    "f_plr f_ptb r_bc f_bc v_mean v_std Ek Ep Ek_Ep sxx sxy syx syy"
+).split()
+PAIR_COLUMNS = ("W2B0", "W2B1", "f_plr", "f_ptb", "r_bc", "f_bc")
+
+Diagrams = tuple[np.ndarray, np.ndarray]
+
+
+def frame_diagrams(
+    cell: Cell, frame: Frame, *, sc: SystemContacts | None = None, triangles: bool = True
+) -> Diagrams:
+    """(PD0, PD1) of the force network FN(t) of the system particles."""
+    edges, weights = force_network(cell, frame, sc=sc)
+    return persistence(cell.n_system, edges, weights, triangles=triangles)
+
+
+def frame_measures(
+    cell: Cell,
+    frame: Frame,
+    *,
+    sc: SystemContacts | None = None,
+    diagrams: Diagrams | None = None,
+    triangles: bool = True,
+) -> dict[str, float]:
+    """The static measures of one frame (every column but the pair measures)."""
+    sc = resolve(cell, frame, sc)
+    if diagrams is None:
+        diagrams = frame_diagrams(cell, frame, sc=sc, triangles=triangles)
+    w = frame.wall
+    ft_fn, rmn = friction_measures(cell, frame, sc=sc)
+    v_mean, v_std = speed_stats(cell, frame)
+    ek, ep, ek_ep = energies(cell, frame, sc=sc)
+    sxx, sxy, syx, syy = cauchy_stress(cell, frame, sc=sc)
+    return {
+        "time": float(frame.time), "wall_x": w.x, "wall_y": w.y, "wall_vx": w.vx,
+        "wall_ax": w.ax, "spring_force": w.spring_force, "Z": coordination(cell, frame, sc=sc),
+        "Ft_Fn": ft_fn, "RMN": rmn, "TP0": total_persistence(diagrams[0]),
+        "TP1": total_persistence(diagrams[1]), "v_mean": v_mean, "v_std": v_std,
+        "Ek": ek, "Ep": ep, "Ek_Ep": ek_ep, "sxx": sxx, "sxy": sxy, "syx": syx, "syy": syy,
+    }  # fmt: skip
+
+
+def dfn_percolation(
+    cell: Cell,
+    frame_a: Frame,
+    frame_b: Frame,
+    *,
+    sc_a: SystemContacts | None = None,
+    sc_b: SystemContacts | None = None,
+) -> tuple[float, float]:
+    """(f_plr, f_ptb) of DFN(t); a particle touches a wall if it does at t or t+1.
+
+    Minimum-image x displacements are taken from the positions at t.
+    """
+    sc_a, sc_b = resolve(cell, frame_a, sc_a), resolve(cell, frame_b, sc_b)
+    edges, weights = differential_force_network(cell, frame_a, frame_b, sc_a=sc_a, sc_b=sc_b)
+    bottom = np.flatnonzero(sc_a.at_bottom | sc_b.at_bottom)
+    top = np.flatnonzero(sc_a.at_top | sc_b.at_top)
+    x = frame_a.positions[: cell.n_system, 0]
+    return percolation_thresholds(edges, weights, x, cell.box_width, bottom, top)
+
+
+def pair_measures(
+    cell: Cell,
+    frame_a: Frame,
+    frame_b: Frame,
+    *,
+    sc_a: SystemContacts | None = None,
+    sc_b: SystemContacts | None = None,
+    diagrams_a: Diagrams | None = None,
+    diagrams_b: Diagrams | None = None,
+    triangles: bool = True,
+) -> dict[str, float]:
+    """The pair measures of frames t (a) and t+1 (b): W2B0, W2B1, f_plr, f_ptb, r_bc, f_bc."""
+    sc_a, sc_b = resolve(cell, frame_a, sc_a), resolve(cell, frame_b, sc_b)
+    if diagrams_a is None:
+        diagrams_a = frame_diagrams(cell, frame_a, sc=sc_a, triangles=triangles)
+    if diagrams_b is None:
+        diagrams_b = frame_diagrams(cell, frame_b, sc=sc_b, triangles=triangles)
+    f_plr, f_ptb = dfn_percolation(cell, frame_a, frame_b, sc_a=sc_a, sc_b=sc_b)
+    r_bc, f_bc = broken_contacts(cell, frame_a, frame_b, sc_a=sc_a, sc_b=sc_b)
+    return {
+        "W2B0": wasserstein(diagrams_a[0], diagrams_b[0]),
+        "W2B1": wasserstein(diagrams_a[1], diagrams_b[1]),
+        "f_plr": f_plr, "f_ptb": f_ptb, "r_bc": r_bc, "f_bc": f_bc,
+    }  # fmt: skip
+
+
+class MeasureAccumulator:
+    """Feed frames one at a time (e.g. from a live simulation); get the table at any time.
+
+    Holds only the previous frame, its contacts and diagrams, plus one row of floats per frame.
+    """
+
+    def __init__(self, cell: Cell, *, triangles: bool = True):
+        self.cell = cell
+        self.triangles = triangles
+        self._rows: list[np.ndarray] = []
+        self._prev: tuple[Frame, SystemContacts, Diagrams, dict[str, float]] | None = None
+
+    def __len__(self) -> int:
+        return len(self._rows) + (self._prev is not None)
+
+    def add(self, frame: Frame) -> None:
+        """Measure `frame`; complete the pair measures of the previous row."""
+        cell = self.cell
+        sc = system_contacts(cell, frame)
+        diagrams = frame_diagrams(cell, frame, sc=sc, triangles=self.triangles)
+        row = frame_measures(cell, frame, sc=sc, diagrams=diagrams)
+        if self._prev is not None:
+            prev_frame, prev_sc, prev_diagrams, prev_row = self._prev
+            pair = pair_measures(
+                cell, prev_frame, frame, sc_a=prev_sc, sc_b=sc,
+                diagrams_a=prev_diagrams, diagrams_b=diagrams,
+            )  # fmt: skip
+            prev_row.update(pair)
+            self._rows.append(_as_row(prev_row))
+        self._prev = (frame, sc, diagrams, row)
+
+    def table(self) -> pd.DataFrame:
+        """A DataFrame with `COLUMNS`, one row per frame added (the last without a pair)."""
+        rows = list(self._rows)
+        if self._prev is not None:
+            rows.append(_as_row(self._prev[3]))
+        data = np.array(rows, dtype=np.float64).reshape(len(rows), len(COLUMNS))
+        return pd.DataFrame(data, columns=COLUMNS)
+
+
+def _as_row(values: dict[str, float]) -> np.ndarray:
+    return np.array([values.get(c, np.nan) for c in COLUMNS], dtype=np.float64)
+
+
+def measure_table(
+    cell: Cell, frames: Iterable[Frame], *, progress: bool = False, triangles: bool = True
+) -> pd.DataFrame:
+    """Stream `frames` (consecutive samples) through a `MeasureAccumulator`; return its table."""
+    acc = MeasureAccumulator(cell, triangles=triangles)
+    if progress:
+        from tqdm import tqdm
+
+        frames = tqdm(frames, desc="measures", unit="frame")
+    for frame in frames:
+        acc.add(frame)
+    return acc.table()
+
+
+def _chunk_table(cell: Cell, frames: Sequence[Frame], last: bool, triangles: bool):
+    table = measure_table(cell, frames, triangles=triangles)
+    return table if last else table.iloc[:-1]
+
+
+def measure_table_parallel(
+    cell: Cell, frames: Sequence[Frame], *, workers: int = 2, triangles: bool = True
+) -> pd.DataFrame:
+    """`measure_table` over `workers` processes, one contiguous chunk of frames each.
+
+    `frames` must support len() and slicing (a list, or a lazy reader that pickles cheaply);
+    each chunk also measures the first frame of the next one for its last pair. Persistence
+    of a frame at a chunk boundary is computed twice.
+    """
+    n = len(frames)
+    workers = max(1, min(workers, n))
+    bounds = np.linspace(0, n, workers + 1).round().astype(int)
+    chunks = [frames[s : min(e + 1, n)] for s, e in zip(bounds[:-1], bounds[1:], strict=True)]
+    lasts = [e >= n for e in bounds[1:]]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        parts = list(pool.map(_chunk_table, [cell] * workers, chunks, lasts, [triangles] * workers))
+    return pd.concat(parts, ignore_index=True)
+
+
+def write_table(df: pd.DataFrame, path) -> Path:
+    """Write `df` as Parquet (suffix .parquet, pyarrow) or CSV (suffix .csv); return path."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".parquet":
+        df.to_parquet(path, engine="pyarrow", index=False)
+    elif suffix == ".csv":
+        df.to_csv(path, index=False)
+    else:
+        raise ValueError(f"unknown table format {suffix!r}: use .parquet or .csv")
+    return path

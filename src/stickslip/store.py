@@ -1,0 +1,727 @@
+"""The HDF5 trajectory file of a run: writer (`RunWriter`) and reader (`open_run`).
+
+The layout (H5MD-inspired: time series are groups of equal-length datasets indexed by
+sample or frame, with a ``unit`` attribute on each dataset) is documented in
+docs/file-format.md. In short::
+
+    /parameters   seed, creation time, versions, config (TOML text + flat attributes),
+                  phases table (name, first_step, last_step)
+    /cell         radii, masses, kind; box_width, mu, mu_wall, k_n as attributes
+    /wall         step, time, x, y, vx, vy, ax, ay, spring_force, anchor   (n_samples,)
+    /frames       step, time, sample (n_frames,); position, velocity (n_frames, n, 2) f4;
+                  omega (n_frames, n) f4
+    /frames/contacts   offsets (n_frames + 1,) i8; flat i, j (i4), fn, ft (f8), is_wall (u1)
+
+The writer buffers samples and frames in memory blocks, hands each full block to a
+background thread that appends it and flushes, and runs the file in HDF5 SWMR mode, so a
+second process can read everything flushed so far while the run goes on, and a killed
+writer leaves a file that is readable up to its last flush.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+import time
+from collections.abc import Iterator, Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from stickslip import __version__
+from stickslip.checkpoint import atomic_replace
+from stickslip.frame import Cell, Contacts, Frame, Wall
+
+FORMAT = "stickslip-run"
+FORMAT_VERSION = 1
+# Oldest file-format features SWMR needs; files stay readable by HDF5 >= 1.10.
+LIBVER = ("v110", "v110")
+
+WALL_FIELDS = ("x", "y", "vx", "vy", "ax", "ay", "spring_force", "anchor")
+WALL_COLUMNS = ("step", "time", *WALL_FIELDS)
+WALL_DTYPE = np.dtype([("step", "<i8"), ("time", "<f8")] + [(f, "<f8") for f in WALL_FIELDS])
+CONTACT_DTYPES = {"i": "<i4", "j": "<i4", "fn": "<f8", "ft": "<f8", "is_wall": "u1"}
+PHASE_DTYPE = np.dtype([("name", "S32"), ("first_step", "<i8"), ("last_step", "<i8")])
+COMPRESSIONS = ("light", "gzip", "lzf", "none")
+
+_FORCE = "m d / tau_c^2"
+UNITS = {
+    "time": "tau_c",
+    "x": "d",
+    "y": "d",
+    "vx": "d / tau_c",
+    "vy": "d / tau_c",
+    "ax": "d / tau_c^2",
+    "ay": "d / tau_c^2",
+    "spring_force": _FORCE,
+    "anchor": "d",
+    "position": "d",
+    "velocity": "d / tau_c",
+    "omega": "1 / tau_c",
+    "fn": _FORCE,
+    "ft": _FORCE,
+    "radii": "d",
+    "masses": "m",
+}
+_CHUNK_BYTES = 1 << 18  # target chunk size, 256 KiB
+_CACHE = {"rdcc_nbytes": 32 << 20, "rdcc_nslots": 10007}
+
+
+class RunFileError(ValueError):
+    """A run file is missing, not HDF5, not a stickslip run, or cannot be written."""
+
+
+# ----------------------------------------------------------------------------- layout
+
+
+def _filters(dtype, compression: str) -> dict:
+    """HDF5 filter keywords for a dataset of ``dtype`` under a compression policy.
+
+    ``light`` compresses only integer and flag columns (cheap, 4-100x smaller); float
+    columns have near-random mantissas and shrink by < 20 % at 10-30x the write cost.
+    """
+    if compression == "none" or (compression == "light" and np.dtype(dtype).kind == "f"):
+        return {}
+    if compression == "lzf":
+        return {"compression": "lzf", "shuffle": True}
+    level = 1 if compression == "light" else 4
+    return {"compression": "gzip", "compression_opts": level, "shuffle": True}
+
+
+def _chunk_rows(row_bytes: int) -> int:
+    """Rows per chunk: the largest power of two with rows * row_bytes <= 256 KiB."""
+    return 2 ** max(0, int(math.log2(max(1, _CHUNK_BYTES // row_bytes))))
+
+
+def _series(group, name: str, dtype, row_shape=(), compression="light"):
+    """Create an empty, resizable, chunked dataset whose first axis is time."""
+    dtype = np.dtype(dtype)
+    rows = _chunk_rows(dtype.itemsize * math.prod(row_shape))
+    ds = group.create_dataset(
+        name,
+        shape=(0, *row_shape),
+        maxshape=(None, *row_shape),
+        dtype=dtype,
+        chunks=(rows, *row_shape),
+        **_filters(dtype, compression),
+    )
+    if name in UNITS:
+        ds.attrs["unit"] = UNITS[name]
+    return ds
+
+
+def _attr_value(value):
+    """A config value as something h5py stores as an attribute."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, list | tuple) and any(isinstance(v, str) for v in value):
+        return np.array([str(v) for v in value], dtype=h5py.string_dtype())
+    return np.asarray(value)
+
+
+def _python_value(value):
+    """An attribute value as plain Python (str, int, float, bool or list)."""
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, np.ndarray):
+        return [_python_value(v) for v in value.tolist()]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _versions() -> dict[str, str]:
+    versions = {"stickslip": __version__, "python": platform.python_version()}
+    for dist in ("numpy", "numba", "h5py"):
+        try:
+            versions[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            versions[dist] = "not installed"
+    versions["hdf5"] = h5py.version.hdf5_version
+    return versions
+
+
+def _write_header(h5, cell: Cell, config_toml, config_flat, seed, frame_every) -> None:
+    h5.attrs["format"] = FORMAT
+    h5.attrs["format_version"] = FORMAT_VERSION
+    par = h5.create_group("parameters")
+    par.attrs["seed"] = np.int64(seed) if -(2**63) <= seed < 2**63 else str(seed)
+    par.attrs["created"] = datetime.now(UTC).isoformat(timespec="seconds")
+    par.attrs["frame_every"] = np.int64(frame_every)
+    par.create_dataset("config_toml", data=config_toml, dtype=h5py.string_dtype())
+    cfg = par.create_group("config")
+    for key, value in config_flat.items():
+        cfg.attrs[key] = _attr_value(value)
+    ver = par.create_group("versions")
+    for key, value in _versions().items():
+        ver.attrs[key] = value
+    par.create_dataset("phases", (0,), PHASE_DTYPE, maxshape=(None,), chunks=(64,))
+    _write_cell(h5.create_group("cell"), cell)
+
+
+def _write_cell(group, cell: Cell) -> None:
+    for name, dtype in (("radii", "<f8"), ("masses", "<f8"), ("kind", "i1")):
+        ds = group.create_dataset(name, data=np.asarray(getattr(cell, name), dtype=dtype))
+        if name in UNITS:
+            ds.attrs["unit"] = UNITS[name]
+    for name in ("box_width", "mu", "mu_wall", "k_n"):
+        group.attrs[name] = float(getattr(cell, name))
+
+
+def _create_series(h5, n: int, compression: str) -> None:
+    wall = h5.create_group("wall")
+    for name in WALL_COLUMNS:
+        _series(wall, name, WALL_DTYPE[name], compression=compression)
+    frames = h5.create_group("frames")
+    for name, dtype in (("step", "<i8"), ("time", "<f8"), ("sample", "<i8")):
+        _series(frames, name, dtype, compression=compression)
+    for name in ("position", "velocity"):
+        _series(frames, name, "<f4", (n, 2), compression)
+    _series(frames, "omega", "<f4", (n,), compression)
+    contacts = frames.create_group("contacts")
+    for name, dtype in CONTACT_DTYPES.items():
+        _series(contacts, name, dtype, compression=compression)
+    offsets = _series(contacts, "offsets", "<i8", compression=compression)
+    offsets.resize(1, axis=0)
+    offsets[0] = 0
+
+
+_SERIES = (
+    [f"wall/{c}" for c in WALL_COLUMNS]
+    + [f"frames/{c}" for c in ("step", "time", "sample", "position", "velocity", "omega")]
+    + [f"frames/contacts/{c}" for c in (*CONTACT_DTYPES, "offsets")]
+)
+
+
+def _datasets(h5) -> dict[str, h5py.Dataset]:
+    """All time-series datasets, keyed 'wall/x', 'frames/position', 'contacts/fn', ..."""
+    return {name.replace("frames/contacts/", "contacts/"): h5[name] for name in _SERIES}
+
+
+def _check_format(h5, path) -> None:
+    fmt = h5.attrs.get("format")
+    if fmt != FORMAT:
+        raise RunFileError(f"{path}: an HDF5 file but not a stickslip run (format={fmt!r})")
+    version = int(h5.attrs.get("format_version", 0))
+    if version > FORMAT_VERSION:
+        raise RunFileError(f"{path}: written by a newer stickslip (format version {version})")
+    try:
+        _datasets(h5)
+        h5["parameters/phases"]
+        h5["cell/radii"]
+    except KeyError as exc:
+        raise RunFileError(f"{path}: incomplete stickslip run file ({exc})") from exc
+
+
+def _counts(ds: Mapping[str, h5py.Dataset]) -> tuple[int, int]:
+    """(n_samples, n_frames) that are complete in every dataset (safe under SWMR)."""
+    n_samples = min(ds[f"wall/{c}"].shape[0] for c in WALL_COLUMNS)
+    per_frame = [d.shape[0] for k, d in ds.items() if k.startswith("frames/")]
+    n_frames = min(*per_frame, ds["contacts/offsets"].shape[0] - 1)
+    n_contacts = min(ds[f"contacts/{c}"].shape[0] for c in CONTACT_DTYPES)
+    if n_frames > 0 and ds["contacts/offsets"][n_frames] > n_contacts:
+        offsets = ds["contacts/offsets"][: n_frames + 1]
+        n_frames = int(np.searchsorted(offsets, n_contacts, side="right")) - 1
+    return n_samples, n_frames
+
+
+# ----------------------------------------------------------------------------- writer
+
+
+class _Block:
+    """In-memory buffer of up to ``n_frames`` frames and ``n_samples`` wall samples."""
+
+    def __init__(self, n: int, n_frames: int, n_samples: int):
+        self.wall = np.empty(n_samples, WALL_DTYPE)
+        self.step = np.empty(n_frames, np.int64)
+        self.time = np.empty(n_frames, np.float64)
+        self.sample = np.empty(n_frames, np.int64)
+        self.position = np.empty((n_frames, n, 2), np.float32)
+        self.velocity = np.empty((n_frames, n, 2), np.float32)
+        self.omega = np.empty((n_frames, n), np.float32)
+        self.n_contacts = np.empty(n_frames, np.int64)
+        self.contacts = {c: np.empty(3 * n * n_frames, d) for c, d in CONTACT_DTYPES.items()}
+        self.ns = self.nf = self.nc = 0
+
+    def full(self) -> bool:
+        return self.nf == len(self.step) or self.ns == len(self.wall)
+
+    def clear(self) -> None:
+        self.ns = self.nf = self.nc = 0
+
+    def add_sample(self, step: int, time_: float, wall: Wall) -> None:
+        self.wall[self.ns] = (step, time_, *(getattr(wall, f) for f in WALL_FIELDS))
+        self.ns += 1
+
+    def add_frame(self, frame: Frame, sample: int) -> None:
+        k = self.nf
+        self.step[k], self.time[k], self.sample[k] = frame.step, frame.time, sample
+        self.position[k] = frame.positions
+        self.velocity[k] = frame.velocities
+        self.omega[k] = frame.omega
+        self._add_contacts(frame.contacts)
+        self.n_contacts[k] = len(frame.contacts)
+        self.nf += 1
+
+    def _add_contacts(self, contacts: Contacts) -> None:
+        m, start = len(contacts), self.nc
+        if start + m > len(self.contacts["i"]):
+            size = max(2 * len(self.contacts["i"]), start + m)
+            for name, old in self.contacts.items():
+                self.contacts[name] = np.empty(size, old.dtype)
+                self.contacts[name][:start] = old[:start]
+        for name, buf in self.contacts.items():
+            buf[start : start + m] = getattr(contacts, name)
+        self.nc = start + m
+
+
+def _append(ds: h5py.Dataset, start: int, data: np.ndarray) -> None:
+    ds.resize(start + len(data), axis=0)
+    ds[start : start + len(data)] = data
+
+
+class RunWriter:
+    """Append samples and frames of one run to its HDF5 file (see module docstring).
+
+    Contract: call `append_sample` for every sample, and `append_frame` right after it
+    for the samples that are frames (same step). Data reaches the file block by block;
+    `flush` forces it (do so before saving a checkpoint, whose counters are then
+    `n_samples` and `n_frames`). Use as a context manager or call `close`.
+
+    Options (for `create` and `reopen`): ``block_frames`` frames (default 128) or
+    ``block_samples`` samples (default 8192) per block, ``flush_interval`` seconds
+    between flushes at most (default 10), ``background`` writes blocks in a thread
+    (default True; memory is two blocks, about 2 * block_frames * 200 kB at N = 2500).
+    """
+
+    def __init__(
+        self,
+        h5: h5py.File,
+        *,
+        block_frames: int = 128,
+        block_samples: int = 8192,
+        flush_interval: float = 10.0,
+        background: bool = True,
+    ):
+        self._h5 = h5
+        self._ds = _datasets(h5)
+        self._phases_ds = h5["parameters/phases"]
+        self._n = h5["cell/radii"].shape[0]
+        self.frame_every = int(h5["parameters"].attrs["frame_every"])
+        self._phases = [tuple(row) for row in self._phases_ds[()].tolist()]
+        self._file_samples, self._file_frames = _counts(self._ds)
+        self._file_contacts = int(self._ds["contacts/offsets"][self._file_frames])
+        self.n_samples, self.n_frames = self._file_samples, self._file_frames
+        self._last_step = int(self._ds["wall/step"][-1]) if self.n_samples else None
+        self._blocks = [_Block(self._n, block_frames, block_samples) for _ in range(2)]
+        self._block = self._blocks[0]
+        self._interval, self._last_flush = flush_interval, time.monotonic()
+        self._io = ThreadPoolExecutor(1, "stickslip-store") if background else None
+        self._job: Future | None = None
+        self._failed = False
+        h5.swmr_mode = True
+
+    @classmethod
+    def create(
+        cls,
+        path,
+        cell: Cell,
+        config_toml: str,
+        config_flat: Mapping,
+        seed: int,
+        *,
+        frame_every: int = 1,
+        compression: str = "light",
+        overwrite: bool = False,
+        **options,
+    ) -> RunWriter:
+        """Create a new run file (refuses an existing one unless ``overwrite``).
+
+        ``compression``: ``light`` (default: gzip-1 + shuffle on integer and flag columns,
+        floats raw), ``gzip`` (gzip-4 + shuffle on all), ``lzf`` (lzf + shuffle on all),
+        ``none``. ``config_flat`` maps dotted keys to scalars or lists.
+        """
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"compression must be one of {COMPRESSIONS}, not {compression!r}")
+        path = Path(path)
+        if path.exists() and not overwrite:
+            raise RunFileError(f"{path}: already exists (resume it, or overwrite explicitly)")
+        try:
+            h5 = h5py.File(path, "w", libver=LIBVER, **_CACHE)
+        except OSError as exc:
+            raise RunFileError(f"{path}: cannot create ({_reason(exc)})") from exc
+        try:
+            _write_header(h5, cell, config_toml, config_flat, seed, frame_every)
+            _create_series(h5, len(cell.radii), compression)
+            return cls(h5, **options)
+        except BaseException:
+            h5.close()
+            path.unlink(missing_ok=True)
+            raise
+
+    @classmethod
+    def reopen(
+        cls, path, n_samples: int, n_frames: int, *, n_phases: int | None = None, **options
+    ) -> RunWriter:
+        """Open an existing run to continue it, truncated to exactly the given counts.
+
+        The wall series is cut to ``n_samples``, frames and their contacts to
+        ``n_frames``, and (if given) the phases table to ``n_phases`` rows. A file left by
+        a killed writer is first rebuilt by a copy (HDF5 refuses to reopen it in place).
+        """
+        path = Path(path)
+        h5 = _open_for_append(path)
+        try:
+            _check_format(h5, path)
+            _truncate(h5, path, n_samples, n_frames, n_phases)
+            return cls(h5, **options)
+        except BaseException:
+            h5.close()
+            raise
+
+    # -- appending
+
+    def append_sample(self, step: int, time_: float, wall: Wall) -> None:
+        """Record the wall state of one sample (every sample)."""
+        self._block.add_sample(step, time_, wall)
+        self.n_samples += 1
+        self._last_step = step
+        self._after_append()
+
+    def append_frame(self, frame: Frame) -> None:
+        """Record a frame; its sample (same step) must have just been appended."""
+        if frame.step != self._last_step:
+            raise ValueError(
+                f"frame at step {frame.step} has no sample: call append_sample first "
+                f"(last sample step {self._last_step})"
+            )
+        if frame.positions.shape != (self._n, 2):
+            raise ValueError(f"positions must have shape ({self._n}, 2)")
+        self._block.add_frame(frame, self.n_samples - 1)
+        self.n_frames += 1
+        self._after_append()
+
+    def mark_phase(self, name: str, first_step: int, last_step: int) -> None:
+        """Record a finished phase; a row with the same name is replaced (for resume)."""
+        if len(name.encode()) > PHASE_DTYPE["name"].itemsize:
+            raise ValueError(f"phase name {name!r} longer than 32 bytes")
+        row = (name.encode(), int(first_step), int(last_step))
+        names = [r[0] for r in self._phases]
+        if row[0] in names:
+            self._phases[names.index(row[0])] = row
+        else:
+            self._phases.append(row)
+        self._submit(self._write_phases, np.array(self._phases, PHASE_DTYPE))
+
+    def is_frame_sample(self, sample: int) -> bool:
+        """True if sample number ``sample`` (0-based) is to be stored as a frame."""
+        return sample % self.frame_every == 0
+
+    def flush(self) -> None:
+        """Write everything buffered, flush the file, and wait until it is done."""
+        self._dispatch()
+        self._wait()
+
+    def close(self) -> None:
+        """Flush (unless a write failed) and close the file. Idempotent."""
+        if self._h5 is None:
+            return
+        try:
+            if self._failed:
+                self._wait()  # re-raise a write error not yet reported
+            else:
+                self.flush()
+        finally:
+            if self._io is not None:
+                self._io.shutdown(wait=True)
+            self._h5.close()
+            self._h5 = None
+
+    def __enter__(self) -> RunWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- block hand-off
+
+    def _after_append(self) -> None:
+        if self._block.full() or time.monotonic() - self._last_flush > self._interval:
+            self._dispatch()
+
+    def _dispatch(self) -> None:
+        """Hand the current block to the writer; continue filling the other one."""
+        block = self._block
+        self._submit(self._write_block, block)
+        self._block = self._blocks[1] if block is self._blocks[0] else self._blocks[0]
+        self._last_flush = time.monotonic()
+
+    def _submit(self, fn, *args) -> None:
+        """Run ``fn`` on the I/O thread after the previous job (at most one in flight)."""
+        self._wait()
+        if self._io is None:
+            self._guard(fn, *args)
+        else:
+            self._job = self._io.submit(self._guard, fn, *args)
+
+    def _wait(self) -> None:
+        job, self._job = self._job, None
+        if job is not None:
+            job.result()
+
+    def _guard(self, fn, *args) -> None:
+        try:
+            fn(*args)
+        except BaseException:
+            self._failed = True
+            raise
+
+    # -- I/O thread
+
+    def _write_block(self, block: _Block) -> None:
+        ds = self._ds
+        if block.ns:
+            for name in WALL_COLUMNS:
+                _append(ds[f"wall/{name}"], self._file_samples, block.wall[name][: block.ns])
+            self._file_samples += block.ns
+        if block.nf:
+            self._write_frames(block)
+        self._h5.flush()
+        block.clear()
+
+    def _write_frames(self, block: _Block) -> None:
+        """Append frames: contacts first, the offsets and steps that index them last."""
+        ds, nf, f0 = self._ds, block.nf, self._file_frames
+        for name, buf in block.contacts.items():
+            _append(ds[f"contacts/{name}"], self._file_contacts, buf[: block.nc])
+        for name in ("position", "velocity", "omega", "time", "sample"):
+            _append(ds[f"frames/{name}"], f0, getattr(block, name)[:nf])
+        offsets = self._file_contacts + np.cumsum(block.n_contacts[:nf])
+        _append(ds["contacts/offsets"], f0 + 1, offsets)
+        _append(ds["frames/step"], f0, block.step[:nf])
+        self._file_frames += nf
+        self._file_contacts += block.nc
+
+    def _write_phases(self, rows: np.ndarray) -> None:
+        self._phases_ds.resize(len(rows), axis=0)
+        self._phases_ds[:] = rows
+        self._h5.flush()
+
+
+def _reason(exc: BaseException) -> str:
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+
+
+def _open_for_append(path: Path) -> h5py.File:
+    if not path.is_file():
+        raise RunFileError(f"{path}: no such run file")
+    try:
+        return h5py.File(path, "r+", libver=LIBVER, **_CACHE)
+    except OSError as exc:
+        if "h5clear" not in str(exc):
+            raise RunFileError(f"{path}: cannot open for writing ({_reason(exc)})") from exc
+    _rebuild(path)
+    return h5py.File(path, "r+", libver=LIBVER, **_CACHE)
+
+
+def _rebuild(path: Path) -> None:
+    """Copy a file left open by a killed writer into a clean one, replacing it."""
+    tmp = path.with_name(f".{path.name}.rebuild")
+    with h5py.File(path, "r", swmr=True) as src, h5py.File(tmp, "w", libver=LIBVER) as dst:
+        for key, value in src.attrs.items():
+            dst.attrs[key] = value
+        for name in src:
+            src.copy(src[name], dst, name=name)
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    atomic_replace(tmp, path)
+
+
+def _truncate(h5, path, n_samples: int, n_frames: int, n_phases: int | None) -> None:
+    ds = _datasets(h5)
+    have_samples, have_frames = _counts(ds)
+    if n_samples > have_samples or n_frames > have_frames:
+        raise RunFileError(
+            f"{path}: holds {have_samples} samples and {have_frames} frames, "
+            f"fewer than the {n_samples} and {n_frames} to resume from"
+        )
+    if n_frames and ds["frames/sample"][n_frames - 1] >= n_samples:
+        raise RunFileError(f"{path}: frame {n_frames - 1} belongs to a sample past {n_samples}")
+    n_contacts = int(ds["contacts/offsets"][n_frames])
+    for name, d in ds.items():
+        if name.startswith("wall/"):
+            d.resize(n_samples, axis=0)
+        elif name == "contacts/offsets":
+            d.resize(n_frames + 1, axis=0)
+        else:
+            d.resize(n_contacts if name.startswith("contacts/") else n_frames, axis=0)
+    if n_phases is not None:
+        h5["parameters/phases"].resize(min(n_phases, h5["parameters/phases"].shape[0]), axis=0)
+
+
+# ----------------------------------------------------------------------------- reader
+
+
+def open_run(path) -> Run:
+    """Open a run file for reading (also while it is being written). See `Run`."""
+    return Run(path)
+
+
+def _open_for_read(path: Path) -> h5py.File:
+    if not path.exists():
+        raise RunFileError(f"{path}: no such run file")
+    if not path.is_file():
+        raise RunFileError(f"{path}: not a file")
+    try:
+        is_hdf5 = h5py.is_hdf5(path)
+    except OSError as exc:
+        raise RunFileError(f"{path}: cannot read ({_reason(exc)})") from exc
+    if not is_hdf5:
+        raise RunFileError(f"{path}: not an HDF5 file")
+    try:
+        return h5py.File(path, "r", swmr=True, **_CACHE)
+    except OSError:
+        pass  # an older-format HDF5 file cannot be opened in SWMR mode
+    try:
+        return h5py.File(path, "r", **_CACHE)
+    except OSError as exc:
+        raise RunFileError(f"{path}: cannot read ({_reason(exc)})") from exc
+
+
+class WallSeries(Mapping):
+    """Read-only mapping ``name -> (n_samples,) array`` of the wall series."""
+
+    def __init__(self, run: Run):
+        self._run = run
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in WALL_COLUMNS:
+            raise KeyError(name)
+        return self._run._ds[f"wall/{name}"][: self._run.n_samples]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(WALL_COLUMNS)
+
+    def __len__(self) -> int:
+        return len(WALL_COLUMNS)
+
+
+class Run:
+    """A run file opened for reading.
+
+    Attributes: ``cell`` (Cell), ``config_toml`` (str), ``config`` (flat dict), ``seed``,
+    ``versions`` (dict), ``created`` (ISO 8601 str), ``frame_every``, ``phases`` (list
+    of dicts name/first_step/last_step), ``wall`` (`WallSeries`), ``n_samples``,
+    ``n_frames``. Frames come back as `Frame` objects whose arrays are views into a
+    freshly read block (safe to keep): positions, velocities, omega float32 as stored,
+    contact forces float64, is_wall bool. For a file still being
+    written, `refresh` updates the counts to what the writer has flushed.
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self._h5 = _open_for_read(self.path)
+        try:
+            _check_format(self._h5, self.path)
+            self._ds = _datasets(self._h5)
+            self._read_header()
+        except BaseException:
+            self._h5.close()
+            raise
+        self.wall = WallSeries(self)
+        self.n_samples, self.n_frames = _counts(self._ds)
+
+    def _read_header(self) -> None:
+        par, cell = self._h5["parameters"], self._h5["cell"]
+        self.seed = int(par.attrs["seed"])
+        self.created = str(par.attrs["created"])
+        self.frame_every = int(par.attrs["frame_every"])
+        self.config_toml = par["config_toml"].asstr()[()]
+        self.config = {k: _python_value(v) for k, v in par["config"].attrs.items()}
+        self.versions = {k: _python_value(v) for k, v in par["versions"].attrs.items()}
+        self.cell = Cell(
+            radii=cell["radii"][()],
+            masses=cell["masses"][()],
+            kind=cell["kind"][()],
+            **{k: float(cell.attrs[k]) for k in ("box_width", "mu", "mu_wall", "k_n")},
+        )
+
+    @property
+    def phases(self) -> list[dict]:
+        """Finished phases in order: dicts with name, first_step, last_step."""
+        ds = self._h5["parameters/phases"]
+        if self._h5.swmr_mode:
+            ds.refresh()
+        return [
+            {"name": n.decode(), "first_step": int(a), "last_step": int(b)}
+            for n, a, b in ds[()].tolist()
+        ]
+
+    def refresh(self) -> None:
+        """See data flushed by a live writer since opening (no-op for a closed file)."""
+        if self._h5.swmr_mode:
+            for ds in self._ds.values():
+                ds.refresh()
+        self.n_samples, self.n_frames = _counts(self._ds)
+
+    def frame(self, k: int) -> Frame:
+        """Frame number ``k`` (negative counts from the end)."""
+        index = k + self.n_frames if k < 0 else k
+        if not 0 <= index < self.n_frames:
+            raise IndexError(f"frame {k} out of range (the run has {self.n_frames} frames)")
+        return next(self._read_block(index, index + 1))
+
+    def frames(self, start: int = 0, stop: int | None = None, block: int = 64) -> Iterator[Frame]:
+        """Iterate frames ``start <= k < stop``, reading ``block`` frames at a time."""
+        stop = self.n_frames if stop is None else min(stop, self.n_frames)
+        for a in range(start, stop, block):
+            yield from self._read_block(a, min(a + block, stop))
+
+    def frame_pairs(self, start: int = 0, stop: int | None = None) -> Iterator[tuple]:
+        """Iterate ``(frame k, frame k+1)`` for consecutive stored frames in the range."""
+        previous = None
+        for frame in self.frames(start, stop):
+            if previous is not None:
+                yield previous, frame
+            previous = frame
+
+    def _read_block(self, a: int, b: int) -> Iterator[Frame]:
+        ds = self._ds
+        offsets = ds["contacts/offsets"][a : b + 1]
+        flat = {c: ds[f"contacts/{c}"][offsets[0] : offsets[-1]] for c in CONTACT_DTYPES}
+        per = {c: ds[f"frames/{c}"][a:b] for c in ("step", "time", "sample", "position")}
+        per |= {c: ds[f"frames/{c}"][a:b] for c in ("velocity", "omega")}
+        lo, hi = int(per["sample"].min()), int(per["sample"].max()) + 1
+        walls = {f: ds[f"wall/{f}"][lo:hi] for f in WALL_FIELDS}
+        for k in range(b - a):
+            s, e = offsets[k] - offsets[0], offsets[k + 1] - offsets[0]
+            row = int(per["sample"][k]) - lo
+            yield Frame(
+                step=int(per["step"][k]),
+                time=float(per["time"][k]),
+                positions=per["position"][k],
+                velocities=per["velocity"][k],
+                omega=per["omega"][k],
+                contacts=Contacts(
+                    i=flat["i"][s:e],
+                    j=flat["j"][s:e],
+                    fn=flat["fn"][s:e],
+                    ft=flat["ft"][s:e],
+                    is_wall=flat["is_wall"][s:e].view(np.bool_),
+                ),
+                wall=Wall(**{f: float(walls[f][row]) for f in WALL_FIELDS}),
+            )
+
+    def close(self) -> None:
+        self._h5.close()
+
+    def __enter__(self) -> Run:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,272 @@
+"""Physics of the DEM engine against analytic cases and conservation laws."""
+
+import math
+
+import numpy as np
+import pytest
+
+from stickslip.config import Config
+from stickslip.dem.packing import random_placement
+from stickslip.dem.system import System
+from stickslip.frame import BOTTOM, SYSTEM, TOP
+
+LX = 20.0
+
+
+def pair_system(x, v, omega=(0.0, 0.0), radii=(0.5, 0.5), kinds=(SYSTEM, SYSTEM), **cfg):
+    cfg = Config(box_width=LX, threads=1, **cfg)
+    return System(cfg, np.asarray(x, float), np.asarray(radii), np.asarray(kinds),
+                  velocities=np.asarray(v, float), omega=np.asarray(omega))  # fmt: skip
+
+
+def clipped_dashpot(k, m, gamma, v0):
+    """Restitution and overlap duration of a linear spring-dashpot whose force is clipped
+    at zero: analytic solution of m x'' = -k x - gamma m x' until k x + gamma m x' = 0,
+    then free flight until the overlap x returns to 0."""
+    w0, beta = math.sqrt(k / m), gamma / 2
+    w = math.sqrt(w0**2 - beta**2)
+    t_f = (math.pi - math.atan2(2 * beta * w, w0**2 - 2 * beta**2)) / w
+    x = v0 / w * math.exp(-beta * t_f) * math.sin(w * t_f)
+    xdot = v0 * math.exp(-beta * t_f) * (math.cos(w * t_f) - beta / w * math.sin(w * t_f))
+    return -xdot / v0, t_f + x / -xdot
+
+
+def collide(damping, radii=(0.5, 0.5), dt=1e-3):
+    v0 = 0.1
+    s = pair_system([[5.0, 5.0], [5.02 + sum(radii), 5.0]], [[v0, 0.0], [-v0, 0.0]], radii=radii,
+                    damping=damping, dt=dt)  # fmt: skip
+    steps_in_contact = 0
+    for _ in range(4000):
+        s.advance(1)
+        steps_in_contact += len(s.contacts()) > 0
+    v = s.velocities
+    return (v[0, 0] - v[1, 0]) / (-2 * v0), steps_in_contact * dt, s
+
+
+@pytest.mark.parametrize("damping", ["kondic", "exact"])
+@pytest.mark.parametrize("radii", [(0.5, 0.5), (0.5, 0.625)])
+def test_binary_collision_restitution_and_duration(damping, radii):
+    e, duration, s = collide(damping, radii)
+    m = (2 * np.asarray(radii)) ** 2
+    m_eff = m[0] * m[1] / m.sum()
+    k = s.cfg.k_n
+    gamma = s.par[2] + s.par[3] * math.sqrt(k / m_eff)
+    e_exact, t_exact = clipped_dashpot(k, m_eff, gamma, 0.2)
+    assert e == pytest.approx(e_exact, rel=1e-2)
+    assert duration == pytest.approx(t_exact, rel=1e-2)
+
+
+def test_kondic_damping_is_two_ln_e_over_tau_c():
+    s = pair_system([[5.0, 5.0], [7.0, 5.0]], np.zeros((2, 2)))
+    assert s.par[2] == pytest.approx(-2 * math.log(0.5))
+    # two small disks: undamped contact lasts exactly tau_c = 1
+    assert math.pi / math.sqrt(s.cfg.k_n / 0.5) == pytest.approx(1.0)
+
+
+def test_elastic_collision_duration_is_tau_c():
+    e, duration, _ = collide("none")
+    assert e == pytest.approx(1.0, abs=1e-4)
+    assert duration == pytest.approx(1.0, rel=2e-3)
+
+
+def oblique(vt, spin=0.0, mu=0.5):
+    """A small disk hitting a fixed (bottom-wall) disk from above, tangential speed vt."""
+    return pair_system([[5.0, 6.01], [5.0, 5.0]], [[vt, -0.1], [0.0, 0.0]], omega=(spin, 0.0),
+                       kinds=(SYSTEM, BOTTOM), mu_wall=mu, dt=1e-3)  # fmt: skip
+
+
+def record(s, steps):
+    rows = []
+    for _ in range(steps):
+        s.advance(1)
+        c = s.contacts()
+        rows.append((c.fn[0], c.ft[0]) if len(c) else (0.0, 0.0))
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("vt", [0.2, 0.002])
+def test_friction_never_exceeds_coulomb(vt):
+    rows = record(oblique(vt), 2500)
+    touching = rows[:, 0] > 0
+    assert touching.sum() > 500
+    mu = 0.5
+    assert np.all(np.abs(rows[:, 1]) <= mu * rows[:, 0] * (1 + 1e-12))
+
+
+def test_sliding_and_sticking_regimes():
+    mu = 0.5
+    fast = record(oblique(0.2), 2500)
+    slow = record(oblique(0.002), 2500)
+    on_limit = lambda r: np.isclose(np.abs(r[:, 1]), mu * r[:, 0], rtol=1e-12) & (r[:, 0] > 0)
+    assert on_limit(fast).mean() / (fast[:, 0] > 0).mean() > 0.9  # slides throughout
+    loaded = slow[:, 0] > 0.1 * slow[:, 0].max()
+    assert loaded.sum() > 300
+    assert on_limit(slow[loaded]).sum() == 0  # sticks while loaded: inside the cone
+
+
+def test_sliding_disk_starts_to_roll_forward():
+    s = oblique(0.2)
+    s.advance(600)
+    assert s.omega[0] < 0  # moving in +x over a fixed disk: clockwise spin, rolling in +x
+    assert s.velocities[0, 0] < 0.2  # and friction slows the sliding
+
+
+def test_torque_matches_tangential_impulse():
+    """I dw = -R int F_t dt: the spin the integrator produced equals the torque impulse."""
+    s = oblique(0.2)
+    impulse = record(s, 2500)[:, 1].sum() * s.cfg.dt
+    inertia = 0.5 * 1.0 * 0.5**2
+    assert inertia * s.omega[0] == pytest.approx(-0.5 * impulse, rel=2e-3)
+
+
+def gas(n=300, seed=3, **cfg):
+    rng = np.random.default_rng(seed)
+    r = np.where(rng.random(n) < 0.25, 0.625, 0.5)
+    pos = random_placement(r, LX, 0.0, rng)
+    vel = rng.normal(0, 0.1, (n, 2))
+    vel -= vel.mean(0)
+    cfg = Config(**({"box_width": LX, "threads": 1} | cfg))
+    return System(cfg, pos, r, np.zeros(n), velocities=vel, omega=rng.normal(0, 0.1, n))
+
+
+def momentum(s):
+    return (s.cell.masses[:, None] * s.velocities).sum(0)
+
+
+def energy(s):
+    m, r = s.cell.masses, s.cell.radii
+    rot = 0.5 * np.sum(0.5 * m * r**2 * s.omega**2)
+    return s.energies()[0] + rot + s.energies()[1]
+
+
+def test_momentum_conserved_in_periodic_box():
+    s = gas()
+    p0 = momentum(s)
+    s.advance(5000)
+    assert np.abs(momentum(s) - p0).max() < 1e-12 * len(s.pos)
+
+
+@pytest.mark.parametrize("integrator", ["gear", "verlet"])
+def test_energy_conserved_without_damping_and_friction(integrator):
+    """A gas at speeds ~0.03 d/tau_c: about a thousand collisions in 1e4 steps."""
+    s = gas(damping="none", mu=0.0, k_t_over_k_n=0.0, integrator=integrator, dt=0.005)
+    s.g[1] *= 0.3
+    e0 = energy(s)
+    collisions = 0
+    for _ in range(100):
+        s.advance(100)
+        collisions += len(s.contacts())
+    assert collisions > 500
+    assert abs(energy(s) - e0) / e0 < 1e-6
+
+
+def test_static_contact_across_periodic_boundary_is_bitwise_the_same():
+    across = pair_system([[0.25, 5.0], [LX - 0.5, 5.25]], np.zeros((2, 2)))
+    middle = pair_system([[10.25, 5.0], [9.5, 5.25]], np.zeros((2, 2)))
+    a, b = across.contacts(), middle.contacts()  # forces of the starting positions
+    assert len(a) == 1 and a.fn[0] > 0
+    assert (a.fn[0], a.ft[0]) == (b.fn[0], b.ft[0])
+    np.testing.assert_array_equal(across.g[2], middle.g[2])
+
+
+def test_contact_across_periodic_boundary_equals_contact_in_middle():
+    v = [[0.03, -0.01], [-0.02, 0.015]]
+    across = pair_system([[0.25, 5.0], [LX - 0.5, 5.25]], v, omega=(0.1, -0.2))
+    middle = pair_system([[10.25, 5.0], [9.5, 5.25]], v, omega=(0.1, -0.2))
+    for steps in (1, 10):
+        across.advance(steps)
+        middle.advance(steps)
+        a, b = across.contacts(), middle.contacts()
+        assert len(a) == len(b) == 1
+        assert a.fn[0] == pytest.approx(b.fn[0], rel=1e-12, abs=0)
+        assert a.ft[0] == pytest.approx(b.ft[0], rel=1e-12, abs=0)
+
+
+def test_neighbour_lists_do_not_change_the_trajectory():
+    """Histories survive rebuilds: a tiny skin (constant rebuilds) gives the same bits."""
+    runs = [gas(skin=skin) for skin in (0.02, 0.6)]
+    for s in runs:
+        s.advance(3000)
+    np.testing.assert_array_equal(runs[0].g, runs[1].g)
+
+
+def test_threads_do_not_change_the_trajectory():
+    runs = [gas(threads=t) for t in (1, 2)]
+    for s in runs:
+        s.advance(2000)
+    np.testing.assert_array_equal(runs[0].g, runs[1].g)
+
+
+def test_pair_list_matches_brute_force():
+    s = gas()
+    s.advance(100)
+    pos, r = s.pos, s.cell.radii
+    d = pos[:, None, :] - pos[None, :, :]
+    d[..., 0] -= LX * np.round(d[..., 0] / LX)
+    close = np.hypot(d[..., 0], d[..., 1]) < r[:, None] + r[None, :] + s.cfg.skin
+    i, j = np.nonzero(np.triu(close, 1))
+    listed = set(zip(s.pi.tolist(), s.pj.tolist(), strict=True))
+    moved = np.hypot(*(pos[: s.n_sys] - s.ref_pos).T).max()
+    assert moved <= s.cfg.skin / 2
+    touching = set(zip(*np.nonzero(np.triu(np.hypot(d[..., 0], d[..., 1]) < r + r[:, None], 1))))
+    assert touching <= listed  # every touching pair is in the list
+    assert len(listed) <= len(i) + 50  # and the list is no wider than the skin allows
+
+
+def oscillator_error(dt, integrator):
+    """Error at t = 2 pi of a free top wall on the spring (a harmonic oscillator)."""
+    cfg = Config(box_width=LX, threads=1, dt=dt, integrator=integrator, pressure=0.0,
+                 k_s=1.0, top_wall_mass=1.0)  # fmt: skip
+    x = np.array([[1.0, 1.0], [3.0, 30.0]])
+    s = System(cfg, x, [0.5, 0.5], [SYSTEM, TOP])
+    s.attach_spring()
+    s.clock[1] += 1.0  # the anchor one unit ahead: x(t) = x0 + 1 - cos t
+    s.gw[2, 0, 0] = dt**2 / 2  # exact start: second derivative 1, fourth -1
+    if integrator == "gear":
+        s.gw[4, 0, 0] = -(dt**4) / 24
+    n = round(2 * math.pi / dt)
+    s.advance(n)
+    t = n * dt
+    return abs(s.wall.x - (3.0 + 1.0 - math.cos(t)))
+
+
+# The five-value Gear corrector (a fourth-degree Taylor predictor) converges at fifth
+# order on this linear problem; velocity Verlet at second order.
+@pytest.mark.parametrize("integrator,order", [("gear", 5), ("verlet", 2)])
+def test_integrator_order_on_harmonic_oscillator(integrator, order):
+    errors = [oscillator_error(dt, integrator) for dt in (0.04, 0.02)]
+    measured = math.log2(errors[0] / errors[1])
+    assert measured == pytest.approx(order, abs=0.3)
+
+
+def test_spring_force_is_k_s_times_stretch():
+    cfg = Config(box_width=LX, threads=1, pressure=0.0, k_s=0.3, top_wall_mass=2.0)
+    s = System(cfg, np.array([[1.0, 1.0], [3.0, 30.0]]), [0.5, 0.5], [SYSTEM, TOP])
+    s.attach_spring()
+    s.drive_speed = 0.01
+    s.advance(500)
+    w = s.wall
+    assert w.spring_force == pytest.approx(0.3 * (w.anchor - w.x), rel=1e-14)
+    assert w.anchor == pytest.approx(3.0 + 0.01 * 500 * cfg.dt, rel=1e-12)
+    assert w.ax == pytest.approx(w.spring_force / 2.0, rel=1e-6)
+
+
+@pytest.mark.slow
+def test_top_wall_settles_where_contacts_balance_pressure():
+    cfg = Config(n_particles=200, box_width=12.0, top_wall_particles=11, threads=1)
+    s = System.from_config(cfg)
+    for _ in range(200):
+        s.advance(1000)
+        ek, ep = s.energies()
+        if ek < 1e-7 * ep:
+            break
+    w = s.wall
+    c = s.contacts()
+    top = s.cell.kind[c.j] == TOP
+    pos = s.pos
+    n = pos[c.i] - pos[c.j]
+    n[:, 0] -= cfg.box_width * np.round(n[:, 0] / cfg.box_width)
+    n /= np.hypot(*n.T)[:, None]
+    fy_on_wall = -(c.fn[top] * n[top, 1] + c.ft[top] * n[top, 0]).sum()
+    assert fy_on_wall == pytest.approx(cfg.pressure * cfg.box_width, rel=1e-3)
+    assert abs(w.vy) < 1e-4
