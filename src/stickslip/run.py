@@ -1,0 +1,216 @@
+"""The run protocol of Sec. 2: relax, prepare, discard, produce; checkpoints and resume.
+
+Phases, in order (each recorded in the run file with its first and last step):
+  relax       pressure on, spring end held still, until E_k/E_p < relax_ratio
+              (checked every RELAX_CHECK steps; at most relax_max_steps)
+  prepare     the spring end moves at v_s: prepare_steps steps of shearing
+  discard     discard_steps more steps
+  production  `samples` samples, one every sample_every steps; the wall series at every
+              sample, particles and contacts at every frame_every-th sample
+
+A restart checkpoint (RUN.h5.ckpt: the complete engine state plus the protocol counters)
+is written atomically every checkpoint_every * sample_every steps and at every phase
+end. `resume` continues from it; the finished file then holds exactly the samples of an
+uninterrupted run (the engine is deterministic and advance(a + b) == advance(a);
+advance(b) bit for bit).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from collections.abc import Callable
+from pathlib import Path
+
+from tqdm import tqdm
+
+from stickslip.checkpoint import load_checkpoint, save_checkpoint
+from stickslip.config import Config, from_dict
+from stickslip.dem.system import System
+from stickslip.errors import StickslipError
+from stickslip.frame import Frame
+from stickslip.store import RunFileError, RunWriter, open_run
+
+PHASES = ("relax", "prepare", "discard", "production")
+RELAX_CHECK = 100  # steps between E_k/E_p checks while relaxing
+
+
+@dataclasses.dataclass
+class Progress:
+    """Where the protocol stands: saved in every checkpoint."""
+
+    phase: int = 0  # index into PHASES; len(PHASES) when finished
+    phase_steps: int = 0  # steps done in the current phase
+    phase_start: int = 0  # global step at which the current phase began
+    samples: int = 0  # production samples written
+    frames: int = 0  # frames written
+
+    @property
+    def name(self) -> str:
+        return PHASES[self.phase] if self.phase < len(PHASES) else "done"
+
+
+def checkpoint_path(path: Path) -> Path:
+    return path.with_name(path.name + ".ckpt")
+
+
+class Simulation:
+    """One run of the protocol writing one trajectory file.
+
+    observers: callables receiving every stored Frame (for in-situ analysis).
+    """
+
+    def __init__(self, cfg: Config, path, *, observers: tuple[Callable[[Frame], None], ...] = (),
+                 progress: bool = True):  # fmt: skip
+        self.cfg = cfg
+        self.path = Path(path)
+        self.observers = observers
+        self.show_progress = progress
+        self.system: System | None = None
+        self.writer: RunWriter | None = None
+        self.at = Progress()
+
+    # ---- starting -----------------------------------------------------------------------
+    def start(self, *, force: bool = False) -> None:
+        """Fresh run: refuses an existing file or checkpoint unless force."""
+        ckpt = checkpoint_path(self.path)
+        if not force and (self.path.exists() or ckpt.exists()):
+            raise RunFileError(f"{self.path}: already exists (use --resume to continue it or "
+                               "--force to replace it)")  # fmt: skip
+        ckpt.unlink(missing_ok=True)
+        self.system = System.from_config(self.cfg)
+        self.writer = RunWriter.create(self.path, self.system.cell, self.cfg.to_toml(),
+                                       self.cfg.to_dict(), self.cfg.seed,
+                                       frame_every=self.cfg.frame_every,
+                                       overwrite=force)  # fmt: skip
+
+    def resume(self) -> None:
+        """Continue from the checkpoint; a run with no checkpoint yet starts again."""
+        ckpt = checkpoint_path(self.path)
+        if not ckpt.exists():
+            if not self.path.exists():
+                raise RunFileError(f"{self.path}: nothing to resume (no such run)")
+            if is_complete(self.path):
+                raise RunFileError(f"{self.path}: the run is already complete")
+            self.start(force=True)  # killed before its first checkpoint
+            return
+        arrays, meta = load_checkpoint(ckpt)
+        saved = from_dict(tomllib.loads(meta["config"]), source=str(ckpt))
+        if _physics(saved) != _physics(self.cfg):
+            raise StickslipError(f"{ckpt}: was made with a different config; resume it with "
+                                 "the same config, or start again with --force")  # fmt: skip
+        self.cfg = saved if self.cfg.samples == saved.samples else self.cfg
+        self.system = System.from_config(self.cfg)
+        self.system.restore(arrays)
+        self.at = Progress(**meta["progress"])
+        self.writer = RunWriter.reopen(self.path, self.at.samples, self.at.frames,
+                                       n_phases=self.at.phase)  # fmt: skip
+
+    # ---- running ------------------------------------------------------------------------
+    def run(self) -> Path:
+        """Run every remaining phase; the file is closed (and complete) on return."""
+        try:
+            while self.at.phase < len(PHASES):
+                getattr(self, "_" + self.at.name)()
+                self._end_phase()
+        finally:
+            if self.writer is not None:
+                self.writer.close()
+        checkpoint_path(self.path).unlink(missing_ok=True)
+        return self.path
+
+    def _relax(self) -> None:
+        cfg, system = self.cfg, self.system
+        system.drive_speed = 0.0
+        with self._bar(None) as bar:
+            while self.at.phase_steps < cfg.relax_max_steps:
+                ek, ep = system.energies()
+                bar.set_postfix_str(f"Ek/Ep={ek / ep:.2e}" if ep > 0 else "Ek/Ep=inf", False)
+                if ep > 0 and ek / ep < cfg.relax_ratio:
+                    break
+                self._advance(RELAX_CHECK, bar)
+
+    def _prepare(self) -> None:
+        self._shear(self.cfg.prepare_steps)
+
+    def _discard(self) -> None:
+        self._shear(self.cfg.discard_steps)
+
+    def _shear(self, total: int) -> None:
+        self.system.drive_speed = self.cfg.v_s
+        chunk = self.cfg.sample_every * 100
+        with self._bar(total) as bar:
+            while self.at.phase_steps < total:
+                self._advance(min(chunk, total - self.at.phase_steps), bar)
+
+    def _production(self) -> None:
+        cfg, system, writer = self.cfg, self.system, self.writer
+        system.drive_speed = cfg.v_s
+        with self._bar(cfg.samples * cfg.sample_every) as bar:
+            while self.at.samples < cfg.samples:
+                self._advance(cfg.sample_every, bar)
+                writer.append_sample(system.step_count, system.time, system.wall)
+                if writer.is_frame_sample(self.at.samples):
+                    frame = system.frame()
+                    writer.append_frame(frame)
+                    self.at.frames += 1
+                    for observe in self.observers:
+                        observe(frame)
+                self.at.samples += 1
+
+    def _advance(self, n: int, bar) -> None:
+        before = self.at.phase_steps
+        self.system.advance(n)
+        self.at.phase_steps += n
+        bar.update(n)
+        every = self.cfg.checkpoint_every * self.cfg.sample_every
+        if before // every != self.at.phase_steps // every:
+            self.checkpoint()
+
+    def _end_phase(self) -> None:
+        system = self.system
+        self.writer.mark_phase(self.at.name, self.at.phase_start, system.step_count)
+        if self.at.name == "relax":
+            system.attach_spring()
+        self.at = dataclasses.replace(self.at, phase=self.at.phase + 1, phase_steps=0,
+                                      phase_start=system.step_count)  # fmt: skip
+        self.checkpoint()
+
+    def checkpoint(self) -> None:
+        """Flush the file, then save the restart state (atomic replace)."""
+        self.writer.flush()
+        meta = {"config": self.cfg.to_toml(), "progress": dataclasses.asdict(self.at)}
+        save_checkpoint(checkpoint_path(self.path), self.system.state(), meta)
+
+    def _bar(self, total):
+        return tqdm(total=total, desc=f"{self.at.name:>10}", unit="step", unit_scale=True,
+                    initial=self.at.phase_steps, disable=not self.show_progress,
+                    dynamic_ncols=True, smoothing=0.1, mininterval=1.0)  # fmt: skip
+
+
+def _physics(cfg: Config) -> dict:
+    """Config values that must match for a resume (everything but the run's length)."""
+    return {k: v for k, v in cfg.to_dict().items() if k not in ("samples", "threads")}
+
+
+def is_complete(path) -> bool:
+    """True if the run file holds a finished production phase."""
+    with open_run(path) as run:
+        return any(p["name"] == "production" for p in run.phases)
+
+
+def simulate(cfg: Config, path, *, resume: bool = False, force: bool = False,
+             progress: bool = True, observers=()) -> Path:  # fmt: skip
+    """Run the whole protocol of cfg into the trajectory file `path`; returns the path."""
+    sim = Simulation(cfg, path, observers=observers, progress=progress)
+    if resume:
+        sim.resume()
+    else:
+        sim.start(force=force)
+    return sim.run()
+
+
+def steps_total(cfg: Config) -> int:
+    """Steps of the shearing and production phases (relaxation excluded)."""
+    return cfg.prepare_steps + cfg.discard_steps + cfg.samples * cfg.sample_every
+
