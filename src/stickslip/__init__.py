@@ -2,6 +2,18 @@
 
 Simulate a sheared bidisperse frictional disk layer (DEM), store every contact force,
 and measure what changes in the force network before a slip starts.
+
+    import stickslip
+    cfg = stickslip.load_config("demo")
+    system = stickslip.System.from_config(cfg)
+    run = stickslip.open_run("run.h5")
 """
 
 __version__ = "0.1.0"
+
+from stickslip.config import Config  # noqa: E402
+from stickslip.config import load as load_config  # noqa: E402
+from stickslip.dem.system import System  # noqa: E402
+from stickslip.store import open_run  # noqa: E402
+
+__all__ = ["Config", "System", "load_config", "open_run", "__version__"]

@@ -1,0 +1,121 @@
+"""The `stickslip` command line: parse, call the library, print. No physics here."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from stickslip import __version__
+from stickslip.errors import StickslipError
+
+EPILOG = """examples:
+  stickslip simulate demo -o run.h5             simulate the demo cell
+  stickslip simulate paper -o paper.h5 --set samples=50000
+  stickslip simulate my.toml -o run.h5 --resume continue a killed run
+  stickslip info run.h5                         what a run file holds
+  stickslip measures run.h5 -o run.parquet      every measure of the paper, per sample
+"""
+
+
+def _config(args):
+    from stickslip import config
+
+    cfg = config.load(args.config)
+    return config.apply_overrides(cfg, args.set or [])
+
+
+def cmd_simulate(args) -> int:
+    from stickslip.run import simulate
+
+    cfg = _config(args)
+    path = simulate(cfg, args.output, resume=args.resume, force=args.force,
+                    progress=not args.quiet)  # fmt: skip
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_info(args) -> int:
+    from stickslip.info import describe
+
+    print(describe(args.run))
+    return 0
+
+
+def cmd_measures(args) -> int:
+    from stickslip.measures.pipeline import measure_run
+
+    out = measure_run(args.run, args.output, progress=not args.quiet)
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_config(args) -> int:
+    print(_config(args).to_toml(), end="")
+    return 0
+
+
+def _add_config_args(p):
+    p.add_argument("config", metavar="PRESET|CONFIG.toml",
+                   help="a preset name (paper, demo) or a TOML config file")  # fmt: skip
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a config value (repeatable), e.g. --set samples=50000")  # fmt: skip
+
+
+def parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(
+        prog="stickslip", epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Simulate a sheared 2D granular layer in stick-slip and measure what "
+        "changes in its force network before each slip.")  # fmt: skip
+    top.add_argument("--version", action="version", version=f"stickslip {__version__}")
+    sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("simulate", help="run the protocol (relax, shear, produce) into a file",
+                       description="Run the protocol of the paper's Sec. 2 into one HDF5 "
+                       "trajectory file, with kill-safe checkpoints.")  # fmt: skip
+    _add_config_args(p)
+    p.add_argument("-o", "--output", required=True, type=Path, metavar="RUN.h5")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--resume", action="store_true", help="continue from the checkpoint")
+    mode.add_argument("--force", action="store_true", help="replace an existing run file")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("info", help="describe a run file",
+                       description="Config summary, phases, samples, frames, size.")  # fmt: skip
+    p.add_argument("run", type=Path, metavar="RUN.h5")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("measures", help="compute every measure into one table",
+                       description="Stream the frames of a run and write one row per frame "
+                       "with every measure of the paper (Parquet or CSV by suffix).")  # fmt: skip
+    p.add_argument("run", type=Path, metavar="RUN.h5")
+    p.add_argument("-o", "--output", type=Path, default=None,
+                   help="table path (default RUN.measures.parquet)")  # fmt: skip
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_measures)
+
+    p = sub.add_parser("config", help="print the resolved config of a preset or file",
+                       description="Print the full resolved config as TOML.")  # fmt: skip
+    _add_config_args(p)
+    p.set_defaults(func=cmd_config)
+    return top
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (StickslipError, ValueError, OSError) as exc:
+        if os.environ.get("STICKSLIP_DEBUG"):
+            raise
+        print(f"stickslip: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("stickslip: interrupted (resume with --resume)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,37 @@
+"""A human-readable summary of a run file (`stickslip info`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from stickslip.store import open_run
+
+
+def describe(path) -> str:
+    """Config summary, phases, samples, frames with contacts, and size of a run file."""
+    path = Path(path)
+    with open_run(path) as run:
+        cfg, cell = run.config, run.cell
+        wall = run.wall
+        lines = [
+            f"{path}  ({path.stat().st_size / 2**20:.1f} MiB, stickslip "
+            f"{run.versions.get('stickslip', '?')}, created {run.created})",
+            f"cell       N = {cell.n_system} system disks + {len(cell.radii) - cell.n_system} "
+            f"wall disks, Lx = {cell.box_width:g} d, mu = {cell.mu:g} / {cell.mu_wall:g} (wall)",
+            f"drive      p = {cfg.get('pressure')}, k_s = {cfg.get('k_s'):.4g}, "
+            f"v_s = {cfg.get('v_s')}, dt = {cfg.get('dt')}, {cfg.get('integrator')}, "
+            f"seed {run.seed}",
+            "phases     " + (", ".join(f"{p['name']} {p['first_step']}-{p['last_step']}"
+                                       for p in run.phases) or "none finished"),  # fmt: skip
+            f"samples    {run.n_samples} (every {cfg.get('sample_every')} steps)",
+            f"frames     {run.n_frames} with particles and contacts (every "
+            f"{run.frame_every} samples)",
+        ]
+        if run.n_samples:
+            t, vx = wall["time"], wall["vx"]
+            lines.append(f"time       {t[0]:.1f} .. {t[-1]:.1f} tau_c; wall v_x max "
+                         f"{np.max(vx):.3g}, mean {np.mean(vx):.3g}; spring force "
+                         f"{wall['spring_force'][-1]:.4g} at the end")  # fmt: skip
+    return "\n".join(lines)
