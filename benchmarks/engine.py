@@ -1,0 +1,105 @@
+"""Throughput of the DEM engine on the paper's cell in its sheared state.
+
+    python benchmarks/engine.py [--steps 20000] [--threads 1 2]
+
+Prints one JSON line per case. The sheared state (relaxed, then sheared for --shear
+steps) is cached in benchmarks/.cache/ so repeated runs time the same configuration; the
+N = 10000 cell (Lx = 200) is four side-by-side copies of the N = 2500 one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+
+from stickslip.config import Config
+from stickslip.dem.system import System
+from stickslip.frame import BOTTOM, SYSTEM, TOP
+
+CACHE = Path(__file__).parent / ".cache"
+
+
+def sheared_paper_cell(shear_steps: int) -> System:
+    """The paper cell relaxed (E_k/E_p < 1e-5) and sheared; cached between runs."""
+    cfg = Config(threads=0)
+    path = CACHE / f"paper-sheared-{shear_steps}.npz"
+    system = System.from_config(cfg)
+    if path.exists():
+        system.restore(dict(np.load(path)))
+        return system
+    while True:
+        system.advance(100)
+        ek, ep = system.energies()
+        if ek < cfg.relax_ratio * ep:
+            break
+    system.attach_spring()
+    system.drive_speed = cfg.v_s
+    system.advance(shear_steps)
+    CACHE.mkdir(exist_ok=True)
+    np.savez(path, **system.state())
+    return system
+
+
+def tiled(system: System, copies: int) -> System:
+    """`copies` side-by-side copies of a cell in a box `copies` times as wide."""
+    lx = system.cfg.box_width
+    cfg = Config(n_particles=system.cfg.n_particles * copies, box_width=lx * copies,
+                 top_wall_particles=system.cfg.top_wall_particles * copies)  # fmt: skip
+    pos, vel, kind = system.positions, system.velocities, system.cell.kind
+    top_x = (system.gw[0, 0, 0] + system.top_off) % lx
+    pos[kind == TOP, 0] = top_x
+    parts = []
+    for k in (SYSTEM, BOTTOM, TOP):
+        sel = kind == k
+        shift = np.repeat(np.arange(copies) * lx, sel.sum())
+        p = np.tile(pos[sel], (copies, 1))
+        p[:, 0] += shift
+        parts.append((p, np.tile(vel[sel], (copies, 1)), np.tile(system.cell.radii[sel], copies),
+                      np.full(sel.sum() * copies, k)))  # fmt: skip
+    if parts[2][0].size:
+        order = np.argsort(parts[2][0][:, 0], kind="stable")
+        parts[2] = tuple(a[order] for a in parts[2])
+    pos, vel, radii, kinds = (np.concatenate(x) for x in zip(*parts, strict=True))
+    omega = np.zeros(len(pos))
+    omega[: cfg.n_particles] = np.tile(system.omega[: system.n_sys], copies)
+    out = System(cfg, pos, radii, kinds, velocities=vel, omega=omega)
+    out.attach_spring()
+    out.drive_speed = cfg.v_s
+    return out
+
+
+def time_case(name: str, system: System, steps: int, threads: int) -> dict:
+    system.cfg = system.cfg.replace(threads=threads)
+    system.advance(200)  # warm up (compilation, caches)
+    start = time.perf_counter()
+    system.advance(steps)
+    elapsed = time.perf_counter() - start
+    n = system.n_sys
+    return {"case": name, "n": n, "threads": threads, "steps": steps,
+            "steps_per_s": round(steps / elapsed, 1),
+            "ns_per_particle_step": round(elapsed / steps / n * 1e9, 2),
+            "pairs": len(system.pi)}  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--shear", type=int, default=50000, help="shearing steps before timing")
+    ap.add_argument("--threads", type=int, nargs="+",
+                    default=sorted({1, numba.config.NUMBA_NUM_THREADS}))  # fmt: skip
+    args = ap.parse_args()
+    paper = sheared_paper_cell(args.shear)
+    big = tiled(paper, 4)
+    big.advance(2000)  # let the copies' seams settle
+    for threads in args.threads:
+        for name, system in (("paper-sheared", paper), ("n10000-sheared", big)):
+            print(json.dumps(time_case(name, system, args.steps, threads)), flush=True)
+
+
+if __name__ == "__main__":
+    main()
