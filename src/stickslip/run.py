@@ -129,6 +129,7 @@ class Simulation:
                 if ep > 0 and ek / ep < cfg.relax_ratio:
                     break
                 self._advance(RELAX_CHECK, bar)
+                self._checkpoint_if_due(RELAX_CHECK)
 
     def _prepare(self) -> None:
         self._shear(self.cfg.prepare_steps)
@@ -141,7 +142,9 @@ class Simulation:
         chunk = self.cfg.sample_every * 100
         with self._bar(total) as bar:
             while self.at.phase_steps < total:
-                self._advance(min(chunk, total - self.at.phase_steps), bar)
+                n = min(chunk, total - self.at.phase_steps)
+                self._advance(n, bar)
+                self._checkpoint_if_due(n)
 
     def _production(self) -> None:
         cfg, system, writer = self.cfg, self.system, self.writer
@@ -157,14 +160,18 @@ class Simulation:
                     for observe in self.observers:
                         observe(frame)
                 self.at.samples += 1
+                self._checkpoint_if_due(cfg.sample_every)
 
     def _advance(self, n: int, bar) -> None:
-        before = self.at.phase_steps
         self.system.advance(n)
         self.at.phase_steps += n
         bar.update(n)
+
+    def _checkpoint_if_due(self, last: int) -> None:
+        """Checkpoint when the last `last` steps crossed a multiple of the interval; call
+        it only once the protocol counters describe the engine's state."""
         every = self.cfg.checkpoint_every * self.cfg.sample_every
-        if before // every != self.at.phase_steps // every:
+        if (self.at.phase_steps - last) // every != self.at.phase_steps // every:
             self.checkpoint()
 
     def _end_phase(self) -> None:

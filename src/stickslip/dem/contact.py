@@ -22,7 +22,7 @@ K_N, K_T, G0, G1, GT_RATIO, MU, MU_WALL, DT, LX = range(9)
 N_PARAMS = 9
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, fn, ft):
     """Forces of every listed pair; updates the histories xi. Returns the largest overlap.
 
@@ -99,7 +99,7 @@ def particle_force(q, start, tstart, tlist, fx, fy, ft):
     return sx, sy, st
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def body_force(first, last, tstart, tlist, fx, fy):
     """Total contact force (x, y) on the particles first..last-1 (all are pj of their pairs)."""
     sx = 0.0

@@ -13,7 +13,7 @@ from numba import njit, prange
 MAX_HALF_NEIGHBORS = 48  # per particle, within the cutoff and with a larger index
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _cell_grid(pos, lx, cell_size):
     """Counting sort of particles into cells; returns grid shape, cell of each, CSR."""
     n = pos.shape[0]
@@ -39,7 +39,7 @@ def _cell_grid(pos, lx, cell_size):
     return ncx, ncy, cell, cstart, members
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _insertion_sort(a, m):
     for s in range(1, m):
         v = a[s]
@@ -50,7 +50,7 @@ def _insertion_sort(a, m):
         a[t + 1] = v
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def build_pairs(pos, radius, n_sys, lx, skin):
     """Pairs (i < j, i a system particle) closer than R_i + R_j + skin.
 
@@ -111,7 +111,7 @@ def build_pairs(pos, radius, n_sys, lx, skin):
     return pi, pj, start, overflow
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def transpose_pairs(pj, n):
     """For each particle q, the pair indices k with pj[k] == q, in increasing k (CSR)."""
     tstart = np.zeros(n + 1, np.int64)
@@ -127,7 +127,7 @@ def transpose_pairs(pj, n):
     return tstart, tlist
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def carry_history(old_pi, old_pj, old_hist, new_pi, new_pj, n):
     """Tangential histories of the new list: the old value of the same pair, else 0."""
     new_hist = np.zeros(new_pi.shape[0])

@@ -27,7 +27,7 @@ def bidisperse_radii(n, large_fraction, large_diameter, rng):
     return rng.permutation(radii)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _sequential_addition(radii, lx, y0, height, candidates):
     """Place disks (largest first is the caller's choice) at the first non-overlapping
     candidate (x, y) fractions; returns positions and how many candidates were used."""

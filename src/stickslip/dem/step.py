@@ -44,7 +44,7 @@ def _min_image(dx, half, lx):
     return dx
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def place_wall(gw, pos, vel, first_top, top_off, lx, dt):
     """Top-wall particles on the rigid wall: positions (x wrapped) and velocities."""
     for w in range(top_off.shape[0]):
@@ -55,7 +55,7 @@ def place_wall(gw, pos, vel, first_top, top_off, lx, dt):
         vel[q, 1] = gw[1, 0, 1] / dt
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def predict_particles(g, gear, pos, vel, omg, ref_pos, lx, dt):
     """Predict every system particle, copy it to pos/vel/omg; largest squared displacement
     since the last rebuild."""
@@ -75,7 +75,7 @@ def predict_particles(g, gear, pos, vel, omg, ref_pos, lx, dt):
     return worst
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def correct_particles(g, gear, start, tstart, tlist, fx, fy, ft, radius, inv_mass,
                       inv_inertia, lx, dt):  # fmt: skip
     """Gather each system particle's force and torque, correct it, wrap its x."""
@@ -88,7 +88,7 @@ def correct_particles(g, gear, start, tstart, tlist, fx, fy, ft, radius, inv_mas
         g[0, i, 0] = _wrap(g[0, i, 0], lx)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def check_state(g, gw, limits):
     """(particle, status) of the first non-finite or escaped particle; (-1, OK) if fine."""
     top = gw[0, 0, 1] + limits[Y_MARGIN] if gw.shape[1] > 0 else np.inf
@@ -101,7 +101,7 @@ def check_state(g, gw, limits):
     return -1, OK
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def advance(n_steps, mid_step, gear, g, gw, pos, vel, omg, radius, mass, inv_mass,
             inv_inertia, n_sys, first_top, top_off, pi, pj, start, tstart, tlist, hist,
             ref_pos, ref_wall, par, drive, clock, limits, fx, fy, fn, ft, step):  # fmt: skip
@@ -145,7 +145,7 @@ def advance(n_steps, mid_step, gear, g, gw, pos, vel, omg, radius, mass, inv_mas
     return status, done, bad
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def set_accelerations(g, gw, pos, vel, omg, radius, mass, inv_mass, inv_inertia, n_sys,
                       first_top, pi, pj, start, tstart, tlist, hist, par, drive, clock,
                       fx, fy, fn, ft):  # fmt: skip
@@ -163,7 +163,7 @@ def set_accelerations(g, gw, pos, vel, omg, radius, mass, inv_mass, inv_inertia,
         gw[2, 0, 1] = h * (wy - drive[P_FORCE]) / drive[WALL_MASS]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _deepest(pos, radius, pi, pj, lx):
     best = -1
     deepest = 0.0

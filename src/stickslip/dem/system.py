@@ -20,8 +20,10 @@ from stickslip.dem.packing import build_cell
 from stickslip.errors import InstabilityError
 from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 
-# arrays that, with the scalars, make a complete restart state
-STATE_ARRAYS = ("g", "gw", "pi", "pj", "hist", "ref_pos", "ref_wall", "clock", "step")
+# arrays that make a complete restart state; fn, ft and pos (the last force evaluation)
+# make frame() after a restore equal to frame() before the checkpoint
+STATE_ARRAYS = ("g", "gw", "pi", "pj", "hist", "ref_pos", "ref_wall", "clock", "step", "drive",
+                "fn", "ft", "pos")  # fmt: skip
 
 
 def contact_parameters(cfg: Config) -> np.ndarray:
@@ -237,18 +239,16 @@ class System:
     # ---- restart state ------------------------------------------------------------------
     def state(self) -> dict[str, np.ndarray]:
         """Copies of every array needed to continue bit for bit (see restore)."""
-        return {name: getattr(self, name).copy() for name in STATE_ARRAYS} | {
-            "drive": self.drive.copy()
-        }
+        return {name: getattr(self, name).copy() for name in STATE_ARRAYS}
 
     def restore(self, arrays: dict[str, np.ndarray]) -> None:
-        for name in STATE_ARRAYS + ("drive",):
+        for name in STATE_ARRAYS:
             setattr(self, name, np.array(arrays[name]))
         self.tstart, self.tlist = neighbors.transpose_pairs(self.pj, len(self.pos))
         self.start = np.searchsorted(self.pi, np.arange(self.n_sys + 1)).astype(np.int64)
-        n_pairs = len(self.pi)
-        self.fx, self.fy, self.fn, self.ft = (np.zeros(n_pairs) for _ in range(4))
-        self._sync()
+        self.fx, self.fy = np.zeros(len(self.pi)), np.zeros(len(self.pi))
+        self.vel[:] = self.velocities
+        self.omg[:] = self.omega
 
     def _sync(self):
         """pos, vel, omg of every particle from the integrator state."""
@@ -263,7 +263,7 @@ def _set_threads(threads: int) -> None:
         numba.set_num_threads(min(want, numba.config.NUMBA_NUM_THREADS))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _touching(pos, radius, pi, pj, fn, ft, lx):
     keep = np.zeros(pi.shape[0], np.bool_)
     for k in range(pi.shape[0]):
@@ -274,7 +274,7 @@ def _touching(pos, radius, pi, pj, fn, ft, lx):
     return pi[keep], pj[keep], fn[keep], ft[keep]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _energies(g, mass, pos, radius, pi, pj, n_sys, dt, lx, kn):
     ek = 0.0
     for i in range(n_sys):

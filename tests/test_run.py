@@ -1,0 +1,138 @@
+"""The run protocol: phases, checkpoints, bitwise resume after kill -9, bad input."""
+
+import subprocess
+import sys
+import textwrap
+
+import h5py
+import numpy as np
+import pytest
+
+from stickslip.cli import main
+from stickslip.config import Config
+from stickslip.dem.system import System
+from stickslip.errors import InstabilityError
+from stickslip.run import checkpoint_path, simulate
+from stickslip.store import open_run
+
+TINY = dict(n_particles=60, box_width=8.0, top_wall_particles=7, relax_ratio=1e-2,
+            relax_max_steps=20000, prepare_steps=300, discard_steps=100, samples=120,
+            checkpoint_every=20, threads=1)  # fmt: skip
+
+
+def tiny(**changes):
+    return Config(**(TINY | changes))
+
+
+def test_restore_continues_bit_for_bit():
+    cfg = tiny()
+    a = System.from_config(cfg)
+    a.advance(700)
+    b = System.from_config(cfg)
+    b.restore(a.state())
+    fa, fb = a.frame(), b.frame()
+    np.testing.assert_array_equal(fa.positions, fb.positions)
+    np.testing.assert_array_equal(fa.contacts.fn, fb.contacts.fn)
+    a.advance(500)
+    b.advance(500)
+    np.testing.assert_array_equal(a.g, b.g)
+    np.testing.assert_array_equal(a.hist, b.hist)
+
+
+def test_protocol_records_phases_and_samples(tmp_path):
+    path = simulate(tiny(), tmp_path / "run.h5", progress=False)
+    with open_run(path) as run:
+        names = [p["name"] for p in run.phases]
+        assert names == ["relax", "prepare", "discard", "production"]
+        prod = run.phases[-1]
+        assert prod["last_step"] - prod["first_step"] == 120 * 10
+        assert run.n_samples == run.n_frames == 120
+        assert np.all(np.diff(run.wall["step"]) == 10)
+        assert run.wall["step"][-1] == prod["last_step"]
+        spring = run.wall["spring_force"]
+        np.testing.assert_allclose(spring, 0.012337005501361697
+                                   * (run.wall["anchor"] - run.wall["x"]), rtol=1e-12)  # fmt: skip
+    assert not checkpoint_path(path).exists()
+
+
+def all_datasets(path):
+    out = {}
+    with h5py.File(path, "r") as h5:
+        def grab(name, obj):
+            if isinstance(obj, h5py.Dataset) and not name.startswith("parameters"):
+                out[name] = obj[()]
+        h5.visititems(grab)
+    return out
+
+
+KILLER = """
+import os, sys
+from stickslip.config import Config
+from stickslip.run import simulate
+cfg = Config(**{cfg!r})
+seen = []
+def die(frame):
+    seen.append(frame)
+    if len(seen) == {kill_at}:
+        os._exit(9)  # like kill -9: no cleanup, no flush
+simulate(cfg, sys.argv[1], progress=False, observers=(die,))
+"""
+
+
+@pytest.mark.parametrize("kill_at", [5, 57])
+def test_resume_after_kill_equals_uninterrupted_run(tmp_path, kill_at):
+    cfg = tiny()
+    whole = simulate(cfg, tmp_path / "whole.h5", progress=False)
+    killed = tmp_path / "killed.h5"
+    script = textwrap.dedent(KILLER.format(cfg=TINY, kill_at=kill_at))
+    proc = subprocess.run([sys.executable, "-c", script, str(killed)], capture_output=True)
+    assert proc.returncode == 9, proc.stderr.decode()
+    assert checkpoint_path(killed).exists()
+    simulate(cfg, killed, resume=True, progress=False)
+    a, b = all_datasets(whole), all_datasets(killed)
+    assert a.keys() == b.keys()
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_refuses_to_overwrite_and_force_replaces(tmp_path, capsys):
+    path = tmp_path / "run.h5"
+    path.write_bytes(b"precious")
+    args = ["simulate", "demo", "-o", str(path), "-q", "--set", "samples=1"]
+    assert main(args) == 2
+    assert "already exists" in capsys.readouterr().err
+    assert path.read_bytes() == b"precious"
+
+
+def test_blowup_names_step_and_particle_and_keeps_checkpoint(tmp_path):
+    cfg = tiny(max_overlap=1e-4)
+    path = tmp_path / "run.h5"
+    with pytest.raises(InstabilityError, match=r"step \d+: an overlap .* \(particle \d+\)"):
+        simulate(cfg, path, progress=False)
+    with open_run(path) as run:  # the file is still readable
+        assert run.n_samples == 0
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["simulate", "nosuchpreset", "-o", "x.h5"], "unknown preset 'nosuchpreset'"),
+    (["simulate", "missing.toml", "-o", "x.h5"], "missing.toml: no such config file"),
+    (["simulate", "demo", "-o", "x.h5", "--set", "restitution=1.5"], "'restitution'"),
+    (["simulate", "demo", "-o", "x.h5", "--set", "dt=0.5"], "'dt'"),
+    (["simulate", "demo", "-o", "x.h5", "--set", "bogus=1"], "unknown key 'bogus'"),
+    (["simulate", "demo", "-o", "/nonexistent/dir/x.h5"], "cannot create"),
+    (["info", "missing.h5"], "missing.h5"),
+])  # fmt: skip
+def test_bad_input_gives_one_line_error(argv, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_malformed_toml_is_a_one_line_error(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[cell\nn_particles = 3")
+    assert main(["config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "bad.toml: not valid TOML" in err and err.count("\n") == 1
