@@ -19,8 +19,14 @@ def state(seed: int) -> tuple[dict[str, np.ndarray], dict]:
         "sticking": rng.random(77) < 0.5,
         "empty": np.zeros((0, 2)),
     }
-    meta = {"phase": "production", "sample": seed, "step": 10 * seed, "dt": 0.1 / 3,
-            "rng_state": '{"state": 123456789012345678901234567890}', "done": False}  # fmt: skip
+    meta = {
+        "phase": "production",
+        "sample": seed,
+        "step": 10 * seed,
+        "dt": 0.1 / 3,
+        "rng_state": '{"state": 123456789012345678901234567890}',
+        "done": False,
+    }
     return arrays, meta
 
 

@@ -25,8 +25,14 @@ N_SYS, N_BOTTOM, N_TOP = 20, 4, 4
 N = N_SYS + N_BOTTOM + N_TOP
 FRAME_EVERY = 3
 CONFIG_TOML = 'preset = "test"\n\n[protocol]\nsamples = 40\nframe_every = 3\n'
-CONFIG_FLAT = {"preset": "test", "protocol.samples": 40, "protocol.frame_every": 3,
-               "dem.k_n": 2.0e5, "dem.fixed": True, "box.size": [40.0, 20.0]}  # fmt: skip
+CONFIG_FLAT = {
+    "preset": "test",
+    "protocol.samples": 40,
+    "protocol.frame_every": 3,
+    "dem.k_n": 2.0e5,
+    "dem.fixed": True,
+    "box.size": [40.0, 20.0],
+}
 TESTS = Path(__file__).resolve().parent
 
 
@@ -91,9 +97,18 @@ def assert_wall_equal(run, n_samples: int) -> None:
 
 
 def datasets(path) -> dict[str, np.ndarray]:
+    """Every dataset's values and every attribute (but the creation time) of a file."""
     out = {}
+
+    def collect(name, obj):
+        if isinstance(obj, h5py.Dataset):
+            out[name] = np.asarray(obj[()])
+        for key, value in obj.attrs.items():
+            if key != "created":
+                out[f"{name}@{key}"] = np.asarray(value)
+
     with h5py.File(path, "r", swmr=True) as h5:
-        h5.visititems(lambda name, obj: out.setdefault(name, obj[()]) if hasattr(obj, "dtype") else None)  # fmt: skip
+        h5.visititems(collect)
     return out
 
 
@@ -119,7 +134,11 @@ def test_round_trip_every_field(tmp_path, compression, background):
             np.testing.assert_array_equal(getattr(run.cell, name), getattr(cell, name))
             assert getattr(run.cell, name).dtype == getattr(cell, name).dtype
         assert (run.cell.box_width, run.cell.mu, run.cell.mu_wall, run.cell.k_n) == (
-            40.0, 0.5, 0.8, 2.0e5)  # fmt: skip
+            40.0,
+            0.5,
+            0.8,
+            2.0e5,
+        )
         assert run.config_toml == CONFIG_TOML and run.config == CONFIG_FLAT
         assert run.seed == 1234 and run.frame_every == FRAME_EVERY
         assert {"stickslip", "numpy", "numba", "h5py", "python"} <= run.versions.keys()

@@ -21,11 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
+from stickslip.errors import StickslipError
+
 META_KEY = "__meta__"
 _TMP_SUFFIX = ".tmp"
 
 
-class CheckpointError(ValueError):
+class CheckpointError(StickslipError, ValueError):
     """A checkpoint file is missing, unreadable or not a stickslip checkpoint."""
 
 

@@ -35,6 +35,7 @@ import numpy as np
 
 from stickslip import __version__
 from stickslip.checkpoint import atomic_replace
+from stickslip.errors import StickslipError
 from stickslip.frame import Cell, Contacts, Frame, Wall
 
 FORMAT = "stickslip-run"
@@ -69,10 +70,11 @@ UNITS = {
     "masses": "m",
 }
 _CHUNK_BYTES = 1 << 18  # target chunk size, 256 KiB
-_CACHE = {"rdcc_nbytes": 32 << 20, "rdcc_nslots": 10007}
+_READ_CACHE = {"rdcc_nbytes": 32 << 20, "rdcc_nslots": 10007}
+_WRITE_CACHE = {"rdcc_nbytes": 0}  # whole-chunk writes go straight to the file
 
 
-class RunFileError(ValueError):
+class RunFileError(StickslipError, ValueError):
     """A run file is missing, not HDF5, not a stickslip run, or cannot be written."""
 
 
@@ -82,15 +84,17 @@ class RunFileError(ValueError):
 def _filters(dtype, compression: str) -> dict:
     """HDF5 filter keywords for a dataset of ``dtype`` under a compression policy.
 
-    ``light`` compresses only integer and flag columns (cheap, 4-100x smaller); float
-    columns have near-random mantissas and shrink by < 20 % at 10-30x the write cost.
+    ``light`` packs integer and flag columns with the lossless scale-offset filter (each
+    chunk stored with just the bits its value range needs); float columns stay raw: their
+    mantissas are near-random and shrink by < 20 % at 10-30x the write cost.
     """
     if compression == "none" or (compression == "light" and np.dtype(dtype).kind == "f"):
         return {}
+    if compression == "light":
+        return {"scaleoffset": 0}
     if compression == "lzf":
         return {"compression": "lzf", "shuffle": True}
-    level = 1 if compression == "light" else 4
-    return {"compression": "gzip", "compression_opts": level, "shuffle": True}
+    return {"compression": "gzip", "compression_opts": 4, "shuffle": True}
 
 
 def _chunk_rows(row_bytes: int) -> int:
@@ -296,7 +300,7 @@ class RunWriter:
     Options (for `create` and `reopen`): ``block_frames`` frames (default 128) or
     ``block_samples`` samples (default 8192) per block, ``flush_interval`` seconds
     between flushes at most (default 10), ``background`` writes blocks in a thread
-    (default True; memory is two blocks, about 2 * block_frames * 200 kB at N = 2500).
+    (default True). Memory is two blocks: about 60 MB at N = 2500 with the defaults.
     """
 
     def __init__(
@@ -324,6 +328,7 @@ class RunWriter:
         self._io = ThreadPoolExecutor(1, "stickslip-store") if background else None
         self._job: Future | None = None
         self._failed = False
+        self.io_cpu_s = 0.0  # CPU seconds spent writing blocks (on the I/O thread)
         h5.swmr_mode = True
 
     @classmethod
@@ -342,9 +347,10 @@ class RunWriter:
     ) -> RunWriter:
         """Create a new run file (refuses an existing one unless ``overwrite``).
 
-        ``compression``: ``light`` (default: gzip-1 + shuffle on integer and flag columns,
-        floats raw), ``gzip`` (gzip-4 + shuffle on all), ``lzf`` (lzf + shuffle on all),
-        ``none``. ``config_flat`` maps dotted keys to scalars or lists.
+        ``compression``: ``light`` (default: lossless scale-offset packing of integer and
+        flag columns, floats raw), ``gzip`` (gzip-4 + shuffle on all columns), ``lzf``
+        (lzf + shuffle on all), ``none``. ``config_flat`` maps dotted keys to scalars or
+        lists.
         """
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {COMPRESSIONS}, not {compression!r}")
@@ -352,7 +358,7 @@ class RunWriter:
         if path.exists() and not overwrite:
             raise RunFileError(f"{path}: already exists (resume it, or overwrite explicitly)")
         try:
-            h5 = h5py.File(path, "w", libver=LIBVER, **_CACHE)
+            h5 = h5py.File(path, "w", libver=LIBVER, **_WRITE_CACHE)
         except OSError as exc:
             raise RunFileError(f"{path}: cannot create ({_reason(exc)})") from exc
         try:
@@ -475,11 +481,14 @@ class RunWriter:
             job.result()
 
     def _guard(self, fn, *args) -> None:
+        start = time.thread_time()
         try:
             fn(*args)
         except BaseException:
             self._failed = True
             raise
+        finally:
+            self.io_cpu_s += time.thread_time() - start
 
     # -- I/O thread
 
@@ -521,12 +530,12 @@ def _open_for_append(path: Path) -> h5py.File:
     if not path.is_file():
         raise RunFileError(f"{path}: no such run file")
     try:
-        return h5py.File(path, "r+", libver=LIBVER, **_CACHE)
+        return h5py.File(path, "r+", libver=LIBVER, **_WRITE_CACHE)
     except OSError as exc:
         if "h5clear" not in str(exc):
             raise RunFileError(f"{path}: cannot open for writing ({_reason(exc)})") from exc
     _rebuild(path)
-    return h5py.File(path, "r+", libver=LIBVER, **_CACHE)
+    return h5py.File(path, "r+", libver=LIBVER, **_WRITE_CACHE)
 
 
 def _rebuild(path: Path) -> None:
@@ -584,11 +593,11 @@ def _open_for_read(path: Path) -> h5py.File:
     if not is_hdf5:
         raise RunFileError(f"{path}: not an HDF5 file")
     try:
-        return h5py.File(path, "r", swmr=True, **_CACHE)
+        return h5py.File(path, "r", swmr=True, **_READ_CACHE)
     except OSError:
         pass  # an older-format HDF5 file cannot be opened in SWMR mode
     try:
-        return h5py.File(path, "r", **_CACHE)
+        return h5py.File(path, "r", **_READ_CACHE)
     except OSError as exc:
         raise RunFileError(f"{path}: cannot read ({_reason(exc)})") from exc
 
