@@ -48,8 +48,11 @@ def sheared_paper_cell(shear_steps: int) -> System:
 def tiled(system: System, copies: int) -> System:
     """`copies` side-by-side copies of a cell in a box `copies` times as wide."""
     lx = system.cfg.box_width
-    cfg = Config(n_particles=system.cfg.n_particles * copies, box_width=lx * copies,
-                 top_wall_particles=system.cfg.top_wall_particles * copies)  # fmt: skip
+    cfg = Config(
+        n_particles=system.cfg.n_particles * copies,
+        box_width=lx * copies,
+        top_wall_particles=system.cfg.top_wall_particles * copies,
+    )
     pos, vel, kind = system.positions, system.velocities, system.cell.kind
     top_x = (system.gw[0, 0, 0] + system.top_off) % lx
     pos[kind == TOP, 0] = top_x
@@ -59,8 +62,14 @@ def tiled(system: System, copies: int) -> System:
         shift = np.repeat(np.arange(copies) * lx, sel.sum())
         p = np.tile(pos[sel], (copies, 1))
         p[:, 0] += shift
-        parts.append((p, np.tile(vel[sel], (copies, 1)), np.tile(system.cell.radii[sel], copies),
-                      np.full(sel.sum() * copies, k)))  # fmt: skip
+        parts.append(
+            (
+                p,
+                np.tile(vel[sel], (copies, 1)),
+                np.tile(system.cell.radii[sel], copies),
+                np.full(sel.sum() * copies, k),
+            )
+        )
     if parts[2][0].size:
         order = np.argsort(parts[2][0][:, 0], kind="stable")
         parts[2] = tuple(a[order] for a in parts[2])
@@ -80,18 +89,24 @@ def time_case(name: str, system: System, steps: int, threads: int) -> dict:
     system.advance(steps)
     elapsed = time.perf_counter() - start
     n = system.n_sys
-    return {"case": name, "n": n, "threads": threads, "steps": steps,
-            "steps_per_s": round(steps / elapsed, 1),
-            "ns_per_particle_step": round(elapsed / steps / n * 1e9, 2),
-            "pairs": len(system.pi)}  # fmt: skip
+    return {
+        "case": name,
+        "n": n,
+        "threads": threads,
+        "steps": steps,
+        "steps_per_s": round(steps / elapsed, 1),
+        "ns_per_particle_step": round(elapsed / steps / n * 1e9, 2),
+        "pairs": len(system.pi),
+    }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--shear", type=int, default=50000, help="shearing steps before timing")
-    ap.add_argument("--threads", type=int, nargs="+",
-                    default=sorted({1, numba.config.NUMBA_NUM_THREADS}))  # fmt: skip
+    ap.add_argument(
+        "--threads", type=int, nargs="+", default=sorted({1, numba.config.NUMBA_NUM_THREADS})
+    )
     args = ap.parse_args()
     paper = sheared_paper_cell(args.shear)
     big = tiled(paper, 4)

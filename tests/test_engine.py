@@ -15,8 +15,14 @@ LX = 20.0
 
 def pair_system(x, v, omega=(0.0, 0.0), radii=(0.5, 0.5), kinds=(SYSTEM, SYSTEM), **cfg):
     cfg = Config(box_width=LX, threads=1, **cfg)
-    return System(cfg, np.asarray(x, float), np.asarray(radii), np.asarray(kinds),
-                  velocities=np.asarray(v, float), omega=np.asarray(omega))  # fmt: skip
+    return System(
+        cfg,
+        np.asarray(x, float),
+        np.asarray(radii),
+        np.asarray(kinds),
+        velocities=np.asarray(v, float),
+        omega=np.asarray(omega),
+    )
 
 
 def clipped_dashpot(k, m, gamma, v0):
@@ -33,8 +39,13 @@ def clipped_dashpot(k, m, gamma, v0):
 
 def collide(damping, radii=(0.5, 0.5), dt=1e-3):
     v0 = 0.1
-    s = pair_system([[5.0, 5.0], [5.02 + sum(radii), 5.0]], [[v0, 0.0], [-v0, 0.0]], radii=radii,
-                    damping=damping, dt=dt)  # fmt: skip
+    s = pair_system(
+        [[5.0, 5.0], [5.02 + sum(radii), 5.0]],
+        [[v0, 0.0], [-v0, 0.0]],
+        radii=radii,
+        damping=damping,
+        dt=dt,
+    )
     steps_in_contact = 0
     for _ in range(4000):
         s.advance(1)
@@ -71,8 +82,14 @@ def test_elastic_collision_duration_is_tau_c():
 
 def oblique(vt, spin=0.0, mu=0.5):
     """A small disk hitting a fixed (bottom-wall) disk from above, tangential speed vt."""
-    return pair_system([[5.0, 6.01], [5.0, 5.0]], [[vt, -0.1], [0.0, 0.0]], omega=(spin, 0.0),
-                       kinds=(SYSTEM, BOTTOM), mu_wall=mu, dt=1e-3)  # fmt: skip
+    return pair_system(
+        [[5.0, 6.01], [5.0, 5.0]],
+        [[vt, -0.1], [0.0, 0.0]],
+        omega=(spin, 0.0),
+        kinds=(SYSTEM, BOTTOM),
+        mu_wall=mu,
+        dt=1e-3,
+    )
 
 
 def record(s, steps):
@@ -97,7 +114,10 @@ def test_sliding_and_sticking_regimes():
     mu = 0.5
     fast = record(oblique(0.2), 2500)
     slow = record(oblique(0.002), 2500)
-    on_limit = lambda r: np.isclose(np.abs(r[:, 1]), mu * r[:, 0], rtol=1e-12) & (r[:, 0] > 0)
+
+    def on_limit(r):
+        return np.isclose(np.abs(r[:, 1]), mu * r[:, 0], rtol=1e-12) & (r[:, 0] > 0)
+
     assert on_limit(fast).mean() / (fast[:, 0] > 0).mean() > 0.9  # slides throughout
     loaded = slow[:, 0] > 0.1 * slow[:, 0].max()
     assert loaded.sum() > 300
@@ -208,15 +228,23 @@ def test_pair_list_matches_brute_force():
     listed = set(zip(s.pi.tolist(), s.pj.tolist(), strict=True))
     moved = np.hypot(*(pos[: s.n_sys] - s.ref_pos).T).max()
     assert moved <= s.cfg.skin / 2
-    touching = set(zip(*np.nonzero(np.triu(np.hypot(d[..., 0], d[..., 1]) < r + r[:, None], 1))))
+    overlap = np.triu(np.hypot(d[..., 0], d[..., 1]) < r + r[:, None], 1)
+    touching = set(zip(*np.nonzero(overlap), strict=True))
     assert touching <= listed  # every touching pair is in the list
     assert len(listed) <= len(i) + 50  # and the list is no wider than the skin allows
 
 
 def oscillator_error(dt, integrator):
     """Error at t = 2 pi of a free top wall on the spring (a harmonic oscillator)."""
-    cfg = Config(box_width=LX, threads=1, dt=dt, integrator=integrator, pressure=0.0,
-                 k_s=1.0, top_wall_mass=1.0)  # fmt: skip
+    cfg = Config(
+        box_width=LX,
+        threads=1,
+        dt=dt,
+        integrator=integrator,
+        pressure=0.0,
+        k_s=1.0,
+        top_wall_mass=1.0,
+    )
     x = np.array([[1.0, 1.0], [3.0, 30.0]])
     s = System(cfg, x, [0.5, 0.5], [SYSTEM, TOP])
     s.attach_spring()

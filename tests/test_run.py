@@ -15,9 +15,18 @@ from stickslip.errors import InstabilityError
 from stickslip.run import checkpoint_path, simulate
 from stickslip.store import open_run
 
-TINY = dict(n_particles=60, box_width=8.0, top_wall_particles=7, relax_ratio=1e-2,
-            relax_max_steps=20000, prepare_steps=300, discard_steps=100, samples=120,
-            checkpoint_every=20, threads=1)  # fmt: skip
+TINY = dict(
+    n_particles=60,
+    box_width=8.0,
+    top_wall_particles=7,
+    relax_ratio=1e-2,
+    relax_max_steps=20000,
+    prepare_steps=300,
+    discard_steps=100,
+    samples=120,
+    checkpoint_every=20,
+    threads=1,
+)
 
 
 def tiny(**changes):
@@ -50,17 +59,20 @@ def test_protocol_records_phases_and_samples(tmp_path):
         assert np.all(np.diff(run.wall["step"]) == 10)
         assert run.wall["step"][-1] == prod["last_step"]
         spring = run.wall["spring_force"]
-        np.testing.assert_allclose(spring, 0.012337005501361697
-                                   * (run.wall["anchor"] - run.wall["x"]), rtol=1e-12)  # fmt: skip
+        np.testing.assert_allclose(
+            spring, 0.012337005501361697 * (run.wall["anchor"] - run.wall["x"]), rtol=1e-12
+        )
     assert not checkpoint_path(path).exists()
 
 
 def all_datasets(path):
     out = {}
     with h5py.File(path, "r") as h5:
+
         def grab(name, obj):
             if isinstance(obj, h5py.Dataset) and not name.startswith("parameters"):
                 out[name] = obj[()]
+
         h5.visititems(grab)
     return out
 
@@ -113,15 +125,18 @@ def test_blowup_names_step_and_particle_and_keeps_checkpoint(tmp_path):
         assert run.n_samples == 0
 
 
-@pytest.mark.parametrize("argv,message", [
-    (["simulate", "nosuchpreset", "-o", "x.h5"], "unknown preset 'nosuchpreset'"),
-    (["simulate", "missing.toml", "-o", "x.h5"], "missing.toml: no such config file"),
-    (["simulate", "demo", "-o", "x.h5", "--set", "restitution=1.5"], "'restitution'"),
-    (["simulate", "demo", "-o", "x.h5", "--set", "dt=0.5"], "'dt'"),
-    (["simulate", "demo", "-o", "x.h5", "--set", "bogus=1"], "unknown key 'bogus'"),
-    (["simulate", "demo", "-o", "/nonexistent/dir/x.h5"], "cannot create"),
-    (["info", "missing.h5"], "missing.h5"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["simulate", "nosuchpreset", "-o", "x.h5"], "unknown preset 'nosuchpreset'"),
+        (["simulate", "missing.toml", "-o", "x.h5"], "missing.toml: no such config file"),
+        (["simulate", "demo", "-o", "x.h5", "--set", "restitution=1.5"], "'restitution'"),
+        (["simulate", "demo", "-o", "x.h5", "--set", "dt=0.5"], "'dt'"),
+        (["simulate", "demo", "-o", "x.h5", "--set", "bogus=1"], "unknown key 'bogus'"),
+        (["simulate", "demo", "-o", "/nonexistent/dir/x.h5"], "cannot create"),
+        (["info", "missing.h5"], "missing.h5"),
+    ],
+)
 def test_bad_input_gives_one_line_error(argv, message, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(argv) == 2
@@ -136,3 +151,18 @@ def test_malformed_toml_is_a_one_line_error(tmp_path, capsys):
     assert main(["config", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "bad.toml: not valid TOML" in err and err.count("\n") == 1
+
+
+def test_replay_recomputes_stored_frames_bit_for_bit(tmp_path):
+    from stickslip.replay import replay
+
+    path = simulate(tiny(), tmp_path / "run.h5", progress=False)
+    with open_run(path) as run:
+        assert list(run.snapshot_samples) == [0, 20, 40, 60, 80, 100, 120]
+        stored = [run.frame(k) for k in range(33, 47)]
+    for old, new in zip(stored, replay(path, 33, 47), strict=True):
+        assert old.step == new.step
+        np.testing.assert_array_equal(old.positions, new.positions.astype(np.float32))
+        np.testing.assert_array_equal(old.contacts.fn, new.contacts.fn)
+        np.testing.assert_array_equal(old.contacts.j, new.contacts.j)
+        assert old.wall == new.wall

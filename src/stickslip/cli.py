@@ -30,8 +30,7 @@ def cmd_simulate(args) -> int:
     from stickslip.run import simulate
 
     cfg = _config(args)
-    path = simulate(cfg, args.output, resume=args.resume, force=args.force,
-                    progress=not args.quiet)  # fmt: skip
+    path = simulate(cfg, args.output, resume=args.resume, force=args.force, progress=not args.quiet)
     print(f"wrote {path}")
     return 0
 
@@ -57,23 +56,36 @@ def cmd_config(args) -> int:
 
 
 def _add_config_args(p):
-    p.add_argument("config", metavar="PRESET|CONFIG.toml",
-                   help="a preset name (paper, demo) or a TOML config file")  # fmt: skip
-    p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="override a config value (repeatable), e.g. --set samples=50000")  # fmt: skip
+    p.add_argument(
+        "config",
+        metavar="PRESET|CONFIG.toml",
+        help="a preset name (paper, demo) or a TOML config file",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a config value (repeatable), e.g. --set samples=50000",
+    )
 
 
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(
-        prog="stickslip", epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+        prog="stickslip",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Simulate a sheared 2D granular layer in stick-slip and measure what "
-        "changes in its force network before each slip.")  # fmt: skip
+        "changes in its force network before each slip.",
+    )
     top.add_argument("--version", action="version", version=f"stickslip {__version__}")
     sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("simulate", help="run the protocol (relax, shear, produce) into a file",
-                       description="Run the protocol of the paper's Sec. 2 into one HDF5 "
-                       "trajectory file, with kill-safe checkpoints.")  # fmt: skip
+    p = sub.add_parser(
+        "simulate",
+        help="run the protocol (relax, shear, produce) into a file",
+        description="Run the protocol of the paper's Sec. 2 into one HDF5 "
+        "trajectory file, with kill-safe checkpoints.",
+    )
     _add_config_args(p)
     p.add_argument("-o", "--output", required=True, type=Path, metavar="RUN.h5")
     mode = p.add_mutually_exclusive_group()
@@ -82,22 +94,32 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("info", help="describe a run file",
-                       description="Config summary, phases, samples, frames, size.")  # fmt: skip
+    p = sub.add_parser(
+        "info",
+        help="describe a run file",
+        description="Config summary, phases, samples, frames, size.",
+    )
     p.add_argument("run", type=Path, metavar="RUN.h5")
     p.set_defaults(func=cmd_info)
 
-    p = sub.add_parser("measures", help="compute every measure into one table",
-                       description="Stream the frames of a run and write one row per frame "
-                       "with every measure of the paper (Parquet or CSV by suffix).")  # fmt: skip
+    p = sub.add_parser(
+        "measures",
+        help="compute every measure into one table",
+        description="Stream the frames of a run and write one row per frame "
+        "with every measure of the paper (Parquet or CSV by suffix).",
+    )
     p.add_argument("run", type=Path, metavar="RUN.h5")
-    p.add_argument("-o", "--output", type=Path, default=None,
-                   help="table path (default RUN.measures.parquet)")  # fmt: skip
+    p.add_argument(
+        "-o", "--output", type=Path, default=None, help="table path (default RUN.measures.parquet)"
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_measures)
 
-    p = sub.add_parser("config", help="print the resolved config of a preset or file",
-                       description="Print the full resolved config as TOML.")  # fmt: skip
+    p = sub.add_parser(
+        "config",
+        help="print the resolved config of a preset or file",
+        description="Print the full resolved config as TOML.",
+    )
     _add_config_args(p)
     p.set_defaults(func=cmd_config)
     return top

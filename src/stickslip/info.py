@@ -23,15 +23,20 @@ def describe(path) -> str:
             f"drive      p = {cfg.get('pressure')}, k_s = {cfg.get('k_s'):.4g}, "
             f"v_s = {cfg.get('v_s')}, dt = {cfg.get('dt')}, {cfg.get('integrator')}, "
             f"seed {run.seed}",
-            "phases     " + (", ".join(f"{p['name']} {p['first_step']}-{p['last_step']}"
-                                       for p in run.phases) or "none finished"),  # fmt: skip
+            "phases     "
+            + (
+                ", ".join(f"{p['name']} {p['first_step']}-{p['last_step']}" for p in run.phases)
+                or "none finished"
+            ),
             f"samples    {run.n_samples} (every {cfg.get('sample_every')} steps)",
             f"frames     {run.n_frames} with particles and contacts (every "
             f"{run.frame_every} samples)",
         ]
         if run.n_samples:
             t, vx = wall["time"], wall["vx"]
-            lines.append(f"time       {t[0]:.1f} .. {t[-1]:.1f} tau_c; wall v_x max "
-                         f"{np.max(vx):.3g}, mean {np.mean(vx):.3g}; spring force "
-                         f"{wall['spring_force'][-1]:.4g} at the end")  # fmt: skip
+            lines.append(
+                f"time       {t[0]:.1f} .. {t[-1]:.1f} tau_c; wall v_x max "
+                f"{np.max(vx):.3g}, mean {np.mean(vx):.3g}; spring force "
+                f"{wall['spring_force'][-1]:.4g} at the end"
+            )
     return "\n".join(lines)

@@ -10,7 +10,9 @@ Phases, in order (each recorded in the run file with its first and last step):
 
 A restart checkpoint (RUN.h5.ckpt: the complete engine state plus the protocol counters)
 is written atomically every checkpoint_every * sample_every steps and at every phase
-end. `resume` continues from it; the finished file then holds exactly the samples of an
+end; in production the same state is also stored in the run file as a snapshot, from
+which `stickslip.replay` recomputes any frame that was not stored. `resume` continues
+from the checkpoint; the finished file then holds exactly the samples of an
 uninterrupted run (the engine is deterministic and advance(a + b) == advance(a);
 advance(b) bit for bit).
 """
@@ -60,8 +62,14 @@ class Simulation:
     observers: callables receiving every stored Frame (for in-situ analysis).
     """
 
-    def __init__(self, cfg: Config, path, *, observers: tuple[Callable[[Frame], None], ...] = (),
-                 progress: bool = True):  # fmt: skip
+    def __init__(
+        self,
+        cfg: Config,
+        path,
+        *,
+        observers: tuple[Callable[[Frame], None], ...] = (),
+        progress: bool = True,
+    ):
         self.cfg = cfg
         self.path = Path(path)
         self.observers = observers
@@ -75,14 +83,21 @@ class Simulation:
         """Fresh run: refuses an existing file or checkpoint unless force."""
         ckpt = checkpoint_path(self.path)
         if not force and (self.path.exists() or ckpt.exists()):
-            raise RunFileError(f"{self.path}: already exists (use --resume to continue it or "
-                               "--force to replace it)")  # fmt: skip
+            raise RunFileError(
+                f"{self.path}: already exists (use --resume to continue it or "
+                "--force to replace it)"
+            )
         ckpt.unlink(missing_ok=True)
         self.system = System.from_config(self.cfg)
-        self.writer = RunWriter.create(self.path, self.system.cell, self.cfg.to_toml(),
-                                       self.cfg.to_dict(), self.cfg.seed,
-                                       frame_every=self.cfg.frame_every,
-                                       overwrite=force)  # fmt: skip
+        self.writer = RunWriter.create(
+            self.path,
+            self.system.cell,
+            self.cfg.to_toml(),
+            self.cfg.to_dict(),
+            self.cfg.seed,
+            frame_every=self.cfg.frame_every,
+            overwrite=force,
+        )
 
     def resume(self) -> None:
         """Continue from the checkpoint; a run with no checkpoint yet starts again."""
@@ -97,14 +112,17 @@ class Simulation:
         arrays, meta = load_checkpoint(ckpt)
         saved = from_dict(tomllib.loads(meta["config"]), source=str(ckpt))
         if _physics(saved) != _physics(self.cfg):
-            raise StickslipError(f"{ckpt}: was made with a different config; resume it with "
-                                 "the same config, or start again with --force")  # fmt: skip
+            raise StickslipError(
+                f"{ckpt}: was made with a different config; resume it with "
+                "the same config, or start again with --force"
+            )
         self.cfg = saved if self.cfg.samples == saved.samples else self.cfg
         self.system = System.from_config(self.cfg)
         self.system.restore(arrays)
         self.at = Progress(**meta["progress"])
-        self.writer = RunWriter.reopen(self.path, self.at.samples, self.at.frames,
-                                       n_phases=self.at.phase)  # fmt: skip
+        self.writer = RunWriter.reopen(
+            self.path, self.at.samples, self.at.frames, n_phases=self.at.phase
+        )
 
     # ---- running ------------------------------------------------------------------------
     def run(self) -> Path:
@@ -179,20 +197,32 @@ class Simulation:
         self.writer.mark_phase(self.at.name, self.at.phase_start, system.step_count)
         if self.at.name == "relax":
             system.attach_spring()
-        self.at = dataclasses.replace(self.at, phase=self.at.phase + 1, phase_steps=0,
-                                      phase_start=system.step_count)  # fmt: skip
+        self.at = dataclasses.replace(
+            self.at, phase=self.at.phase + 1, phase_steps=0, phase_start=system.step_count
+        )
         self.checkpoint()
 
     def checkpoint(self) -> None:
         """Flush the file, then save the restart state (atomic replace)."""
+        state = self.system.state()
+        if self.at.name == "production":
+            self.writer.append_snapshot(self.at.samples, state)
         self.writer.flush()
         meta = {"config": self.cfg.to_toml(), "progress": dataclasses.asdict(self.at)}
-        save_checkpoint(checkpoint_path(self.path), self.system.state(), meta)
+        save_checkpoint(checkpoint_path(self.path), state, meta)
 
     def _bar(self, total):
-        return tqdm(total=total, desc=f"{self.at.name:>10}", unit="step", unit_scale=True,
-                    initial=self.at.phase_steps, disable=not self.show_progress,
-                    dynamic_ncols=True, smoothing=0.1, mininterval=1.0)  # fmt: skip
+        return tqdm(
+            total=total,
+            desc=f"{self.at.name:>10}",
+            unit="step",
+            unit_scale=True,
+            initial=self.at.phase_steps,
+            disable=not self.show_progress,
+            dynamic_ncols=True,
+            smoothing=0.1,
+            mininterval=1.0,
+        )
 
 
 def _physics(cfg: Config) -> dict:
@@ -206,8 +236,15 @@ def is_complete(path) -> bool:
         return any(p["name"] == "production" for p in run.phases)
 
 
-def simulate(cfg: Config, path, *, resume: bool = False, force: bool = False,
-             progress: bool = True, observers=()) -> Path:  # fmt: skip
+def simulate(
+    cfg: Config,
+    path,
+    *,
+    resume: bool = False,
+    force: bool = False,
+    progress: bool = True,
+    observers=(),
+) -> Path:
     """Run the whole protocol of cfg into the trajectory file `path`; returns the path."""
     sim = Simulation(cfg, path, observers=observers, progress=progress)
     if resume:
@@ -220,4 +257,3 @@ def simulate(cfg: Config, path, *, resume: bool = False, force: bool = False,
 def steps_total(cfg: Config) -> int:
     """Steps of the shearing and production phases (relaxation excluded)."""
     return cfg.prepare_steps + cfg.discard_steps + cfg.samples * cfg.sample_every
-

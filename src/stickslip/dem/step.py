@@ -76,8 +76,9 @@ def predict_particles(g, gear, pos, vel, omg, ref_pos, lx, dt):
 
 
 @njit(parallel=True, cache=True, nogil=True)
-def correct_particles(g, gear, start, tstart, tlist, fx, fy, ft, radius, inv_mass,
-                      inv_inertia, lx, dt):  # fmt: skip
+def correct_particles(
+    g, gear, start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia, lx, dt
+):
     """Gather each system particle's force and torque, correct it, wrap its x."""
     h = 0.5 * dt * dt
     for i in prange(g.shape[1]):
@@ -102,9 +103,40 @@ def check_state(g, gw, limits):
 
 
 @njit(cache=True, nogil=True)
-def advance(n_steps, mid_step, gear, g, gw, pos, vel, omg, radius, mass, inv_mass,
-            inv_inertia, n_sys, first_top, top_off, pi, pj, start, tstart, tlist, hist,
-            ref_pos, ref_wall, par, drive, clock, limits, fx, fy, fn, ft, step):  # fmt: skip
+def advance(
+    n_steps,
+    mid_step,
+    gear,
+    g,
+    gw,
+    pos,
+    vel,
+    omg,
+    radius,
+    mass,
+    inv_mass,
+    inv_inertia,
+    n_sys,
+    first_top,
+    top_off,
+    pi,
+    pj,
+    start,
+    tstart,
+    tlist,
+    hist,
+    ref_pos,
+    ref_wall,
+    par,
+    drive,
+    clock,
+    limits,
+    fx,
+    fy,
+    fn,
+    ft,
+    step,
+):
     """Advance up to n_steps steps. Returns (status, steps_done, particle).
 
     mid_step: the prediction of the first step was already made (after a rebuild).
@@ -123,13 +155,13 @@ def advance(n_steps, mid_step, gear, g, gw, pos, vel, omg, radius, mass, inv_mas
             if has_wall:
                 predict(gw, 0, gear)
                 place_wall(gw, pos, vel, first_top, top_off, lx, dt)
-                worst = max(worst, (gw[0, 0, 0] - ref_wall[0]) ** 2
-                            + (gw[0, 0, 1] - ref_wall[1]) ** 2)  # fmt: skip
+                worst = max(
+                    worst, (gw[0, 0, 0] - ref_wall[0]) ** 2 + (gw[0, 0, 1] - ref_wall[1]) ** 2
+                )
             if worst > half_skin2:
                 return REBUILD, done, -1
         mid_step = False
-        deepest = pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par,
-                              fx, fy, fn, ft)  # fmt: skip
+        deepest = pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, fn, ft)
         if deepest > limits[MAX_OVERLAP]:
             return OVERLAP, done, _deepest(pos, radius, pi, pj, lx)
         if has_wall:
@@ -137,8 +169,9 @@ def advance(n_steps, mid_step, gear, g, gw, pos, vel, omg, radius, mass, inv_mas
             m_w = drive[WALL_MASS]
             correct(gw, 0, 0, (wx + drive[K_S] * (clock[ANCHOR] - gw[0, 0, 0])) / m_w, h, gear)
             correct(gw, 0, 1, (wy - drive[P_FORCE]) / m_w, h, gear)
-        correct_particles(g, gear, start, tstart, tlist, fx, fy, ft, radius, inv_mass,
-                          inv_inertia, lx, dt)  # fmt: skip
+        correct_particles(
+            g, gear, start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia, lx, dt
+        )
         step[0] += 1
         done += 1
     bad, status = check_state(g, gw, limits)
@@ -146,9 +179,32 @@ def advance(n_steps, mid_step, gear, g, gw, pos, vel, omg, radius, mass, inv_mas
 
 
 @njit(cache=True, nogil=True)
-def set_accelerations(g, gw, pos, vel, omg, radius, mass, inv_mass, inv_inertia, n_sys,
-                      first_top, pi, pj, start, tstart, tlist, hist, par, drive, clock,
-                      fx, fy, fn, ft):  # fmt: skip
+def set_accelerations(
+    g,
+    gw,
+    pos,
+    vel,
+    omg,
+    radius,
+    mass,
+    inv_mass,
+    inv_inertia,
+    n_sys,
+    first_top,
+    pi,
+    pj,
+    start,
+    tstart,
+    tlist,
+    hist,
+    par,
+    drive,
+    clock,
+    fx,
+    fy,
+    fn,
+    ft,
+):
     """Store dt^2/2 a of the current state in g[2] and gw[2] (histories untouched)."""
     h = 0.5 * par[DT] ** 2
     pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist.copy(), par, fx, fy, fn, ft)

@@ -22,8 +22,21 @@ from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 
 # arrays that make a complete restart state; fn, ft and pos (the last force evaluation)
 # make frame() after a restore equal to frame() before the checkpoint
-STATE_ARRAYS = ("g", "gw", "pi", "pj", "hist", "ref_pos", "ref_wall", "clock", "step", "drive",
-                "fn", "ft", "pos")  # fmt: skip
+STATE_ARRAYS = (
+    "g",
+    "gw",
+    "pi",
+    "pj",
+    "hist",
+    "ref_pos",
+    "ref_wall",
+    "clock",
+    "step",
+    "drive",
+    "fn",
+    "ft",
+    "pos",
+)
 
 
 def contact_parameters(cfg: Config) -> np.ndarray:
@@ -35,8 +48,19 @@ def contact_parameters(cfg: Config) -> np.ndarray:
         g0, g1 = 0.0, 2.0 * -log_e / math.sqrt(math.pi**2 + log_e**2)
     else:
         g0, g1 = 0.0, 0.0
-    par = np.array([cfg.k_n, cfg.k_t, g0, g1, cfg.gamma_t_over_gamma_n, cfg.mu, cfg.mu_wall,
-                    cfg.dt, cfg.box_width])  # fmt: skip
+    par = np.array(
+        [
+            cfg.k_n,
+            cfg.k_t,
+            g0,
+            g1,
+            cfg.gamma_t_over_gamma_n,
+            cfg.mu,
+            cfg.mu_wall,
+            cfg.dt,
+            cfg.box_width,
+        ]
+    )
     assert par.shape == (N_PARAMS,)
     return par
 
@@ -48,8 +72,9 @@ class System:
     share one y. masses default to (2R)^2 (mass proportional to area, small disk = 1).
     """
 
-    def __init__(self, cfg: Config, positions, radii, kind, velocities=None, omega=None,
-                 masses=None):  # fmt: skip
+    def __init__(
+        self, cfg: Config, positions, radii, kind, velocities=None, omega=None, masses=None
+    ):
         kind = np.asarray(kind, np.int8)
         order = np.diff(kind)
         if np.any(order < 0):
@@ -72,9 +97,14 @@ class System:
     @classmethod
     def from_config(cls, cfg: Config) -> System:
         """A fresh cell: random bidisperse placement from cfg.seed (see dem.packing)."""
-        positions, radii, kind = build_cell(cfg.n_particles, cfg.large_fraction,
-                                            cfg.large_diameter, cfg.box_width,
-                                            cfg.top_wall_particles, cfg.seed)  # fmt: skip
+        positions, radii, kind = build_cell(
+            cfg.n_particles,
+            cfg.large_fraction,
+            cfg.large_diameter,
+            cfg.box_width,
+            cfg.top_wall_particles,
+            cfg.seed,
+        )
         return cls(cfg, positions, radii, kind)
 
     # ---- construction -------------------------------------------------------------------
@@ -115,12 +145,14 @@ class System:
     def rebuild(self):
         """New pair list at the current positions, carrying every tangential history."""
         cfg = self.cfg
-        pi, pj, self.start, overflow = neighbors.build_pairs(self.pos, self.cell.radii,
-                                                             self.n_sys, cfg.box_width,
-                                                             cfg.skin)  # fmt: skip
+        pi, pj, self.start, overflow = neighbors.build_pairs(
+            self.pos, self.cell.radii, self.n_sys, cfg.box_width, cfg.skin
+        )
         if overflow:
-            raise InstabilityError(f"step {self.step_count}: {overflow} particles have too "
-                                   "many neighbours (the packing has collapsed)")  # fmt: skip
+            raise InstabilityError(
+                f"step {self.step_count}: {overflow} particles have too "
+                "many neighbours (the packing has collapsed)"
+            )
         self.hist = neighbors.carry_history(self.pi, self.pj, self.hist, pi, pj, len(self.pos))
         self.pi, self.pj = pi, pj
         self.tstart, self.tlist = neighbors.transpose_pairs(pj, len(self.pos))
@@ -131,11 +163,32 @@ class System:
 
     def set_accelerations(self) -> None:
         """Start the integrator from the accelerations of the current forces."""
-        step.set_accelerations(self.g, self.gw, self.pos, self.vel, self.omg, self.cell.radii,
-                               self.cell.masses, self.inv_mass, self.inv_inertia, self.n_sys,
-                               self.first_top, self.pi, self.pj, self.start, self.tstart,
-                               self.tlist, self.hist, self.par, self.drive, self.clock,
-                               self.fx, self.fy, self.fn, self.ft)  # fmt: skip
+        step.set_accelerations(
+            self.g,
+            self.gw,
+            self.pos,
+            self.vel,
+            self.omg,
+            self.cell.radii,
+            self.cell.masses,
+            self.inv_mass,
+            self.inv_inertia,
+            self.n_sys,
+            self.first_top,
+            self.pi,
+            self.pj,
+            self.start,
+            self.tstart,
+            self.tlist,
+            self.hist,
+            self.par,
+            self.drive,
+            self.clock,
+            self.fx,
+            self.fy,
+            self.fn,
+            self.ft,
+        )
 
     def advance(self, n_steps: int) -> None:
         """Integrate n_steps time steps; raises InstabilityError on a blow-up."""
@@ -143,12 +196,39 @@ class System:
         mid, left = False, int(n_steps)
         while left > 0:
             status, done, bad = step.advance(
-                left, mid, self.cfg.integrator == "gear", self.g, self.gw, self.pos, self.vel,
-                self.omg, self.cell.radii, self.cell.masses, self.inv_mass, self.inv_inertia,
-                self.n_sys, self.first_top, self.top_off, self.pi, self.pj, self.start,
-                self.tstart, self.tlist, self.hist, self.ref_pos, self.ref_wall, self.par,
-                self.drive, self.clock, self.limits, self.fx, self.fy, self.fn, self.ft,
-                self.step)  # fmt: skip
+                left,
+                mid,
+                self.cfg.integrator == "gear",
+                self.g,
+                self.gw,
+                self.pos,
+                self.vel,
+                self.omg,
+                self.cell.radii,
+                self.cell.masses,
+                self.inv_mass,
+                self.inv_inertia,
+                self.n_sys,
+                self.first_top,
+                self.top_off,
+                self.pi,
+                self.pj,
+                self.start,
+                self.tstart,
+                self.tlist,
+                self.hist,
+                self.ref_pos,
+                self.ref_wall,
+                self.par,
+                self.drive,
+                self.clock,
+                self.limits,
+                self.fx,
+                self.fy,
+                self.fn,
+                self.ft,
+                self.step,
+            )
             left -= done
             mid = status == step.REBUILD
             if mid:
@@ -157,9 +237,11 @@ class System:
                 raise InstabilityError(self._blowup_message(status, bad))
 
     def _blowup_message(self, status, bad):
-        what = {step.OVERLAP: "an overlap larger than max_overlap",
-                step.NOT_FINITE: "a non-finite position or velocity",
-                step.ESCAPED: "a particle left the cell"}[status]  # fmt: skip
+        what = {
+            step.OVERLAP: "an overlap larger than max_overlap",
+            step.NOT_FINITE: "a non-finite position or velocity",
+            step.ESCAPED: "a particle left the cell",
+        }[status]
         return f"unstable at step {self.step_count}: {what} (particle {bad})"
 
     # ---- driving ------------------------------------------------------------------------
@@ -216,25 +298,48 @@ class System:
         dt = self.cfg.dt
         x, y = self.gw[0, 0]
         spring = self.drive[step.K_S] * (self.clock[step.ANCHOR] - x)
-        return Wall(float(x), float(y), *(self.gw[1, 0] / dt), *(self.gw[2, 0] * 2 / dt**2),
-                    float(spring), float(self.clock[step.ANCHOR]))  # fmt: skip
+        return Wall(
+            float(x),
+            float(y),
+            *(self.gw[1, 0] / dt),
+            *(self.gw[2, 0] * 2 / dt**2),
+            float(spring),
+            float(self.clock[step.ANCHOR]),
+        )
 
     def contacts(self) -> Contacts:
         """Touching pairs and their forces as evaluated in the last step."""
-        i, j, fn, ft = _touching(self.pos, self.cell.radii, self.pi, self.pj, self.fn,
-                                 self.ft, self.cfg.box_width)  # fmt: skip
+        i, j, fn, ft = _touching(
+            self.pos, self.cell.radii, self.pi, self.pj, self.fn, self.ft, self.cfg.box_width
+        )
         return Contacts(i, j, fn, ft, j >= self.n_sys)
 
     def frame(self) -> Frame:
-        return Frame(self.step_count, self.time, self.positions, self.velocities, self.omega,
-                     self.contacts(), self.wall)  # fmt: skip
+        return Frame(
+            self.step_count,
+            self.time,
+            self.positions,
+            self.velocities,
+            self.omega,
+            self.contacts(),
+            self.wall,
+        )
 
     def energies(self) -> tuple[float, float]:
         """(E_k, E_p): translational kinetic energy of the system disks and k_n delta^2/2
         summed over system-system contacts (the paper's Appendix)."""
-        return _energies(self.g, self.cell.masses, self.positions, self.cell.radii, self.pi,
-                         self.pj,
-                         self.n_sys, self.cfg.dt, self.cfg.box_width, self.cfg.k_n)  # fmt: skip
+        return _energies(
+            self.g,
+            self.cell.masses,
+            self.positions,
+            self.cell.radii,
+            self.pi,
+            self.pj,
+            self.n_sys,
+            self.cfg.dt,
+            self.cfg.box_width,
+            self.cfg.k_n,
+        )
 
     # ---- restart state ------------------------------------------------------------------
     def state(self) -> dict[str, np.ndarray]:
