@@ -162,7 +162,25 @@ def test_replay_recomputes_stored_frames_bit_for_bit(tmp_path):
         stored = [run.frame(k) for k in range(33, 47)]
     for old, new in zip(stored, replay(path, 33, 47), strict=True):
         assert old.step == new.step
-        np.testing.assert_array_equal(old.positions, new.positions.astype(np.float32))
+        np.testing.assert_array_equal(old.positions, new.positions)
         np.testing.assert_array_equal(old.contacts.fn, new.contacts.fn)
         np.testing.assert_array_equal(old.contacts.j, new.contacts.j)
         assert old.wall == new.wall
+
+
+def test_window_measures_by_replay_equal_measures_of_stored_frames(tmp_path):
+    from stickslip.analysis import measure_windows
+    from stickslip.measures.pipeline import measure_table
+
+    path = simulate(tiny(), tmp_path / "run.h5", progress=False)
+    with open_run(path) as run:
+        full = measure_table(run.cell, run.frames())
+    table = measure_windows(path, onsets=[30, 90], window=10)
+    rows = list(range(20, 31)) + list(range(80, 91))
+    measured = table.dropna(subset=["Z"]).index.tolist()
+    assert measured == rows
+    # velocities are stored as float32, everything else at full precision
+    np.testing.assert_allclose(table.loc[rows].to_numpy(), full.loc[rows].to_numpy(),
+                               rtol=1e-6, atol=1e-12)  # fmt: skip
+    np.testing.assert_array_equal(table.loc[rows, "W2B0"], full.loc[rows, "W2B0"])
+    assert table["wall_vx"].notna().all()

@@ -76,7 +76,9 @@ def create(path, **options) -> RunWriter:
 def assert_frame_equal(got: Frame, s: int) -> None:
     want = make_frame(s)
     assert (got.step, got.time, got.wall) == (want.step, want.time, want.wall)
-    for name in ("positions", "velocities", "omega"):
+    np.testing.assert_array_equal(got.positions, want.positions)
+    assert got.positions.dtype == np.float64
+    for name in ("velocities", "omega"):
         value = getattr(got, name)
         assert value.dtype == np.float32
         np.testing.assert_array_equal(value, getattr(want, name).astype(np.float32))

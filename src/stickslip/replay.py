@@ -3,8 +3,8 @@
 The engine is deterministic, and every checkpoint of the production phase is also stored
 in the run file as a snapshot (the complete restart state after a given number of
 samples). Replaying from the nearest snapshot before a sample gives that sample's frame
-bit for bit as the run computed it, so a long run can store few frames and still show
-any slip in full detail.
+bit for bit as the run computed it, so a long run can store few frames and still be
+measured in full detail wherever it matters (e.g. before every slip).
 """
 
 from __future__ import annotations
@@ -21,20 +21,44 @@ from stickslip.frame import Frame
 from stickslip.store import open_run
 
 
-def replay(path, start: int, stop: int) -> Iterator[Frame]:
-    """Frames of the production samples start <= s < stop (0-based sample numbers)."""
-    with open_run(path) as run:
-        if not 0 <= start <= stop <= run.n_samples:
-            raise StickslipError(f"{path}: samples {start}..{stop} outside 0..{run.n_samples}")
-        cfg = from_dict(tomllib.loads(run.config_toml), source=str(path))
-        samples = run.snapshot_samples
-        k = int(np.searchsorted(samples, start, side="right")) - 1
+class Replayer:
+    """Recompute production frames of a run; consecutive requests reuse the engine."""
+
+    def __init__(self, path):
+        self.path = path
+        with open_run(path) as run:
+            self.cfg = from_dict(tomllib.loads(run.config_toml), source=str(path))
+            self.n_samples = run.n_samples
+            self.snapshot_samples = run.snapshot_samples
+        self._system: System | None = None
+        self._at = -1  # samples the engine has completed
+
+    def frames(self, start: int, stop: int) -> Iterator[Frame]:
+        """Frames of the samples start <= s < stop (0-based production sample numbers)."""
+        if not 0 <= start <= stop <= self.n_samples:
+            raise StickslipError(
+                f"{self.path}: samples {start}..{stop} outside 0..{self.n_samples}"
+            )
+        k = int(np.searchsorted(self.snapshot_samples, start, side="right")) - 1
         if k < 0:
-            raise StickslipError(f"{path}: no snapshot at or before sample {start}")
-        state, first = run.snapshot(k), int(samples[k])
-    system = System.from_config(cfg)
-    system.restore(state)
-    for sample in range(first, stop):
-        system.advance(cfg.sample_every)
-        if sample >= start:
-            yield system.frame()
+            raise StickslipError(f"{self.path}: no snapshot at or before sample {start}")
+        if not self.snapshot_samples[k] <= self._at <= start:
+            self._restore(k)
+        for sample in range(self._at, stop):
+            self._system.advance(self.cfg.sample_every)
+            self._at = sample + 1
+            if sample >= start:
+                yield self._system.frame()
+
+    def _restore(self, k: int) -> None:
+        with open_run(self.path) as run:
+            state = run.snapshot(k)
+        if self._system is None:
+            self._system = System.from_config(self.cfg)
+        self._system.restore(state)
+        self._at = int(self.snapshot_samples[k])
+
+
+def replay(path, start: int, stop: int) -> Iterator[Frame]:
+    """Frames of the production samples start <= s < stop of the run file `path`."""
+    return Replayer(path).frames(start, stop)

@@ -8,7 +8,7 @@ docs/file-format.md. In short::
                   phases table (name, first_step, last_step)
     /cell         radii, masses, kind; box_width, mu, mu_wall, k_n as attributes
     /wall         step, time, x, y, vx, vy, ax, ay, spring_force, anchor   (n_samples,)
-    /frames       step, time, sample (n_frames,); position, velocity (n_frames, n, 2) f4;
+    /frames       step, time, sample (n_frames,); position (n_frames, n, 2) f8, velocity f4;
                   omega (n_frames, n) f4
     /frames/contacts   offsets (n_frames + 1,) i8; flat i, j (i4), fn, ft (f8), is_wall (u1)
 
@@ -20,6 +20,7 @@ writer leaves a file that is readable up to its last flush.
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import platform
@@ -184,8 +185,8 @@ def _create_series(h5, n: int, compression: str) -> None:
     frames = h5.create_group("frames")
     for name, dtype in (("step", "<i8"), ("time", "<f8"), ("sample", "<i8")):
         _series(frames, name, dtype, compression=compression)
-    for name in ("position", "velocity"):
-        _series(frames, name, "<f4", (n, 2), compression)
+    _series(frames, "position", "<f8", (n, 2), compression)  # overlaps need full precision
+    _series(frames, "velocity", "<f4", (n, 2), compression)
     _series(frames, "omega", "<f4", (n,), compression)
     contacts = frames.create_group("contacts")
     for name, dtype in CONTACT_DTYPES.items():
@@ -193,6 +194,12 @@ def _create_series(h5, n: int, compression: str) -> None:
     offsets = _series(contacts, "offsets", "<i8", compression=compression)
     offsets.resize(1, axis=0)
     offsets[0] = 0
+    snaps = h5.create_group("snapshots")
+    _series(snaps, "sample", "<i8", compression="none")
+    _series(snaps, "bytes", "u1", compression="none")
+    snap_offsets = _series(snaps, "offsets", "<i8", compression="none")
+    snap_offsets.resize(1, axis=0)
+    snap_offsets[0] = 0
 
 
 _SERIES = (
@@ -245,7 +252,7 @@ class _Block:
         self.step = np.empty(n_frames, np.int64)
         self.time = np.empty(n_frames, np.float64)
         self.sample = np.empty(n_frames, np.int64)
-        self.position = np.empty((n_frames, n, 2), np.float32)
+        self.position = np.empty((n_frames, n, 2), np.float64)
         self.velocity = np.empty((n_frames, n, 2), np.float32)
         self.omega = np.empty((n_frames, n), np.float32)
         self.n_contacts = np.empty(n_frames, np.int64)
@@ -424,6 +431,13 @@ class RunWriter:
             self._phases.append(row)
         self._submit(self._write_phases, np.array(self._phases, PHASE_DTYPE))
 
+    def append_snapshot(self, sample: int, arrays: Mapping[str, np.ndarray]) -> None:
+        """Store a complete restart state taken after `sample` samples (for replay)."""
+        buf = io.BytesIO()
+        np.savez(buf, allow_pickle=False, **arrays)
+        self._dispatch()
+        self._submit(self._write_snapshot, int(sample), np.frombuffer(buf.getvalue(), "u1"))
+
     def is_frame_sample(self, sample: int) -> bool:
         """True if sample number ``sample`` (0-based) is to be stored as a frame."""
         return sample % self.frame_every == 0
@@ -516,6 +530,16 @@ class RunWriter:
         self._file_frames += nf
         self._file_contacts += block.nc
 
+    def _write_snapshot(self, sample: int, blob: np.ndarray) -> None:
+        """Append one snapshot: bytes first, then the sample and offset that index them."""
+        snaps = self._h5["snapshots"]
+        n = snaps["sample"].shape[0]
+        end = int(snaps["offsets"][n])
+        _append(snaps["bytes"], end, blob)
+        _append(snaps["offsets"], n + 1, np.array([end + len(blob)], np.int64))
+        _append(snaps["sample"], n, np.array([sample], np.int64))
+        self._h5.flush()
+
     def _write_phases(self, rows: np.ndarray) -> None:
         self._phases_ds.resize(len(rows), axis=0)
         self._phases_ds[:] = rows
@@ -571,6 +595,13 @@ def _truncate(h5, path, n_samples: int, n_frames: int, n_phases: int | None) -> 
             d.resize(n_contacts if name.startswith("contacts/") else n_frames, axis=0)
     if n_phases is not None:
         h5["parameters/phases"].resize(min(n_phases, h5["parameters/phases"].shape[0]), axis=0)
+    if "snapshots" in h5:
+        snaps = h5["snapshots"]
+        keep = int(np.searchsorted(snaps["sample"][()], n_samples, side="right"))
+        keep = min(keep, snaps["offsets"].shape[0] - 1)
+        snaps["sample"].resize(keep, axis=0)
+        snaps["bytes"].resize(int(snaps["offsets"][keep]), axis=0)
+        snaps["offsets"].resize(keep + 1, axis=0)
 
 
 # ----------------------------------------------------------------------------- reader
@@ -627,7 +658,7 @@ class Run:
     ``versions`` (dict), ``created`` (ISO 8601 str), ``frame_every``, ``phases`` (list
     of dicts name/first_step/last_step), ``wall`` (`WallSeries`), ``n_samples``,
     ``n_frames``. Frames come back as `Frame` objects whose arrays are views into a
-    freshly read block (safe to keep): positions, velocities, omega float32 as stored,
+    freshly read block (safe to keep): positions float64, velocities, omega float32 as stored,
     contact forces float64, is_wall bool. For a file still being
     written, `refresh` updates the counts to what the writer has flushed.
     """
@@ -677,6 +708,25 @@ class Run:
             for ds in self._ds.values():
                 ds.refresh()
         self.n_samples, self.n_frames = _counts(self._ds)
+
+    @property
+    def snapshot_samples(self) -> np.ndarray:
+        """Sample counts after which a complete restart state was stored (for replay)."""
+        if "snapshots" not in self._h5:
+            return np.empty(0, np.int64)
+        snaps = self._h5["snapshots"]
+        if self._h5.swmr_mode:
+            for name in ("sample", "offsets", "bytes"):
+                snaps[name].refresh()
+        n = min(snaps["sample"].shape[0], snaps["offsets"].shape[0] - 1)
+        return snaps["sample"][:n]
+
+    def snapshot(self, k: int) -> dict[str, np.ndarray]:
+        """The k-th stored restart state (arrays of `System.state()`)."""
+        snaps = self._h5["snapshots"]
+        a, b = snaps["offsets"][k : k + 2]
+        with np.load(io.BytesIO(snaps["bytes"][a:b].tobytes()), allow_pickle=False) as z:
+            return {name: z[name] for name in z.files}
 
     def frame(self, k: int) -> Frame:
         """Frame number ``k`` (negative counts from the end)."""
