@@ -11,6 +11,9 @@ from stickslip import __version__
 from stickslip.errors import StickslipError
 
 EPILOG = """examples:
+  stickslip run                                 the main job on the demo cell
+  stickslip run paper -o paper-run              the main job on any preset or config
+  stickslip report run.h5                       slips, measures before them, HTML report
   stickslip simulate demo -o run.h5             simulate the demo cell
   stickslip simulate paper -o paper.h5 --set samples=50000
   stickslip simulate my.toml -o run.h5 --resume continue a killed run
@@ -32,6 +35,21 @@ def cmd_simulate(args) -> int:
     cfg = _config(args)
     path = simulate(cfg, args.output, resume=args.resume, force=args.force, progress=not args.quiet)
     print(f"wrote {path}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    from stickslip.job import headline, run_job
+
+    result = run_job(_config(args), args.output, force=args.force, progress=not args.quiet)
+    print(headline(result))
+    return 0
+
+
+def cmd_report(args) -> int:
+    from stickslip.job import report_run
+
+    print(f"report: {report_run(args.run, args.output, progress=not args.quiet)}")
     return 0
 
 
@@ -79,6 +97,51 @@ def parser() -> argparse.ArgumentParser:
     )
     top.add_argument("--version", action="version", version=f"stickslip {__version__}")
     sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser(
+        "run",
+        help="the main job: simulate, detect slips, measure, report",
+        description="Simulate a preset or config, detect the slips, measure every quantity "
+        "before each slip and write an HTML report. Running it again resumes an "
+        "interrupted run and reuses finished stages.",
+    )
+    p.add_argument(
+        "config",
+        nargs="?",
+        default="demo",
+        metavar="PRESET|CONFIG.toml",
+        help="a preset name (paper, demo) or a TOML config file (default demo)",
+    )
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a value")
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        default=Path("stickslip-demo"),
+        metavar="DIR",
+        help="working folder (default ./stickslip-demo)",
+    )
+    p.add_argument("--force", action="store_true", help="start again from scratch")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser(
+        "report",
+        help="HTML report of a run file",
+        description="Detect the slips of a run, measure every quantity before each (by "
+        "exact replay from its snapshots) and write an HTML report.",
+    )
+    p.add_argument("run", type=Path, metavar="RUN.h5")
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="report folder (default RUN-report/ beside the file)",
+    )
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser(
         "simulate",
