@@ -61,10 +61,13 @@ def cmd_info(args) -> int:
 
 
 def cmd_measures(args) -> int:
-    from stickslip.measures.pipeline import measure_run
+    from stickslip.measures.pipeline import measure_table, write_table
+    from stickslip.store import open_run
 
-    out = measure_run(args.run, args.output, progress=not args.quiet)
-    print(f"wrote {out}")
+    out = args.output or args.run.with_suffix(".measures.parquet")
+    with open_run(args.run) as run:
+        table = measure_table(run.cell, run.frames(), progress=not args.quiet)
+    print(f"wrote {write_table(table, out)} ({len(table)} frames)")
     return 0
 
 

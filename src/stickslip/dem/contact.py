@@ -58,7 +58,7 @@ def pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, f
         worst = max(worst, delta)
         wall = j >= n_sys
         meff = mass[i] if wall else mass[i] * mass[j] / (mass[i] + mass[j])
-        gamma_n = g0 + g1 * math.sqrt(kn / meff)
+        gamma_n = g0 + g1 * math.sqrt(kn / meff) if g1 != 0.0 else g0
         dvx = vel[i, 0] - vel[j, 0]
         dvy = vel[i, 1] - vel[j, 1]
         vn = dvx * nx + dvy * ny

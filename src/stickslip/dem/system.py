@@ -192,7 +192,7 @@ class System:
 
     def advance(self, n_steps: int) -> None:
         """Integrate n_steps time steps; raises InstabilityError on a blow-up."""
-        _set_threads(self.cfg.threads)
+        _set_threads(self.cfg.threads, self.n_sys)
         mid, left = False, int(n_steps)
         while left > 0:
             status, done, bad = step.advance(
@@ -362,10 +362,16 @@ class System:
         self.omg[:] = self.omega
 
 
-def _set_threads(threads: int) -> None:
-    want = threads or numba.config.NUMBA_NUM_THREADS
+PARALLEL_FROM = 2000  # threads = 0 (auto) uses every core from this many system disks on
+
+
+def _set_threads(threads: int, n_sys: int) -> None:
+    """Thread count of the kernels: `threads`, or for 0 every core for large cells and one
+    for small ones (where waking threads three times a step costs more than it saves)."""
+    cores = numba.config.NUMBA_NUM_THREADS
+    want = min(threads, cores) if threads else (cores if n_sys >= PARALLEL_FROM else 1)
     if numba.get_num_threads() != want:
-        numba.set_num_threads(min(want, numba.config.NUMBA_NUM_THREADS))
+        numba.set_num_threads(want)
 
 
 @njit(cache=True, nogil=True)

@@ -1,0 +1,462 @@
+"""The report of a run: figures, CSV tables and a static index.html (docs/report.md).
+
+`write_report` draws every figure of the paper that the run supports, writes the events
+table, the event-averaged table and the ranking of the measures by their change before
+slips, and a self-contained page that shows them. `report_main` is what
+``stickslip report RUN.h5 [-o DIR]`` calls.
+"""
+
+from __future__ import annotations
+
+import html
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import plots
+from .events import SlipEvents, detect_slips, epoch_average, epoch_derivative, rise_summary
+from .store import open_run
+
+WINDOW = 20.0  # tau_c before each onset (Sec. 4.2: Delta t = -20 .. 0)
+EVENT_SPAN = (-20.0, 5.0)  # Delta t range of the single-event figure (Fig. 5)
+ANIMATION_SPAN = (-8.0, 3.0)  # Delta t range of the animation
+MAX_ANIMATION_FRAMES = 40
+MIN_EVENTS = 2  # events needed for means with standard errors
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One figure of the page: file stem (PNG beside index.html), caption, paper figure."""
+
+    stem: str
+    caption: str
+    paper: str
+    ext: str = "png"
+    has_pdf: bool = True
+
+    @property
+    def src(self) -> str:
+        return f"{self.stem}.{self.ext}"
+
+
+# ----------------------------------------------------------------------------- entry points
+
+
+def report_main(run_path, out_dir=None, table_path=None) -> Path:
+    """Load (``table_path``, Parquet or CSV) or compute the measure table, detect slips
+    from the run's wall series and write the report; returns the index.html path.
+    Default ``out_dir``: ``<run stem>-report/`` beside the run file."""
+    run_path = Path(run_path)
+    out_dir = Path(out_dir) if out_dir else run_path.with_name(f"{run_path.stem}-report")
+    table = None
+    if table_path is not None and Path(table_path).exists():
+        table = read_table(table_path)
+    with open_run(run_path) as run:
+        if table is None:
+            from .measures.pipeline import measure_table
+
+            table = measure_table(run.cell, run.frames())
+        events = wall_events(run.wall)
+    return write_report(run_path, out_dir, table=table, events=events)
+
+
+def read_table(path) -> pd.DataFrame:
+    """A measure table written as Parquet (.parquet) or CSV (anything else)."""
+    path = Path(path)
+    return pd.read_parquet(path) if path.suffix.lower() == ".parquet" else pd.read_csv(path)
+
+
+def wall_events(wall) -> SlipEvents:
+    """`detect_slips` on a run's wall series (a mapping with time, vx, x, y, spring_force)."""
+    return detect_slips(wall["time"], wall["vx"], x=wall["x"], y=wall["y"],
+                        spring_force=wall["spring_force"])  # fmt: skip
+
+
+def write_report(run_path, out_dir, *, table=None, events=None, animate=True) -> Path:
+    """Write the report folder of a run and return its index.html.
+
+    table: the run's measure table (one row per frame; computed if None); events: slips
+    detected in the run's wall series (detected if None). Contents: PNG figures, their
+    PDFs in pdf/, slip.gif (``animate``), events.csv, epoch.csv, rise.csv, index.html.
+    """
+    out = Path(out_dir)
+    (out / "pdf").mkdir(parents=True, exist_ok=True)
+    with open_run(run_path) as run:
+        wall = {k: np.asarray(run.wall[k]) for k in ("time", "x", "y", "vx", "spring_force")}
+        if table is None:
+            from .measures.pipeline import measure_table
+
+            table = measure_table(run.cell, run.frames())
+        events = wall_events(wall) if events is None else events
+        table = with_derived(table)
+        onsets, previous = table_rows(events, wall["time"], table["time"].to_numpy())
+        stats = event_stats(table, onsets, previous)
+        featured = featured_event(onsets, stats, len(table))
+        figures = wall_figures(out, wall, events, featured, table)
+        if stats.n_used >= MIN_EVENTS:
+            figures += statistics_figures(out, stats)
+        if featured is not None and run.n_frames == len(table):
+            figures += frame_figures(out, run, table, featured, animate)
+        rise = ranking(stats)
+        summary = run_summary(run, wall, events, stats)
+    events.to_csv(out / "events.csv")
+    stats.to_csv(out / "epoch.csv")
+    rise.to_csv(out / "rise.csv")
+    page = out / "index.html"
+    page.write_text(render_page(summary, figures, rise, stats), encoding="utf-8")
+    return page
+
+
+# ----------------------------------------------------------------------------- statistics
+
+
+def with_derived(table: pd.DataFrame) -> pd.DataFrame:
+    """The table plus the moduli of the shear stresses plotted in the appendix."""
+    table = table.reset_index(drop=True)
+    extra = {f"{c}_abs": table[c].abs() for c in ("sxy", "syx") if c in table.columns}
+    return table.assign(**extra)
+
+
+def table_rows(events: SlipEvents, wall_time, table_time) -> tuple[np.ndarray, np.ndarray]:
+    """Onsets and previous-slip ends of the events as table rows: the first row at or after
+    the sample's time (the same index when every sample is a frame); -1 stays -1, an end
+    past the wall series maps past the table."""
+
+    def rows(idx):
+        idx = np.asarray(idx, dtype=np.int64)
+        inside = (idx >= 0) & (idx < len(wall_time))
+        t = np.asarray(wall_time)[np.clip(idx, 0, len(wall_time) - 1)]
+        r = np.clip(np.searchsorted(table_time, t - 1e-9), 0, max(len(table_time) - 1, 0))
+        return np.where(inside, r, np.where(idx < 0, idx, len(table_time)))
+
+    return rows(events.onsets), rows(events.previous_ends())
+
+
+def event_stats(table: pd.DataFrame, onsets, previous):
+    """Superposed-epoch statistics over the WINDOW before each onset, all measures."""
+    times = table["time"].to_numpy()
+    dt = float(np.median(np.diff(times))) if len(times) > 1 else 0.2
+    window = max(4, int(round(WINDOW / dt)))
+    return epoch_average(table, onsets, window=window, previous_ends=previous, dt=dt)
+
+
+def ranking(stats) -> pd.DataFrame:
+    """rise_summary of the paper's measures, group added, ranked by |log ratio|."""
+    measures = [m for m in plots.GROUPS if m in stats.measures]
+    columns = ["rank", "group", "early_mean", "late_mean", "ratio", "ratio_sem", "shape",
+               "nonlinearity", "curvature_z", "slope", "curvature", "curvature_sem"]  # fmt: skip
+    if stats.n_used < MIN_EVENTS or not measures:
+        return pd.DataFrame(columns=columns, index=pd.Index([], name="measure"))
+    rise = rise_summary(stats).loc[measures]
+    ratio = rise["ratio"].to_numpy(dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        score = np.abs(np.log(np.abs(ratio)))
+    rise = rise.assign(group=[plots.GROUPS[m] for m in measures], _score=score)
+    rise = rise.sort_values("_score", ascending=False, na_position="last")
+    rise["rank"] = np.arange(1, len(rise) + 1)
+    return rise[columns]
+
+
+def featured_event(onsets, stats, n_rows: int) -> int | None:
+    """Row of the onset shown in detail: the first event used in the statistics whose
+    slip is covered by the table, else the first event, else None."""
+    used = [int(o) for o in stats.onsets if o + 5 < n_rows]
+    if used:
+        return used[0]
+    return int(onsets[0]) if len(onsets) else None
+
+
+def run_summary(run, wall, events: SlipEvents, stats) -> dict:
+    """The headline numbers of the page."""
+    cell, cfg, t = run.cell, run.config, wall["time"]
+    tab = events.table
+    return {
+        "Run file": Path(run.path).name,
+        "System disks N": cell.n_system,
+        "Box width Lx": f"{cell.box_width:g} d",
+        "Pressure p": _num(cfg.get("pressure"), "m/τ<sub>c</sub>²"),
+        "Spring speed v_s": _num(cfg.get("v_s"), "d/τ<sub>c</sub>"),
+        "Duration": _num(t[-1] - t[0] if len(t) else 0.0, "τ<sub>c</sub>")
+        + f" ({len(t)} samples, {run.n_frames} frames)",
+        "Slip events": f"{len(events)} ({stats.n_used} used for the averages{_excluded(stats)})",
+        "Mean interval": _num(tab["interval"].mean(), "τ<sub>c</sub>"),
+        "Mean spring-force drop": _num(tab["force_drop"].mean(), "m d/τ<sub>c</sub>²"),
+        "Mean slip duration": _num(tab["duration"].mean(), "τ<sub>c</sub>"),
+        "Fine threshold v_f": _num(events.v_fine, "d/τ<sub>c</sub>"),
+    }
+
+
+def _excluded(stats) -> str:
+    if not stats.n_excluded:
+        return ""
+    reasons = ", ".join(f"{n} {r.replace('_', ' ')}" for r, n in stats.reasons.items())
+    return f"; excluded: {reasons}"
+
+
+def _num(value, unit="") -> str:
+    if value is None or (isinstance(value, float) and not np.isfinite(value)):
+        return "n/a"
+    return f"{float(value):.4g} {unit}".strip()
+
+
+# ----------------------------------------------------------------------------- figures
+
+
+def _save(out: Path, drawn, stem: str) -> None:
+    plots.save(drawn, out / stem, pdf_dir=out / "pdf")
+
+
+def wall_figures(out: Path, wall, events: SlipEvents, featured, table) -> list[Figure]:
+    """Fig. 2 (wall series with onsets), and Figs. 3 and 5 around the featured event."""
+    t = wall["time"]
+    onsets = events.onsets
+    stop = t[onsets[min(4, len(onsets) - 1)]] + 40.0 if len(onsets) else t[-1]
+    _save(out, plots.plot_wall(t, wall["x"], wall["y"], wall["vx"], onsets,
+                               t_range=(t[0], stop)), "fig02_wall")  # fmt: skip
+    figs = [Figure("fig02_wall", "Top wall (a) x, (b) y, (c) v<sub>x</sub> over the first "
+                   "slips; red dots: detected slip onsets t<sub>0</sub>.", "Fig. 2")]  # fmt: skip
+    if featured is None:
+        return figs
+    t0 = float(table["time"].iloc[featured])
+    _save(out, plots.plot_wall(t, wall["x"], wall["y"], wall["vx"], t0=t0,
+                               t_range=(t0 - 20.0, t0 + 60.0)), "fig03_event_wall")  # fmt: skip
+    _save(out, event_panels(table, featured), "fig05_event")
+    return figs + [
+        Figure("fig03_event_wall", "Wall (a) x, (b) y, (c) v<sub>x</sub> around the slip "
+               "shown in detail; red line: its onset t<sub>0</sub>.", "Fig. 3"),
+        Figure("fig05_event", "The same slip against Δt = t − t<sub>0</sub>: (a) wall "
+               "v<sub>x</sub> (inset: Δt &lt; 0), (b) W2B0, (c) RMN.", "Fig. 5"),
+    ]  # fmt: skip
+
+
+def event_panels(table: pd.DataFrame, row: int) -> np.ndarray:
+    """Fig. 5: wall v_x (with inset), W2B0 and RMN around one onset."""
+    dt = table["time"].to_numpy() - table["time"].iloc[row]
+    keep = (dt >= EVENT_SPAN[0]) & (dt <= EVENT_SPAN[1])
+    measures = [m for m in ("wall_vx", "W2B0", "RMN") if m in table.columns]
+    _, axes = plots.plt.subplots(len(measures), 1, figsize=(6.0, 2.1 * len(measures)),
+                                 sharex=True, layout="constrained", squeeze=False)  # fmt: skip
+    axes = axes.reshape(-1)
+    for k, m in enumerate(measures):
+        plots.plot_event(dt[keep], table[m].to_numpy()[keep], ylabel=plots.label(m),
+                         inset=m == "wall_vx", ax=axes[k])  # fmt: skip
+    plots.delta_t_label(axes[-1])
+    return axes
+
+
+STAT_FIGURES = (
+    ("fig06_wall_mean", plots.WALL, 1, False, "Fig. 6",
+     "Mean wall (a) v<sub>x</sub> and (b) a<sub>x</sub> before slips."),
+    ("fig07_global", plots.GLOBAL, 2, False, "Fig. 7",
+     "Global measures before slips: (a) spring force f<sub>s</sub>, (b) wall y, "
+     "(c) F<sub>t</sub>/F<sub>n</sub>, (d) RMN, (e) TP0, (f) TP1."),
+    ("fig08_global_derivatives", plots.GLOBAL, 2, True, "Fig. 8",
+     "Time derivatives of the global measures of Fig. 7 (same order and colours)."),
+    ("fig09_local", plots.LOCAL, 2, False, "Fig. 9",
+     "Local, time-differential measures before slips: (a) W2B0, (b) W2B1, "
+     "(c) f<sub>plr</sub>, (d) f<sub>ptb</sub>, (e) r<sub>bc</sub>, (f) f<sub>bc</sub>, "
+     "(g) mean particle speed, (h) its standard deviation."),
+    ("figA1_contacts", ("Z",), 1, False, "Appendix, contact number",
+     "Contacts per particle Z before slips."),
+    ("figA2_stress", ("sxx", "sxy_abs", "syx_abs", "syy"), 2, False, "Appendix, stress",
+     "Cauchy stress before slips (tension positive): (a) σ<sub>xx</sub>, "
+     "(b) |σ<sub>xy</sub>|, (c) |σ<sub>yx</sub>|, (d) σ<sub>yy</sub>."),
+    ("figA3_energy", plots.LOCAL_APPENDIX, 1, False, "Appendix, energies",
+     "Ratio of kinetic to potential energy E<sub>k</sub>/E<sub>p</sub> before slips."),
+)  # fmt: skip
+
+
+def statistics_figures(out: Path, stats) -> list[Figure]:
+    """Figs. 6-9 and the appendix figures: means over events with standard errors."""
+    deriv = epoch_derivative(stats)
+    note = f" Means over {stats.n_used} slip events; error bars: standard errors."
+    figs = []
+    for stem, measures, ncols, derivative, paper, caption in STAT_FIGURES:
+        if not any(m in stats.measures for m in measures):
+            continue
+        source = deriv if derivative else stats
+        _save(out, plots.plot_epoch_grid(source, measures, ncols=ncols,
+                                         derivative=derivative), stem)  # fmt: skip
+        figs.append(Figure(stem, caption + note, paper))
+    return figs
+
+
+def frame_figures(out: Path, run, table: pd.DataFrame, row: int, animate: bool) -> list[Figure]:
+    """Fig. 4 (FN and DFN at t0 - 4 and t0), their persistence diagrams, the animation."""
+    times = table["time"].to_numpy()
+    t0 = float(times[row])
+    early = int(np.clip(np.searchsorted(times, t0 - 4.0 - 1e-9), 0, row))
+    if row + 1 >= run.n_frames:
+        return []
+    cell = run.cell
+    pairs = [(run.frame(k), run.frame(k + 1)) for k in (early, row)]
+    titles = [_at(times[k] - t0) for k in (early, row)]
+    _save(out, plots.plot_force_networks(cell, pairs, titles), "fig04_networks")
+    _, axes = plots.plt.subplots(1, 2, figsize=(7.0, 3.5), layout="constrained")
+    for ax, (frame, _), title in zip(axes, pairs, titles, strict=True):
+        plots.plot_persistence(*plots.frame_diagrams(cell, frame), ax=ax, title=title)
+    _save(out, axes, "fig04_persistence")
+    figs = [
+        Figure("fig04_networks", "Force network FN (top) and differential force network DFN "
+               "(bottom) at t<sub>0</sub> − 4 τ<sub>c</sub> and t<sub>0</sub>; wall disks "
+               "blue; edge width and colour grow with the force (each row one scale).",
+               "Fig. 4"),
+        Figure("fig04_persistence", "Persistence diagrams PD<sub>0</sub> (components) and "
+               "PD<sub>1</sub> (loops, death 0) of the force networks of Fig. 4.",
+               "Sec. 3.3"),
+    ]  # fmt: skip
+    if animate:
+        figs.append(animation(out, run, times, row))
+    return figs
+
+
+def _at(offset: float) -> str:
+    """'t = t0 - 4' style title of a frame at t0 + offset."""
+    if abs(offset) < 1e-6:
+        return "$t = t_0$"
+    return f"$t = t_0 {'-' if offset < 0 else '+'} {abs(offset):.3g}$"
+
+
+def animation(out: Path, run, times, row: int) -> Figure:
+    """slip.gif: FN and DFN from Delta t = -8 to +3 around the featured onset."""
+    t0 = times[row]
+    lo = int(np.searchsorted(times, t0 + ANIMATION_SPAN[0] - 1e-9))
+    hi = int(min(np.searchsorted(times, t0 + ANIMATION_SPAN[1] + 1e-9), run.n_frames - 1))
+    stride = max(1, -(-(hi - lo) // MAX_ANIMATION_FRAMES))
+    ks = range(lo, hi, stride)
+    pairs = [(run.frame(k), run.frame(k + 1)) for k in ks]  # the next frame gives the DFN
+    plots.animate_slip(run.cell, pairs, out / "slip.gif", t0=t0)
+    return Figure("slip", f"Animation: FN (left) and DFN (right) from Δt = "
+                  f"{ANIMATION_SPAN[0]:+g} to {ANIMATION_SPAN[1]:+g} τ<sub>c</sub> around "
+                  "the slip shown in detail.", "Supplementary animations", ext="gif",
+                  has_pdf=False)  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- page
+
+CSS = """
+body{font-family:system-ui,-apple-system,"Segoe UI",sans-serif;max-width:1100px;margin:2em auto;
+padding:0 1em;color:#222;line-height:1.45}
+h1{font-size:1.6em}h2{font-size:1.25em;border-bottom:1px solid #ccc;padding-bottom:.2em;
+margin-top:2em}
+table{border-collapse:collapse;margin:.5em 0;font-size:.92em}
+td,th{border:1px solid #ddd;padding:.25em .6em;text-align:right;white-space:nowrap}
+th{background:#f3f3f3}td.l,th.l{text-align:left}
+tr.local td{background:#fff4ec}tr.global td{background:#eef4fb}tr.wall td{background:#f2f2f2}
+.accelerating{color:#b0300b;font-weight:600}.decelerating{color:#6a3d9a}.linear{color:#1f5f99}
+.bar{display:inline-block;height:.7em;background:#888;vertical-align:middle}
+figure{margin:1.5em 0}figure img{max-width:100%;border:1px solid #eee}
+figcaption{font-size:.92em;color:#333}.note{background:#fff8d6;padding:.6em 1em;
+border-left:4px solid #e0b000}.muted{color:#666;font-size:.9em}
+"""
+
+
+def render_page(summary: dict, figures: list[Figure], rise: pd.DataFrame, stats) -> str:
+    """The whole index.html as a string."""
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        f"<title>stickslip report: {html.escape(str(summary['Run file']))}</title>",
+        f"<style>{CSS}</style></head><body>",
+        f"<h1>Stick-slip report: {html.escape(str(summary['Run file']))}</h1>",
+        "<h2>Run</h2>",
+        _summary_table(summary),
+        '<p class="muted">Files: <a href="events.csv">events.csv</a> (one row per slip), '
+        '<a href="epoch.csv">epoch.csv</a> (mean and standard error of every measure at each '
+        'Δt), <a href="rise.csv">rise.csv</a> (the ranking below). PDFs of the figures are '
+        'in <a href="pdf/">pdf/</a>.</p>',
+        "<h2>What changes before a slip</h2>",
+        _ranking_section(rise, stats),
+        "<h2>Figures</h2>",
+        *(_figure(f) for f in figures),
+        "</body></html>",
+    ]
+    return "\n".join(parts) + "\n"
+
+
+def _summary_table(summary: dict) -> str:
+    rows = "".join(
+        f'<tr><th class="l">{html.escape(k)}</th><td class="l">{v}</td></tr>'
+        for k, v in summary.items()
+        if k != "Run file"
+    )
+    return f"<table>{rows}</table>"
+
+
+def _ranking_section(rise: pd.DataFrame, stats) -> str:
+    if rise.empty:
+        return (
+            f'<p class="note">Too few slip events for statistics: {stats.n_used} usable '
+            f"event(s), at least {MIN_EVENTS} are needed whose {WINDOW:g} τ<sub>c</sub> "
+            "window before the onset stays clear of the previous slip. The averages "
+            "(Figs. 6-9) and the ranking are left out; run longer for more slips.</p>"
+        )
+    early, late = (f"{v:.3g}".replace("-", "−") for v in stats.delta_t[[0, -2]])
+    return _headline(rise) + _explain(early, late) + _ranking_table(rise, early, late)
+
+
+def _headline(rise: pd.DataFrame) -> str:
+    out = []
+    for group in ("local", "global"):
+        sub = rise[rise["group"] == group]
+        if sub.empty:
+            continue
+        acc = int((sub["shape"] == "accelerating").sum())
+        lin = int((sub["shape"] == "linear").sum())
+        med = np.nanmedian(sub["ratio"].to_numpy(dtype=float))
+        out.append(f"<li><b>{group.capitalize()} measures</b>: {acc} of {len(sub)} "
+                   f"accelerate towards the onset, {lin} stay linear; median ratio "
+                   f"{med:.3g}.</li>")  # fmt: skip
+    return f"<ul>{''.join(out)}</ul>"
+
+
+def _explain(early: str, late: str) -> str:
+    return (
+        f'<p class="muted">Ratio: mean at Δt = {late} τ<sub>c</sub> (the last sample before '
+        f"the onset) over the mean at Δt = {early} τ<sub>c</sub>, ± standard error. Shape: "
+        f"weighted quadratic fit of the mean curve over {early} ≤ Δt ≤ {late}; "
+        "<i>accelerating</i> when its "
+        "change steepens towards the onset (nonlinearity ≥ 0.25 and curvature ≥ 3 standard "
+        "errors), <i>linear</i> otherwise. The paper's claim: local, time-differential "
+        "measures (orange rows) rise sharply before slips, global measures (blue rows) stay "
+        "close to linear. Bars: |log ratio|.</p>"
+    )
+
+
+def _ranking_table(rise: pd.DataFrame, early: str, late: str) -> str:
+    head = ("<tr><th>#</th><th class='l'>measure</th><th class='l'>group</th>"
+            f"<th>mean at {early}</th><th>mean at {late}</th><th>ratio</th>"
+            "<th class='l'>|log ratio|</th>"
+            "<th class='l'>shape</th><th>nonlinearity</th><th>curvature z</th></tr>")  # fmt: skip
+    rows = [_ranking_row(m, r) for m, r in rise.iterrows()]
+    return f"<table>{head}{''.join(rows)}</table>"
+
+
+def _ranking_row(measure: str, r) -> str:
+    ratio = float(r["ratio"])
+    score = abs(np.log(abs(ratio))) if np.isfinite(ratio) and ratio != 0 else 0.0
+    bar = f'<span class="bar" style="width:{min(score, 5.0) * 40:.0f}px"></span>'
+    cells = [
+        str(r["rank"]), f'<td class="l">{html.escape(measure)}</td>',
+        f'<td class="l">{r["group"]}</td>', _fmt(r["early_mean"]), _fmt(r["late_mean"]),
+        f"{_fmt(ratio)} ± {_fmt(r['ratio_sem'])}", f'<td class="l">{bar}</td>',
+        f'<td class="l {r["shape"]}">{r["shape"]}</td>', _fmt(r["nonlinearity"]),
+        _fmt(r["curvature_z"]),
+    ]  # fmt: skip
+    tds = "".join(c if c.startswith("<td") else f"<td>{c}</td>" for c in cells)
+    return f'<tr class="{r["group"]}">{tds}</tr>'
+
+
+def _fmt(value) -> str:
+    value = float(value)
+    return f"{value:.3g}" if np.isfinite(value) else "n/a"
+
+
+def _figure(fig: Figure) -> str:
+    pdf = f' <a href="pdf/{fig.stem}.pdf">PDF</a>' if fig.has_pdf else ""
+    return (f'<figure id="{fig.stem}"><img src="{fig.src}" alt="{html.escape(fig.paper)}">'
+            f"<figcaption><b>{html.escape(fig.paper)}.</b> {fig.caption}{pdf}</figcaption>"
+            "</figure>")  # fmt: skip

@@ -1,0 +1,258 @@
+"""The report: figures, CSV tables and index.html, checked on disk and in headless chromium."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from stickslip.events import detect_slips
+from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
+from stickslip.measures.pipeline import COLUMNS
+from stickslip.report import report_main, write_report
+from stickslip.store import RunWriter
+
+CHROMIUM = Path("/usr/bin/chromium")
+LX, NX, NY = 12.0, 12, 5
+DT = 0.2
+ONSETS = (40.0, 100.0, 160.0, 220.0, 280.0)  # tau_c
+DURATION = 320.0
+ROW = np.sqrt(3.0) / 2.0
+
+
+# ----------------------------------------------------------------------------- fixture
+
+
+def lattice():
+    """Cell of NX*NY system disks on a triangular lattice between two wall rows."""
+    sys_pos = [((c + 0.5 * (r % 2)) % LX, (r + 1) * ROW) for r in range(NY) for c in range(NX)]
+    bottom = [(c + 0.0, 0.0) for c in range(NX)]
+    top = [(c + 0.5 * ((NY + 1) % 2), (NY + 1) * ROW) for c in range(NX)]
+    pos = np.array(sys_pos + bottom + top)
+    kind = np.array([SYSTEM] * len(sys_pos) + [BOTTOM] * NX + [TOP] * NX, dtype=np.int8)
+    radii = np.full(len(pos), 0.5)
+    cell = Cell(radii, np.ones(len(pos)), kind, LX, 0.7, 2.0, 4.93)
+    d = pos[:, None, :] - pos[None, :, :]
+    d[..., 0] -= LX * np.round(d[..., 0] / LX)
+    close = np.linalg.norm(d, axis=-1) < 1.05
+    i, j = np.nonzero(np.triu(close, 1))
+    keep = kind[i] == SYSTEM  # i < j: no wall-wall pairs
+    return cell, pos, np.stack([i[keep], j[keep]], axis=1)
+
+
+def wall_series(rng):
+    """Quiet stick (v_x ~ 1e-4, creeping up before each slip) and slips of ~3 tau_c."""
+    t = np.arange(0.0, DURATION, DT)
+    vx = 1e-4 + 2e-5 * rng.standard_normal(t.size)
+    for t0 in ONSETS:
+        s = t - t0
+        vx += np.where((s > 0) & (s < 3.0), 2e-2 * np.sin(np.pi * s / 3.0), 0.0)
+        vx += np.where(
+            (s > 3.0) & (s < 12.0), 2.5e-3 * np.sin(np.pi * (s - 3.0)) * np.exp(3 - s), 0
+        )
+        vx += np.where(s < 0, 5e-5 * np.exp(s / 2.0), 0.0)
+    x = np.cumsum(vx) * DT
+    y = (NY + 1) * ROW + 0.02 * np.tanh(x) + 1e-3 * np.sin(t)
+    force = 0.012 * (1.5e-3 * t + 1.0 - x)
+    return t, x, y, vx, force
+
+
+def since_and_until(t):
+    """Time since the last onset and time until the next one (inf where none)."""
+    onsets = np.array(ONSETS)
+    k = np.searchsorted(onsets, t, side="left")  # an onset time still counts as before
+    since = np.where(k > 0, t - onsets[np.maximum(k - 1, 0)], t + 20.0)
+    until = np.where(k < onsets.size, onsets[np.minimum(k, onsets.size - 1)] - t, np.inf)
+    return since, until
+
+
+def make_frame(step, time, wall, pos, pairs, base, rng, until):
+    """Lattice frame: tiny jitter, top wall moved with the wall, forces on fixed pairs that
+    fluctuate more and more before each slip; a few contacts missing at random."""
+    n = len(pos)
+    p = pos + 0.01 * rng.standard_normal((n, 2))
+    top = n - NX + np.arange(NX)
+    p[top, 0] = (pos[top, 0] + wall.x) % LX
+    p[top, 1] = wall.y
+    p[:, 0] %= LX
+    noise = 1e-4 * (1.0 + 30.0 * np.exp(-until / 2.0))
+    present = rng.random(len(pairs)) > 0.03
+    fn = np.abs(base * (1.0 + 0.01 * np.sin(time)) + noise * rng.standard_normal(len(pairs)))
+    i, j = pairs[present, 0].astype(np.int32), pairs[present, 1].astype(np.int32)
+    contacts = Contacts(i, j, fn[present], 0.3 * fn[present], j >= NX * NY)
+    vel = noise * rng.standard_normal((n, 2))
+    return Frame(step, time, p, vel, np.zeros(n), contacts, wall)
+
+
+def synthetic_table(t, x, y, vx, force, rng):
+    """A measure table: local measures rising sharply before onsets, global ones linear."""
+    since, until = since_and_until(t)
+    rise = np.exp(-until / 2.0)
+    table = {"time": t, "wall_x": x, "wall_y": y, "wall_vx": vx,
+             "wall_ax": np.gradient(vx, DT), "spring_force": force}  # fmt: skip
+    for k, name in enumerate(COLUMNS[6:]):
+        noise = 1.0 + 1e-3 * rng.standard_normal(t.size)
+        if name in ("W2B0", "W2B1", "f_plr", "f_ptb", "r_bc", "f_bc", "v_mean", "v_std",
+                    "Ek", "Ek_Ep"):  # fmt: skip
+            table[name] = 1e-3 * (k + 1) * (1.0 + 20.0 * rise) * noise
+        else:
+            table[name] = (k + 1) * (1.0 + 2e-3 * since) * noise
+    return pd.DataFrame(table)
+
+
+@pytest.fixture(scope="module")
+def run_file(tmp_path_factory):
+    """A run file (synthetic wall series and frames) and its measure table as CSV."""
+    rng = np.random.default_rng(3)
+    cell, pos, pairs = lattice()
+    t, x, y, vx, force = wall_series(rng)
+    _, until = since_and_until(t)
+    base = rng.uniform(0.005, 0.03, len(pairs))
+    path = tmp_path_factory.mktemp("run") / "synthetic.h5"
+    flat = {"pressure": 0.02, "v_s": 1.5e-3, "frame_every": 1}
+    with RunWriter.create(path, cell, "", flat, 1, block_frames=256) as writer:
+        for s in range(t.size):
+            wall = Wall(x[s], y[s], vx[s], 0.0, 0.0, 0.0, force[s], 1.5e-3 * t[s])
+            writer.append_sample(10 * s, t[s], wall)
+            writer.append_frame(make_frame(10 * s, t[s], wall, pos, pairs, base, rng, until[s]))
+    table_path = path.with_name("synthetic.csv")
+    synthetic_table(t, x, y, vx, force, rng).to_csv(table_path, index=False)
+    return path, table_path
+
+
+@pytest.fixture(scope="module")
+def report(run_file):
+    path, table_path = run_file
+    return report_main(path, table_path=table_path)
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+class Links(HTMLParser):
+    """Collects every src and href of a page."""
+
+    def __init__(self):
+        super().__init__()
+        self.targets = []
+
+    def handle_starttag(self, tag, attrs):
+        self.targets += [v for k, v in attrs if k in ("src", "href") and v]
+
+
+def links(page: Path) -> list[str]:
+    parser = Links()
+    parser.feed(page.read_text(encoding="utf-8"))
+    return parser.targets
+
+
+IMAGE_CHECK = """<script>
+window.addEventListener("load", function () {
+  var bad = [], imgs = document.images;
+  for (var k = 0; k < imgs.length; k++) {
+    if (!(imgs[k].complete && imgs[k].naturalWidth > 0)) bad.push(imgs[k].getAttribute("src"));
+  }
+  var p = document.createElement("pre");
+  p.id = "imagecheck";
+  p.textContent = "IMAGES " + imgs.length + " BAD " + bad.length + " [" + bad.join(",") + "]";
+  document.body.appendChild(p);
+});
+</script>"""
+
+
+def dump_dom(page: Path, tmp_path: Path) -> str:
+    """The DOM of ``page`` after load in headless chromium."""
+    args = [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+            "--no-first-run", "--disable-background-networking", "--disable-component-update",
+            "--disable-sync", f"--user-data-dir={tmp_path / 'profile'}",
+            "--virtual-time-budget=5000", "--dump-dom", page.resolve().as_uri()]  # fmt: skip
+    done = subprocess.run(args, capture_output=True, text=True, timeout=45)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done.stdout
+
+
+# ----------------------------------------------------------------------------- tests
+
+
+def test_default_folder_and_files(report, run_file):
+    assert report == run_file[0].with_name("synthetic-report") / "index.html"
+    out = report.parent
+    pngs = sorted(p.stem for p in out.glob("*.png"))
+    assert pngs == sorted([
+        "fig02_wall", "fig03_event_wall", "fig04_networks", "fig04_persistence", "fig05_event",
+        "fig06_wall_mean", "fig07_global", "fig08_global_derivatives", "fig09_local",
+        "figA1_contacts", "figA2_stress", "figA3_energy",
+    ])  # fmt: skip
+    for png in out.glob("*.png"):
+        assert png.stat().st_size > 5000
+        assert (out / "pdf" / f"{png.stem}.pdf").stat().st_size > 1000
+    gif = out / "slip.gif"
+    assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a") and gif.stat().st_size > 10000
+
+
+def test_csv_tables(report):
+    out = report.parent
+    events = pd.read_csv(out / "events.csv")
+    assert len(events) == len(ONSETS)
+    np.testing.assert_allclose(events["onset_time"], ONSETS, atol=6.0)
+    epoch = pd.read_csv(out / "epoch.csv")
+    assert len(epoch) == 101 and epoch["delta_t"].iloc[0] == pytest.approx(-20.0)
+    assert {"W2B0_mean", "W2B0_sem", "TP0_mean", "sxy_abs_mean"} <= set(epoch.columns)
+    rise = pd.read_csv(out / "rise.csv", index_col="measure")
+    assert list(rise["rank"]) == list(range(1, len(rise) + 1))
+    assert rise.loc["W2B0", "group"] == "local" and rise.loc["TP0", "group"] == "global"
+    assert rise.loc["W2B0", "shape"] == "accelerating"
+    assert rise.loc["TP0", "shape"] == "linear"
+    assert rise.loc["W2B0", "rank"] < rise.loc["TP0", "rank"]
+
+
+def test_page_links_exist_and_are_relative(report):
+    out = report.parent
+    text = report.read_text(encoding="utf-8")
+    assert "<script" not in text and "http://" not in text and "https://" not in text
+    for target in links(report):
+        assert not re.match(r"^[a-z]+:", target) and not target.startswith("/"), target
+        assert (out / target).exists(), target
+    for word in ("System disks N", "Slip events", "Mean interval", "accelerating", "slip.gif"):
+        assert word in text
+
+
+def test_page_in_headless_chromium(report, tmp_path):
+    if not CHROMIUM.exists():
+        pytest.skip("headless browser check needs Debian's chromium at /usr/bin/chromium")
+    check = report.with_name("browser-check.html")
+    check.write_text(report.read_text(encoding="utf-8").replace("</body>",
+                     IMAGE_CHECK + "</body>"), encoding="utf-8")  # fmt: skip
+    try:
+        dom = dump_dom(check, tmp_path)
+    finally:
+        check.unlink()
+    found = re.search(r"IMAGES (\d+) BAD (\d+) \[(.*?)\]", dom)
+    assert found, dom[-2000:]
+    assert int(found.group(1)) == len(list(report.parent.glob("*.png"))) + 1  # PNGs + GIF
+    assert found.group(2) == "0", found.group(3)
+    assert "What changes before a slip" in dom
+
+
+@pytest.mark.parametrize("n_slips", [0, 1])
+def test_too_few_events_still_renders(run_file, tmp_path, n_slips):
+    path, table_path = run_file
+    table = pd.read_csv(table_path)
+    t = table["time"].to_numpy()
+    vx = np.full(t.size, 1e-4)
+    vx[(t > 100) & (t < 103)] = 2e-2 if n_slips else 1e-4
+    events = detect_slips(t, vx, x=table["wall_x"], y=table["wall_y"],
+                          spring_force=table["spring_force"])  # fmt: skip
+    assert len(events) == n_slips
+    page = write_report(path, tmp_path / "few", table=table, events=events, animate=False)
+    text = page.read_text(encoding="utf-8")
+    assert "Too few slip events" in text
+    for target in links(page):
+        assert (page.parent / target).exists(), target
+    assert (page.parent / "fig02_wall.png").stat().st_size > 5000
+    assert pd.read_csv(page.parent / "events.csv").shape[0] == n_slips
