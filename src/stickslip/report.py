@@ -17,6 +17,7 @@ import pandas as pd
 
 from . import plots
 from .events import SlipEvents, detect_slips, epoch_average, epoch_derivative, rise_summary
+from .replay import Replayer
 from .store import open_run
 
 WINDOW = 20.0  # tau_c before each onset (Sec. 4.2: Delta t = -20 .. 0)
@@ -97,8 +98,9 @@ def write_report(run_path, out_dir, *, table=None, events=None, animate=True) ->
         figures = wall_figures(out, wall, events, featured, table)
         if stats.n_used >= MIN_EVENTS:
             figures += statistics_figures(out, stats)
-        if featured is not None and run.n_frames == len(table):
-            figures += frame_figures(out, run, table, featured, animate)
+        if featured is not None and len(table) in (run.n_frames, run.n_samples):
+            frames = sample_frames(run_path, run, by_sample=len(table) == run.n_samples)
+            figures += frame_figures(out, run.cell, frames, table, featured, animate)
         rise = ranking(stats)
         summary = run_summary(run, wall, events, stats)
     events.to_csv(out / "events.csv")
@@ -283,15 +285,25 @@ def statistics_figures(out: Path, stats) -> list[Figure]:
     return figs
 
 
-def frame_figures(out: Path, run, table: pd.DataFrame, row: int, animate: bool) -> list[Figure]:
+def sample_frames(run_path, run, *, by_sample: bool):
+    """frames(a, b): the frames of table rows a..b-1. Rows are stored frames, or (for a
+    table with a row per sample) samples, recomputed exactly by replay when the run did
+    not store every sample's frame."""
+    if not by_sample or (run.frame_every == 1 and run.n_frames == run.n_samples):
+        return lambda a, b: [run.frame(k) for k in range(a, b)]
+    replayer = Replayer(run_path)
+    return lambda a, b: list(replayer.frames(a, b))
+
+
+def frame_figures(out: Path, cell, frames, table: pd.DataFrame, row: int,
+                  animate: bool) -> list[Figure]:  # fmt: skip
     """Fig. 4 (FN and DFN at t0 - 4 and t0), their persistence diagrams, the animation."""
     times = table["time"].to_numpy()
     t0 = float(times[row])
     early = int(np.clip(np.searchsorted(times, t0 - 4.0 - 1e-9), 0, row))
-    if row + 1 >= run.n_frames:
+    if row + 1 >= len(table):
         return []
-    cell = run.cell
-    pairs = [(run.frame(k), run.frame(k + 1)) for k in (early, row)]
+    pairs = [tuple(frames(k, k + 2)) for k in (early, row)]
     titles = [_at(times[k] - t0) for k in (early, row)]
     _save(out, plots.plot_force_networks(cell, pairs, titles), "fig04_networks")
     _, axes = plots.plt.subplots(1, 2, figsize=(7.0, 3.5), layout="constrained")
@@ -308,7 +320,7 @@ def frame_figures(out: Path, run, table: pd.DataFrame, row: int, animate: bool) 
                "Sec. 3.3"),
     ]  # fmt: skip
     if animate:
-        figs.append(animation(out, run, times, row))
+        figs.append(animation(out, cell, frames, times, row))
     return figs
 
 
@@ -319,15 +331,15 @@ def _at(offset: float) -> str:
     return f"$t = t_0 {'-' if offset < 0 else '+'} {abs(offset):.3g}$"
 
 
-def animation(out: Path, run, times, row: int) -> Figure:
+def animation(out: Path, cell, frames, times, row: int) -> Figure:
     """slip.gif: FN and DFN from Delta t = -8 to +3 around the featured onset."""
     t0 = times[row]
     lo = int(np.searchsorted(times, t0 + ANIMATION_SPAN[0] - 1e-9))
-    hi = int(min(np.searchsorted(times, t0 + ANIMATION_SPAN[1] + 1e-9), run.n_frames - 1))
+    hi = int(min(np.searchsorted(times, t0 + ANIMATION_SPAN[1] + 1e-9), len(times) - 1))
     stride = max(1, -(-(hi - lo) // MAX_ANIMATION_FRAMES))
-    ks = range(lo, hi, stride)
-    pairs = [(run.frame(k), run.frame(k + 1)) for k in ks]  # the next frame gives the DFN
-    plots.animate_slip(run.cell, pairs, out / "slip.gif", t0=t0)
+    span = frames(lo, hi + 1)
+    pairs = [(span[k - lo], span[k - lo + 1]) for k in range(lo, hi, stride)]  # DFN: next
+    plots.animate_slip(cell, pairs, out / "slip.gif", t0=t0)
     return Figure("slip", f"Animation: FN (left) and DFN (right) from Δt = "
                   f"{ANIMATION_SPAN[0]:+g} to {ANIMATION_SPAN[1]:+g} τ<sub>c</sub> around "
                   "the slip shown in detail.", "Supplementary animations", ext="gif",

@@ -282,8 +282,13 @@ def persistence_kernel(n, src, dst, w, flag):
 # W2^2 = min over partial matchings M of  sum_M c_ij + sum_{i free} da_i + sum_{j free} db_j,
 # with c_ij the squared L-inf distance and da, db the squared distances to the diagonal.
 # Equivalently maximise the gain sum_M g_ij, g_ij = da_i + db_j - c_ij, over matchings of
-# the edges with g_ij > 0. LP dual: y_i >= 0, z_j >= 0, y_i + z_j >= g_ij; complementary
-# slackness: free vertices have zero potential, matched edges are tight.
+# the pairs with g_ij > 0. Its LP dual: y_i >= 0, z_j >= 0, y_i + z_j >= g_ij for ALL pairs,
+# with complementary slackness (free points have zero potential, matched pairs are tight).
+# The solver works on the usual square "diagonal-augmented" assignment problem restricted to
+# candidate pairs P (rows: A, then a diagonal copy per B point; columns: B, then a diagonal
+# copy per A point; the zero-cost diagonal-diagonal edges are kept only for pairs in P),
+# whose optimum equals the maximum-gain matching on P. Its duals give y, z (see
+# `w2_squared_kernel`), which are then checked against every pair.
 
 
 @njit(cache=True)
@@ -324,122 +329,110 @@ def _heap_pop(hk, hv, size):
 
 
 @njit(cache=True)
-def _flip_path(j, root, pred, mate_a, mate_b):
-    """Augment along the search tree: B_j is matched to pred[j], and so on up to root."""
-    while True:
-        i = pred[j]
-        nxt = mate_a[i]
-        mate_a[i] = j
-        mate_b[j] = i
-        if i == root:
-            return
-        j = nxt
+def _greedy_start(indptr, cols, cost, u, col_of, row_of):
+    """Row duals u = row minima (column duals 0); assign each row to a free argmin column."""
+    for r in range(len(indptr) - 1):
+        best = np.inf
+        arg = -1
+        for k in range(indptr[r], indptr[r + 1]):
+            c = cols[k]
+            if cost[k] < best or (cost[k] == best and row_of[c] < 0 and row_of[arg] >= 0):
+                best = cost[k]
+                arg = c
+        u[r] = best
+        if row_of[arg] < 0:
+            row_of[arg] = r
+            col_of[r] = arg
 
 
 @njit(cache=True)
-def _max_gain_matching(n, m, indptr, cols, gain):
-    """Maximum-gain matching on a sparse bipartite graph with optimal duals.
+def _assignment_ssp(indptr, cols, cost):
+    """Min-cost perfect assignment on a sparse square graph, with optimal duals.
 
-    indptr (n+1,), cols, gain: CSR of the candidate edges (gain > 0) of each A vertex.
-    A vertices are added one at a time (primal-dual, Dijkstra on reduced costs
-    y_i + z_j - g_ij >= 0). A search from root A_r ends at a free B (augment) or when some
-    tree vertex A_k reaches y_k = 0 (A_k becomes free; possibly the root itself).
-    Returns (mate_a, mate_b, y, z).
+    Shortest augmenting paths (Dijkstra on reduced costs cost - u - v >= 0, binary heap),
+    after a greedy start. Returns (col_of (N,), row_of (N,), u, v); the graph must admit a
+    perfect assignment.
     """
-    mate_a = np.full(n, -1, dtype=np.int64)
-    mate_b = np.full(m, -1, dtype=np.int64)
-    y = np.zeros(n)
-    z = np.zeros(m)
-    dist_b = np.full(m, np.inf)
-    done_b = np.zeros(m, dtype=np.bool_)
-    pred = np.empty(m, dtype=np.int64)
-    touched = np.empty(m, dtype=np.int64)
-    tree_a = np.empty(n, dtype=np.int64)
-    dist_a = np.empty(n)
-    cap = len(cols) + 1
-    hk = np.empty(cap)
-    hv = np.empty(cap, dtype=np.int64)
-    for root in range(n):
-        best = 0.0
-        arg = -1
-        for k in range(indptr[root], indptr[root + 1]):
-            val = gain[k] - z[cols[k]]
-            if val > best:
-                best = val
-                arg = cols[k]
-        y[root] = best
-        if arg < 0:
-            continue  # stays free with y = 0
-        if mate_b[arg] < 0:  # tight edge to a free B: match at once
-            mate_a[root] = arg
-            mate_b[arg] = root
+    nn = len(indptr) - 1
+    u = np.zeros(nn)
+    v = np.zeros(nn)
+    col_of = np.full(nn, -1, dtype=np.int64)
+    row_of = np.full(nn, -1, dtype=np.int64)
+    _greedy_start(indptr, cols, cost, u, col_of, row_of)
+    dist = np.full(nn, np.inf)
+    done = np.zeros(nn, dtype=np.bool_)
+    pred = np.empty(nn, dtype=np.int64)
+    touched = np.empty(nn, dtype=np.int64)
+    srows = np.empty(nn, dtype=np.int64)
+    rowd = np.empty(nn)
+    hk = np.empty(len(cols) + 1)
+    hv = np.empty(len(cols) + 1, dtype=np.int64)
+    for root in range(nn):
+        if col_of[root] >= 0:
             continue
         n_touch = 0
-        n_tree = 1
-        tree_a[0] = root
-        dist_a[root] = 0.0
-        tau = y[root]  # distance at which some tree A reaches y = 0
-        tau_a = root
-        size = 0
+        n_rows = 1
+        srows[0] = root
+        rowd[root] = 0.0
         i = root
+        di = 0.0
+        size = 0
         sink = -1
-        while True:
-            di = dist_a[i]
+        while sink < 0:
             for k in range(indptr[i], indptr[i + 1]):
-                j = cols[k]
-                if done_b[j]:
+                c = cols[k]
+                if done[c]:
                     continue
-                d = di + y[i] + z[j] - gain[k]
-                if d < dist_b[j]:
-                    if dist_b[j] == np.inf:
-                        touched[n_touch] = j
+                d = di + cost[k] - u[i] - v[c]
+                if d < dist[c]:
+                    if dist[c] == np.inf:
+                        touched[n_touch] = c
                         n_touch += 1
-                    dist_b[j] = d
-                    pred[j] = i
-                    size = _heap_push(hk, hv, size, d, j)
-            j = -1
+                    dist[c] = d
+                    pred[c] = i
+                    if row_of[c] < 0 and d <= di:  # a free column at the minimum distance
+                        sink = c
+                        break
+                    size = _heap_push(hk, hv, size, d, c)
+            if sink >= 0:
+                break
+            c = -1
             while size > 0:
-                if hk[0] >= tau:
-                    break
                 size = _heap_pop(hk, hv, size)
                 cand = hv[size]
-                if not done_b[cand] and hk[size] == dist_b[cand]:
-                    j = cand
+                if not done[cand] and hk[size] == dist[cand]:
+                    c = cand
                     break
-            if j < 0:
-                break  # tau is the nearest terminal
-            done_b[j] = True
-            if mate_b[j] < 0:
-                sink = j
+            if c < 0:
+                raise ValueError("no perfect assignment")
+            done[c] = True
+            if row_of[c] < 0:
+                sink = c
                 break
-            i = mate_b[j]
-            dist_a[i] = dist_b[j]
-            tree_a[n_tree] = i
-            n_tree += 1
-            if dist_a[i] + y[i] < tau:
-                tau = dist_a[i] + y[i]
-                tau_a = i
-        big_d = dist_b[sink] if sink >= 0 else tau
-        for t in range(n_tree):
-            a = tree_a[t]
-            y[a] -= big_d - dist_a[a]
-            if y[a] < 0.0:
-                y[a] = 0.0
+            i = row_of[c]
+            di = dist[c]
+            srows[n_rows] = i
+            rowd[i] = di
+            n_rows += 1
+        big_d = dist[sink]
+        for t in range(n_rows):
+            u[srows[t]] += big_d - rowd[srows[t]]
         for t in range(n_touch):
-            j = touched[t]
-            if done_b[j]:
-                z[j] += big_d - dist_b[j]
-            dist_b[j] = np.inf
-            done_b[j] = False
-        if sink >= 0:
-            _flip_path(sink, root, pred, mate_a, mate_b)
-        else:
-            y[tau_a] = 0.0
-            if tau_a != root:
-                j = mate_a[tau_a]
-                mate_a[tau_a] = -1
-                _flip_path(j, root, pred, mate_a, mate_b)
-    return mate_a, mate_b, y, z
+            c = touched[t]
+            if done[c]:
+                v[c] -= big_d - dist[c]
+            dist[c] = np.inf
+            done[c] = False
+        c = sink
+        while True:
+            i = pred[c]
+            row_of[c] = i
+            nxt = col_of[i]
+            col_of[i] = c
+            if i == root:
+                break
+            c = nxt
+    return col_of, row_of, u, v
 
 
 @njit(cache=True)
@@ -455,36 +448,71 @@ def _pair_cost(b1, d1, b2, d2):
 
 
 @njit(cache=True)
-def _build_csr(n, pi, pj, npairs, ab, ad, bb, bd):
-    """CSR of the candidate pairs with positive gain (duplicates removed per row)."""
+def _candidate_csr(n, pi, pj, ab, ad, bb, bd):
+    """Per-A CSR (indptr, cols) of the candidate pairs, deduplicated, gain > 0 only."""
     cnt = np.zeros(n + 1, dtype=np.int64)
-    for p in range(npairs):
+    for p in range(len(pi)):
         cnt[pi[p] + 1] += 1
     indptr = np.cumsum(cnt)
     fill = indptr[:-1].copy()
-    cols = np.empty(npairs, dtype=np.int64)
-    for p in range(npairs):
+    cols = np.empty(len(pi), dtype=np.int64)
+    for p in range(len(pi)):
         cols[fill[pi[p]]] = pj[p]
         fill[pi[p]] += 1
     out_ptr = np.zeros(n + 1, dtype=np.int64)
-    out_cols = np.empty(npairs, dtype=np.int64)
-    gain = np.empty(npairs)
+    out_cols = np.empty(len(pi), dtype=np.int64)
     k = 0
     for i in range(n):
         seg = np.sort(cols[indptr[i] : indptr[i + 1]])
         da = _diag_cost(ab[i], ad[i])
         last = -1
         for j in seg:
-            if j == last:
-                continue
-            last = j
-            g = da + _diag_cost(bb[j], bd[j]) - _pair_cost(ab[i], ad[i], bb[j], bd[j])
-            if g > 0.0:
-                out_cols[k] = j
-                gain[k] = g
-                k += 1
+            if j != last:
+                last = j
+                g = da + _diag_cost(bb[j], bd[j]) - _pair_cost(ab[i], ad[i], bb[j], bd[j])
+                if g > 0.0:
+                    out_cols[k] = j
+                    k += 1
         out_ptr[i + 1] = k
-    return out_ptr, out_cols[:k].copy(), gain[:k].copy()
+    return out_ptr, out_cols[:k].copy()
+
+
+@njit(cache=True)
+def _augmented_graph(n, m, a_ptr, a_cols, ab, ad, bb, bd):
+    """Square CSR (indptr, cols, cost) of the diagonal-augmented problem on the candidates.
+
+    Rows 0..n-1: A_i -> B_j (j in P(i), squared L-inf cost), A_i -> diagonal copy m+i.
+    Rows n+j: diagonal copy of B_j -> B_j, and -> m+i at cost 0 for every pair (i, j) in P.
+    """
+    nnz = a_ptr[n]
+    deg_b = np.zeros(m, dtype=np.int64)
+    for k in range(nnz):
+        deg_b[a_cols[k]] += 1
+    indptr = np.zeros(n + m + 1, dtype=np.int64)
+    for i in range(n):
+        indptr[i + 1] = indptr[i] + (a_ptr[i + 1] - a_ptr[i]) + 1
+    for j in range(m):
+        indptr[n + j + 1] = indptr[n + j] + deg_b[j] + 1
+    cols = np.empty(indptr[n + m], dtype=np.int64)
+    cost = np.empty(indptr[n + m])
+    fill = indptr[:-1].copy()
+    for i in range(n):
+        for k in range(a_ptr[i], a_ptr[i + 1]):
+            j = a_cols[k]
+            cols[fill[i]] = j
+            cost[fill[i]] = _pair_cost(ab[i], ad[i], bb[j], bd[j])
+            fill[i] += 1
+            r = n + j
+            cols[fill[r]] = m + i
+            cost[fill[r]] = 0.0
+            fill[r] += 1
+        cols[fill[i]] = m + i
+        cost[fill[i]] = _diag_cost(ab[i], ad[i])
+    for j in range(m):
+        r = n + j
+        cols[fill[r]] = j
+        cost[fill[r]] = _diag_cost(bb[j], bd[j])
+    return indptr, cols, cost
 
 
 @njit(cache=True)
@@ -510,22 +538,20 @@ def _window_pairs(key_a, key_b, half):
 
 @njit(cache=True)
 def _violations_dense(ab, ad, bb, bd, y, z, tol, out_i, out_j):
-    """Most violated dual constraint y_i + z_j >= g_ij of each A row, over all j."""
+    """All violated dual constraints y_i + z_j >= g_ij (O(nm) scan); returns the count.
+
+    out_i, out_j must hold n * m entries.
+    """
     nv = 0
     for i in range(len(ab)):
         da = _diag_cost(ab[i], ad[i])
-        worst = -tol
-        arg = -1
         for j in range(len(bb)):
             slack = y[i] + z[j] + _pair_cost(ab[i], ad[i], bb[j], bd[j])
             slack -= da + _diag_cost(bb[j], bd[j])
-            if slack < worst:
-                worst = slack
-                arg = j
-        if arg >= 0:
-            out_i[nv] = i
-            out_j[nv] = arg
-            nv += 1
+            if slack < -tol:
+                out_i[nv] = i
+                out_j[nv] = j
+                nv += 1
     return nv
 
 
@@ -604,14 +630,38 @@ def _matching_cost(ab, ad, bb, bd, mate_a, mate_b):
 
 
 @njit(cache=True)
+def _gain_duals(n, m, ab, ad, bb, bd, col_of, row_of, u, v):
+    """Matching (mate_a, mate_b) and max-gain duals y, z from the augmented solution.
+
+    y_i = reduced cost of A_i's diagonal edge, z_j = that of B_j's. For a pair (i, j) in P,
+    y_i + z_j - g_ij = rc(A_i, B_j) + rc(copy_j, copy_i) >= 0; for a matched pair both
+    terms vanish, because re-pairing the diagonal copies along M gives another optimal
+    assignment and complementary slackness holds between any optimal primal and dual.
+    """
+    mate_a = np.full(n, -1, dtype=np.int64)
+    mate_b = np.full(m, -1, dtype=np.int64)
+    y = np.empty(n)
+    z = np.empty(m)
+    for i in range(n):
+        if col_of[i] < m:
+            mate_a[i] = col_of[i]
+            mate_b[col_of[i]] = i
+        y[i] = max(0.0, _diag_cost(ab[i], ad[i]) - u[i] - v[m + i])
+    for j in range(m):
+        z[j] = max(0.0, _diag_cost(bb[j], bd[j]) - u[n + j] - v[j])
+    return mate_a, mate_b, y, z
+
+
+@njit(cache=True)
 def w2_squared_kernel(ab, ad, bb, bd, one_dim, half, max_rounds):
     """Exact W2^2 (L-inf ground metric) between diagrams A = (ab, ad) and B = (bb, bd).
 
-    Solves the maximum-gain matching on a candidate set (the `half` nearest births on each
-    side), then certifies optimality with the duals against ALL pairs; violated pairs are
-    added and the problem re-solved until none remain. one_dim: all deaths are 0 (uses the
-    O((n+m) log) envelope check). Returns (w2^2, rounds, worst violation on candidate
-    edges relative to the cost scale); rounds = -1 if max_rounds was exhausted.
+    Solves the matching on a candidate set (the `half` nearest births, and deaths, on each
+    side), then certifies optimality with the max-gain duals against ALL pairs; violated
+    pairs are added and the problem re-solved until none remain. one_dim: all deaths are 0
+    (O((n+m) log) envelope check instead of the O(nm) scan). Returns (w2^2, rounds, worst
+    violation on candidate pairs relative to the cost scale); rounds = -1 if max_rounds
+    was exhausted.
     """
     n, m = len(ab), len(bb)
     pi, pj = _window_pairs(ab, bb, half)
@@ -624,14 +674,18 @@ def w2_squared_kernel(ab, ad, bb, bd, one_dim, half, max_rounds):
         scale = max(scale, _diag_cost(ab[i], ad[i]))
     for j in range(m):
         scale = max(scale, _diag_cost(bb[j], bd[j]))
-    tol = 8.0 * 2.220446049250313e-16 * max(scale, 1e-300)
-    out_i = np.empty(n, dtype=np.int64)
-    out_j = np.empty(n, dtype=np.int64)
+    scale = max(scale, 1e-300)
+    tol = 8.0 * 2.220446049250313e-16 * scale
+    cap = n if one_dim else n * m
+    out_i = np.empty(cap, dtype=np.int64)
+    out_j = np.empty(cap, dtype=np.int64)
     rounds = 0
     while True:
         rounds += 1
-        indptr, cols, gain = _build_csr(n, pi, pj, len(pi), ab, ad, bb, bd)
-        mate_a, mate_b, y, z = _max_gain_matching(n, m, indptr, cols, gain)
+        a_ptr, a_cols = _candidate_csr(n, pi, pj, ab, ad, bb, bd)
+        indptr, cols, cost = _augmented_graph(n, m, a_ptr, a_cols, ab, ad, bb, bd)
+        col_of, row_of, u, v = _assignment_ssp(indptr, cols, cost)
+        mate_a, mate_b, y, z = _gain_duals(n, m, ab, ad, bb, bd, col_of, row_of, u, v)
         if one_dim:
             nv = _violations_1d(ab, bb, y, z, tol, out_i, out_j)
         else:
@@ -641,20 +695,59 @@ def w2_squared_kernel(ab, ad, bb, bd, one_dim, half, max_rounds):
         for t in range(nv):
             i, j = out_i[t], out_j[t]
             present = False
-            for k in range(indptr[i], indptr[i + 1]):
-                if cols[k] == j:
+            for k in range(a_ptr[i], a_ptr[i + 1]):
+                if a_cols[k] == j:
                     present = True
-            if present:  # rounding on an edge the solver already saw
+            if present:  # rounding on a pair the solver already saw
                 g = _diag_cost(ab[i], ad[i]) + _diag_cost(bb[j], bd[j])
                 g -= _pair_cost(ab[i], ad[i], bb[j], bd[j])
-                worst_in = max(worst_in, (g - y[i] - z[j]) / max(scale, 1e-300))
+                worst_in = max(worst_in, (g - y[i] - z[j]) / scale)
             else:
                 out_i[new] = i
                 out_j[new] = j
                 new += 1
-        if new == 0:
-            return _matching_cost(ab, ad, bb, bd, mate_a, mate_b), rounds, worst_in
-        if rounds >= max_rounds:
-            return _matching_cost(ab, ad, bb, bd, mate_a, mate_b), -1, worst_in
+        if new == 0 or rounds >= max_rounds:
+            total = _matching_cost(ab, ad, bb, bd, mate_a, mate_b)
+            return total, (rounds if new == 0 else -1), worst_in
         pi = np.concatenate((pi, out_i[:new]))
         pj = np.concatenate((pj, out_j[:new]))
+
+
+@njit(cache=True)
+def w2_squared_1d_kernel(a, b):
+    """Exact W2^2 between diagrams whose deaths are all 0, births a (n,) and b (m,).
+
+    Costs: |a_i - b_j|^2 for a pair, (x/2)^2 to the diagonal. For sorted a1 <= a2 and
+    b1 <= b2, (a1-b1)^2 + (a2-b2)^2 - (a1-b2)^2 - (a2-b1)^2 = -2 (a2-a1)(b2-b1) <= 0, so an
+    optimal matching can be uncrossed: it is monotone on the points it matches, i.e. an
+    alignment of the two sorted sequences. Dynamic programming over alignments, O(n m)
+    time, O(m) memory.
+    """
+    a = np.sort(a)
+    b = np.sort(b)
+    m = len(b)
+    db = 0.25 * b * b
+    row = np.empty(m + 1)
+    row[0] = 0.0
+    for j in range(m):
+        row[j + 1] = row[j] + db[j]
+    for i in range(len(a)):
+        ai = a[i]
+        da = 0.25 * ai * ai
+        diag = row[0]
+        row[0] = diag + da
+        left = row[0]
+        for j in range(m):
+            up = row[j + 1]
+            t = ai - b[j]
+            best = diag + t * t
+            alt = up + da
+            if alt < best:
+                best = alt
+            alt = left + db[j]
+            if alt < best:
+                best = alt
+            row[j + 1] = best
+            diag = up
+            left = best
+    return row[m]

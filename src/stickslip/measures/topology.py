@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._topology_kernels import persistence_kernel, w2_squared_kernel
+from ._topology_kernels import persistence_kernel, w2_squared_1d_kernel, w2_squared_kernel
 
 _WINDOW = 3  # candidate partners per side and per sort key; any value gives the same result
 _MAX_ROUNDS = 1000
@@ -77,17 +77,18 @@ def wasserstein(pd_a, pd_b) -> float:
     """
     a = _as_diagram(pd_a)
     b = _as_diagram(pd_b)
-    if len(a) < len(b):  # the solver adds the points of its first argument one by one
-        a, b = b, a
-    if len(b) == 0:
-        return float(np.sqrt(np.sum((0.5 * (a[:, 0] - a[:, 1])) ** 2)))
-    one_dim = not (np.any(a[:, 1]) or np.any(b[:, 1]))
+    if len(a) == 0 or len(b) == 0:
+        c = np.concatenate([a, b])
+        return float(np.sqrt(np.sum((0.5 * (c[:, 0] - c[:, 1])) ** 2)))
+    if not (np.any(a[:, 1]) or np.any(b[:, 1])):  # all deaths 0 (PD1): 1D alignment DP
+        w2sq = w2_squared_1d_kernel(a[:, 0].copy(), b[:, 0].copy())
+        return float(np.sqrt(max(w2sq, 0.0)))
     w2sq, rounds, _ = w2_squared_kernel(
         np.ascontiguousarray(a[:, 0]),
         np.ascontiguousarray(a[:, 1]),
         np.ascontiguousarray(b[:, 0]),
         np.ascontiguousarray(b[:, 1]),
-        one_dim,
+        False,
         _WINDOW,
         _MAX_ROUNDS,
     )
