@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import networkx as nx
 import numpy as np
 
 from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
@@ -108,3 +109,30 @@ def lattice_frames(n_frames=5, seed=0, drop=0.15):
             make_frame(cell, positions, rows, velocities=vel, time=0.2 * k, wall=wall, step=10 * k)
         )
     return cell, frames
+
+
+def brute_force_percolation(x, edges, w, width, bottom, top):
+    """Highest weight level whose subgraph wraps (cycle basis) / joins bottom to top."""
+
+    def wraps(g):
+        for cycle in nx.cycle_basis(g):
+            a = x[cycle]
+            b = x[np.roll(cycle, -1)]
+            step = b - a
+            step -= width * np.round(step / width)
+            if abs(step.sum()) > width / 2:
+                return True
+        return False
+
+    def joins(g):
+        return any(c & set(bottom) and c & set(top) for c in nx.connected_components(g))
+
+    f_lr = f_tb = 0.0
+    for level in np.unique(w)[::-1]:
+        g = nx.Graph()
+        g.add_edges_from(map(tuple, edges[w >= level]))
+        if f_lr == 0.0 and wraps(g):
+            f_lr = float(level)
+        if f_tb == 0.0 and joins(g):
+            f_tb = float(level)
+    return f_lr, f_tb

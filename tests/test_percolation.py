@@ -1,8 +1,9 @@
-import networkx as nx
 import numpy as np
 import pytest
 
-from stickslip.measures import percolation_thresholds
+from measure_fixtures import brute_force_percolation, make_cell, make_frame
+from stickslip.frame import BOTTOM, SYSTEM, TOP
+from stickslip.measures import dfn_percolation, percolation_thresholds
 
 
 def test_ring_wrapping_periodic_box_percolates_left_right():
@@ -67,33 +68,6 @@ def _random_network(rng, n=40, width=6.0, height=6.0, cutoff=1.6):
     return x, np.stack([i, j], 1), w
 
 
-def _brute_force(x, edges, w, width, bottom, top):
-    """Highest weight level whose subgraph wraps (cycle basis) / joins bottom to top."""
-
-    def wraps(g):
-        for cycle in nx.cycle_basis(g):
-            a = x[cycle]
-            b = x[np.roll(cycle, -1)]
-            step = b - a
-            step -= width * np.round(step / width)
-            if abs(step.sum()) > width / 2:
-                return True
-        return False
-
-    def joins(g):
-        return any(c & set(bottom) and c & set(top) for c in nx.connected_components(g))
-
-    f_lr = f_tb = 0.0
-    for level in np.unique(w)[::-1]:
-        g = nx.Graph()
-        g.add_edges_from(map(tuple, edges[w >= level]))
-        if f_lr == 0.0 and wraps(g):
-            f_lr = float(level)
-        if f_tb == 0.0 and joins(g):
-            f_tb = float(level)
-    return f_lr, f_tb
-
-
 @pytest.mark.parametrize("seed", range(40))
 def test_equals_brute_force_on_random_networks(seed):
     rng = np.random.default_rng(seed)
@@ -101,7 +75,7 @@ def test_equals_brute_force_on_random_networks(seed):
     x, edges, w = _random_network(rng, cutoff=cutoff)
     bottom, top = np.arange(6), np.arange(34, 40)  # y sorted: low and high vertices
     got = percolation_thresholds(edges, w, x, 6.0, bottom, top)
-    assert got == _brute_force(x, edges, w, 6.0, bottom, top)
+    assert got == brute_force_percolation(x, edges, w, 6.0, bottom, top)
 
 
 def test_brute_force_cases_cover_both_outcomes():
@@ -113,3 +87,15 @@ def test_brute_force_cases_cover_both_outcomes():
         f_lr, f_tb = percolation_thresholds(edges, w, x, 6.0, np.arange(6), np.arange(34, 40))
         outcomes.add((f_lr > 0, f_tb > 0))
     assert len(outcomes) == 4
+
+
+def test_dfn_wall_contact_at_either_time_counts():
+    # 0 touches the bottom only at t, 2 touches the top only at t+1: a chain 0-1-2 joins them
+    cell = make_cell([0.5] * 5, [SYSTEM] * 3 + [BOTTOM, TOP])
+    pos = [(1.0, 1.0), (1.0, 2.0), (1.0, 3.0), (1.0, 0.0), (1.0, 4.0)]
+    a = make_frame(cell, pos, [(0, 1, 1.0, 0.0), (1, 2, 2.0, 0.0), (0, 3, 1.0, 0.0)])
+    b = make_frame(cell, pos, [(0, 1, 1.5, 0.0), (1, 2, 2.75, 0.0), (2, 4, 1.0, 0.0)])
+    # DFN weights: (0,1) 0.5, (1,2) 0.75; the path closes at 0.5
+    assert dfn_percolation(cell, a, b) == (0.0, 0.5)
+    only_a = make_frame(cell, pos, [(0, 1, 1.5, 0.0), (1, 2, 2.75, 0.0)])
+    assert dfn_percolation(cell, a, only_a) == (0.0, 0.0)

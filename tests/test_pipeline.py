@@ -2,7 +2,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from measure_fixtures import lattice_frames
+from measure_fixtures import brute_force_percolation, lattice_frames
 from stickslip.frame import BOTTOM, TOP
 from stickslip.measures import (
     COLUMNS,
@@ -11,8 +11,10 @@ from stickslip.measures import (
     broken_contacts,
     differential_force_network,
     force_network,
+    frame_measures,
     measure_table,
     measure_table_parallel,
+    pair_measures,
     percolation_thresholds,
     persistence,
     total_persistence,
@@ -74,7 +76,16 @@ def test_rows_match_direct_measures(run, table):
         assert row.spring_force == a.wall.spring_force and row.wall_ax == a.wall.ax
 
 
-def test_lattice_dfn_percolates(table):
+def test_lattice_dfn_percolation_equals_brute_force(run, table):
+    cell, frames = run
+    for t in range(len(frames) - 1):
+        a, b = frames[t], frames[t + 1]
+        edges, w = differential_force_network(cell, a, b)
+        bottom = np.union1d(wall_touching(cell, a, BOTTOM), wall_touching(cell, b, BOTTOM))
+        top = np.union1d(wall_touching(cell, a, TOP), wall_touching(cell, b, TOP))
+        x = a.positions[: cell.n_system, 0]
+        expected = brute_force_percolation(x, edges, w, cell.box_width, bottom, top)
+        assert (table.f_plr.iloc[t], table.f_ptb.iloc[t]) == expected
     # a full lattice with random forces: the DFN spans the cell both ways
     assert (table.f_plr.iloc[:-1] > 0).all() and (table.f_ptb.iloc[:-1] > 0).all()
 
@@ -122,3 +133,18 @@ def test_write_table_roundtrip(tmp_path, table, suffix):
 def test_write_table_rejects_unknown_suffix(tmp_path, table):
     with pytest.raises(ValueError):
         write_table(table, tmp_path / "m.txt")
+
+
+def test_frame_and_pair_functions_equal_table_rows(run, table):
+    cell, frames = run
+    static = frame_measures(cell, frames[2])
+    assert set(static) == set(COLUMNS) - set(PAIR_COLUMNS)
+    for name, value in static.items():
+        assert table[name].iloc[2] == value
+    for name, value in pair_measures(cell, frames[2], frames[3]).items():
+        assert table[name].iloc[2] == value
+
+
+def test_progress_bar_gives_same_table(run, table):
+    cell, frames = run
+    pd.testing.assert_frame_equal(measure_table(cell, frames, progress=True), table)
