@@ -83,7 +83,7 @@ class Config:
     # integration
     dt: float = 0.02  # units tau_c
     integrator: str = "gear"  # "gear" (5-value predictor-corrector) or "verlet"
-    skin: float = 0.3  # Verlet-list skin, units d
+    skin: float = 0.1  # Verlet-list skin, units d
     threads: int = 0  # 0: all cores from 2000 system disks on, else 1
     # protocol
     relax_ratio: float = 1e-5  # relaxation ends when E_k / E_p drops below this

@@ -31,6 +31,8 @@ def pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, f
     """
     kn, kt, g0, g1 = par[K_N], par[K_T], par[G0], par[G1]
     gt_ratio, dt, lx = par[GT_RATIO], par[DT], par[LX]
+    mu, mu_wall = par[MU], par[MU_WALL]
+    inv_kt = 1.0 / kt if kt > 0 else 0.0
     half = 0.5 * lx
     worst = 0.0
     for k in prange(pi.shape[0]):
@@ -52,8 +54,9 @@ def pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, f
             ft[k] = 0.0
             continue
         r = math.sqrt(r2)
-        nx = dx / r
-        ny = dy / r
+        inv_r = 1.0 / r
+        nx = dx * inv_r
+        ny = dy * inv_r
         delta = reach - r
         worst = max(worst, delta)
         wall = j >= n_sys
@@ -66,10 +69,10 @@ def pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, f
         f_n = max(kn * delta - gamma_n * meff * vn, 0.0)
         xi = hist[k] + vt * dt
         f_t = -kt * xi - gt_ratio * gamma_n * meff * vt
-        limit = (par[MU_WALL] if wall else par[MU]) * f_n
+        limit = (mu_wall if wall else mu) * f_n
         if abs(f_t) > limit:
             f_t = math.copysign(limit, f_t)
-            xi = -f_t / kt if kt > 0 else 0.0
+            xi = -f_t * inv_kt
         hist[k] = xi
         fx[k] = f_n * nx - f_t * ny
         fy[k] = f_n * ny + f_t * nx

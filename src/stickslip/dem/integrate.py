@@ -1,4 +1,4 @@
-"""Time integrators over scaled derivative arrays (numba kernels, one particle at a time).
+"""Time integrators over scaled derivative arrays (numba kernels).
 
 State g has shape (5, n, d): g[k] = dt^k / k! * d^k q / dt^k for each coordinate q.
 Gear's fourth-order (five-value) predictor-corrector for second-order equations
@@ -7,40 +7,53 @@ acceleration a at the prediction, then correct every g[k] by c_k (dt^2/2 a - g[2
 c = (19/120, 3/4, 1, 1/2, 1/12).
 Velocity Verlet uses g[0..2] only: g[1] is the half-kicked dt*v when forces are evaluated,
 so velocity-dependent forces see v(t + dt/2), as in LAMMPS.
+The kernels run over the flattened coordinates, so they vectorise.
 """
 
 from __future__ import annotations
 
-from numba import njit
+from numba import njit, prange
 
 GEAR_C0, GEAR_C1, GEAR_C3, GEAR_C4 = 19.0 / 120.0, 0.75, 0.5, 1.0 / 12.0
 
 
-@njit(inline="always")
-def predict(g, i, gear):
-    """Predict particle i's scaled derivatives in place (Gear) or half-kick and drift."""
-    for d in range(g.shape[2]):
-        if gear:
-            g0, g1, g2, g3, g4 = g[0, i, d], g[1, i, d], g[2, i, d], g[3, i, d], g[4, i, d]
-            g[0, i, d] = g0 + g1 + g2 + g3 + g4
-            g[1, i, d] = g1 + 2.0 * g2 + 3.0 * g3 + 4.0 * g4
-            g[2, i, d] = g2 + 3.0 * g3 + 6.0 * g4
-            g[3, i, d] = g3 + 4.0 * g4
-        else:
-            g[1, i, d] += g[2, i, d]
-            g[0, i, d] += g[1, i, d]
-
-
-@njit(inline="always")
-def correct(g, i, d, acc, half_dt2, gear):
-    """Correct coordinate d of particle i with its acceleration acc at the prediction."""
+def _predict(g, gear):
+    """Predict all scaled derivatives in place (Gear), or half-kick and drift (Verlet)."""
+    f = g.reshape(5, -1)
     if gear:
-        corr = half_dt2 * acc - g[2, i, d]
-        g[0, i, d] += GEAR_C0 * corr
-        g[1, i, d] += GEAR_C1 * corr
-        g[2, i, d] += corr
-        g[3, i, d] += GEAR_C3 * corr
-        g[4, i, d] += GEAR_C4 * corr
+        for c in prange(f.shape[1]):
+            g0, g1, g2, g3, g4 = f[0, c], f[1, c], f[2, c], f[3, c], f[4, c]
+            f[0, c] = g0 + g1 + g2 + g3 + g4
+            f[1, c] = g1 + 2.0 * g2 + 3.0 * g3 + 4.0 * g4
+            f[2, c] = g2 + 3.0 * g3 + 6.0 * g4
+            f[3, c] = g3 + 4.0 * g4
     else:
-        g[2, i, d] = half_dt2 * acc
-        g[1, i, d] += g[2, i, d]
+        for c in prange(f.shape[1]):
+            f[1, c] += f[2, c]
+            f[0, c] += f[1, c]
+
+
+def _correct(g, acc, dt, gear):
+    """Correct the prediction with the accelerations acc (same shape as g[0])."""
+    f = g.reshape(5, -1)
+    a = acc.reshape(-1)
+    h = 0.5 * dt * dt
+    if gear:
+        for c in prange(f.shape[1]):
+            corr = h * a[c] - f[2, c]
+            f[0, c] += GEAR_C0 * corr
+            f[1, c] += GEAR_C1 * corr
+            f[2, c] += corr
+            f[3, c] += GEAR_C3 * corr
+            f[4, c] += GEAR_C4 * corr
+    else:
+        for c in prange(f.shape[1]):
+            f[2, c] = h * a[c]
+            f[1, c] += f[2, c]
+
+
+# the particles' versions run in parallel; the top wall's (two coordinates) do not
+predict = njit(parallel=True, cache=True, nogil=True)(_predict)
+correct = njit(parallel=True, cache=True, nogil=True)(_correct)
+predict_serial = njit(cache=True, nogil=True)(_predict)
+correct_serial = njit(cache=True, nogil=True)(_correct)

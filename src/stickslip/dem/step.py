@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit, prange
 
 from stickslip.dem.contact import DT, LX, body_force, pair_forces, particle_force
-from stickslip.dem.integrate import correct, predict
+from stickslip.dem.integrate import correct, correct_serial, predict, predict_serial
 
 OK, REBUILD, OVERLAP, NOT_FINITE, ESCAPED = range(5)
 
@@ -56,37 +56,36 @@ def place_wall(gw, pos, vel, first_top, top_off, lx, dt):
 
 
 @njit(parallel=True, cache=True, nogil=True)
-def predict_particles(g, gear, pos, vel, omg, ref_pos, lx, dt):
-    """Predict every system particle, copy it to pos/vel/omg; largest squared displacement
-    since the last rebuild."""
+def place_particles(g, pos, vel, omg, ref_pos, lx, dt):
+    """Wrap x into [0, lx) in g, copy the prediction to pos/vel/omg; the largest squared
+    displacement since the last rebuild."""
     half = 0.5 * lx
     inv_dt = 1.0 / dt
     worst = 0.0
     for i in prange(g.shape[1]):
-        predict(g, i, gear)
-        pos[i, 0] = _wrap(g[0, i, 0], lx)
+        x = g[0, i, 0]
+        if x < 0.0 or x >= lx:
+            x = _wrap(x, lx)
+            g[0, i, 0] = x
+        pos[i, 0] = x
         pos[i, 1] = g[0, i, 1]
         vel[i, 0] = g[1, i, 0] * inv_dt
         vel[i, 1] = g[1, i, 1] * inv_dt
         omg[i] = g[1, i, 2] * inv_dt
-        dx = _min_image(pos[i, 0] - ref_pos[i, 0], half, lx)
+        dx = _min_image(x - ref_pos[i, 0], half, lx)
         dy = pos[i, 1] - ref_pos[i, 1]
         worst = max(worst, dx * dx + dy * dy)
     return worst
 
 
 @njit(parallel=True, cache=True, nogil=True)
-def correct_particles(
-    g, gear, start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia, lx, dt
-):
-    """Gather each system particle's force and torque, correct it, wrap its x."""
-    h = 0.5 * dt * dt
-    for i in prange(g.shape[1]):
+def gather_accelerations(start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia, acc):
+    """acc[i] = (F_x/m, F_y/m, torque/I) of every system particle."""
+    for i in prange(acc.shape[0]):
         sx, sy, st = particle_force(i, start, tstart, tlist, fx, fy, ft)
-        correct(g, i, 0, sx * inv_mass[i], h, gear)
-        correct(g, i, 1, sy * inv_mass[i], h, gear)
-        correct(g, i, 2, -radius[i] * st * inv_inertia[i], h, gear)
-        g[0, i, 0] = _wrap(g[0, i, 0], lx)
+        acc[i, 0] = sx * inv_mass[i]
+        acc[i, 1] = sy * inv_mass[i]
+        acc[i, 2] = -radius[i] * st * inv_inertia[i]
 
 
 @njit(cache=True, nogil=True)
@@ -135,29 +134,31 @@ def advance(
     fy,
     fn,
     ft,
+    acc,
+    acc_w,
     step,
 ):
     """Advance up to n_steps steps. Returns (status, steps_done, particle).
 
     mid_step: the prediction of the first step was already made (after a rebuild).
-    step: (1,) int64 step counter, clock: (TIME, ANCHOR), both updated in place.
+    step: (1,) int64 step counter, clock: (TIME, ANCHOR), both updated in place;
+    acc (n_sys, 3), acc_w (n_walls, 2): work arrays.
     """
     dt, lx = par[DT], par[LX]
     half_skin2 = (0.5 * limits[SKIN]) ** 2
     has_wall = top_off.shape[0] > 0
-    h = 0.5 * dt * dt
     done = 0
     while done < n_steps:
         if not mid_step:
-            worst = predict_particles(g, gear, pos, vel, omg, ref_pos, lx, dt)
+            predict(g, gear)
+            worst = place_particles(g, pos, vel, omg, ref_pos, lx, dt)
             clock[TIME] += dt
             clock[ANCHOR] += drive[V_S] * dt
             if has_wall:
-                predict(gw, 0, gear)
+                predict_serial(gw, gear)
                 place_wall(gw, pos, vel, first_top, top_off, lx, dt)
-                worst = max(
-                    worst, (gw[0, 0, 0] - ref_wall[0]) ** 2 + (gw[0, 0, 1] - ref_wall[1]) ** 2
-                )
+                shift = (gw[0, 0, 0] - ref_wall[0]) ** 2 + (gw[0, 0, 1] - ref_wall[1]) ** 2
+                worst = max(worst, shift)
             if worst > half_skin2:
                 return REBUILD, done, -1
         mid_step = False
@@ -167,11 +168,11 @@ def advance(
         if has_wall:
             wx, wy = body_force(first_top, pos.shape[0], tstart, tlist, fx, fy)
             m_w = drive[WALL_MASS]
-            correct(gw, 0, 0, (wx + drive[K_S] * (clock[ANCHOR] - gw[0, 0, 0])) / m_w, h, gear)
-            correct(gw, 0, 1, (wy - drive[P_FORCE]) / m_w, h, gear)
-        correct_particles(
-            g, gear, start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia, lx, dt
-        )
+            acc_w[0, 0] = (wx + drive[K_S] * (clock[ANCHOR] - gw[0, 0, 0])) / m_w
+            acc_w[0, 1] = (wy - drive[P_FORCE]) / m_w
+            correct_serial(gw, acc_w, dt, gear)
+        gather_accelerations(start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia, acc)
+        correct(g, acc, dt, gear)
         step[0] += 1
         done += 1
     bad, status = check_state(g, gw, limits)

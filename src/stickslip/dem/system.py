@@ -91,6 +91,8 @@ class System:
         omega = np.zeros(n) if omega is None else np.asarray(omega, float)
         self._init_integrator(positions, velocities, omega)
         self.pi, self.pj, self.hist = np.empty(0, np.int32), np.empty(0, np.int32), np.empty(0)
+        self.acc = np.zeros((self.n_sys, 3))
+        self.acc_w = np.zeros((self.gw.shape[1], 2))
         self.rebuild()
         self.set_accelerations()
 
@@ -136,9 +138,14 @@ class System:
         has_bottom = bool(np.any(self.cell.kind == BOTTOM))
         y_low = positions[:, 1].min() - 2.0 * r.max() - 1.0 if has_bottom else -np.inf
         self.limits = np.array([cfg.max_overlap, cfg.skin, y_low, 2.0])
-        self.pos = positions.copy()
-        self.vel = velocities.copy()
-        self.omg = omega.copy()
+        # one row of (x, y, vx, vy, w, R, m, -) per particle: a pair's data for j sits in
+        # one cache line; pos, vel, omg, radius and mass are views of it
+        rows = np.zeros((len(positions), 8))
+        self.pos, self.vel, self.omg = rows[:, 0:2], rows[:, 2:4], rows[:, 4]
+        self.radius, self.mass = rows[:, 5], rows[:, 6]
+        self.radius[:] = self.cell.radii
+        self.mass[:] = self.cell.masses
+        self.pos[:], self.vel[:], self.omg[:] = positions, velocities, omega
         self._sync()
 
     # ---- stepping -----------------------------------------------------------------------
@@ -169,8 +176,8 @@ class System:
             self.pos,
             self.vel,
             self.omg,
-            self.cell.radii,
-            self.cell.masses,
+            self.radius,
+            self.mass,
             self.inv_mass,
             self.inv_inertia,
             self.n_sys,
@@ -204,8 +211,8 @@ class System:
                 self.pos,
                 self.vel,
                 self.omg,
-                self.cell.radii,
-                self.cell.masses,
+                self.radius,
+                self.mass,
                 self.inv_mass,
                 self.inv_inertia,
                 self.n_sys,
@@ -227,6 +234,8 @@ class System:
                 self.fy,
                 self.fn,
                 self.ft,
+                self.acc,
+                self.acc_w,
                 self.step,
             )
             left -= done
@@ -272,10 +281,10 @@ class System:
         """(n, 2) positions of all particles after the last step, x in [0, Lx)."""
         pos = self.pos.copy()
         pos[: self.n_sys] = self.g[0, :, :2]
-        pos[self.first_top :, 1] = self.gw[0, 0, 1] if self.gw.shape[1] else 0.0
         if self.gw.shape[1]:
-            pos[self.first_top :, 0] = (self.gw[0, 0, 0] + self.top_off) % self.cfg.box_width
-        return pos
+            pos[self.first_top :, 0] = self.gw[0, 0, 0] + self.top_off
+            pos[self.first_top :, 1] = self.gw[0, 0, 1]
+        return _wrapped(pos, self.cfg.box_width)
 
     @property
     def velocities(self) -> np.ndarray:
@@ -348,7 +357,10 @@ class System:
 
     def restore(self, arrays: dict[str, np.ndarray]) -> None:
         for name in STATE_ARRAYS:
-            setattr(self, name, np.array(arrays[name]))
+            if name == "pos":
+                self.pos[:] = arrays[name]
+            else:
+                setattr(self, name, np.array(arrays[name]))
         self.tstart, self.tlist = neighbors.transpose_pairs(self.pj, len(self.pos))
         self.start = np.searchsorted(self.pi, np.arange(self.n_sys + 1)).astype(np.int64)
         self.fx, self.fy = np.zeros(len(self.pi)), np.zeros(len(self.pi))
@@ -372,6 +384,13 @@ def _set_threads(threads: int, n_sys: int) -> None:
     want = min(threads, cores) if threads else (cores if n_sys >= PARALLEL_FROM else 1)
     if numba.get_num_threads() != want:
         numba.set_num_threads(want)
+
+
+def _wrapped(pos: np.ndarray, lx: float) -> np.ndarray:
+    """pos with x in [0, lx) (the corrector may leave x just outside)."""
+    x = np.mod(pos[:, 0], lx)
+    pos[:, 0] = np.where(x >= lx, 0.0, x)
+    return pos
 
 
 @njit(cache=True, nogil=True)
