@@ -279,26 +279,22 @@ class System:
     @property
     def positions(self) -> np.ndarray:
         """(n, 2) positions of all particles after the last step, x in [0, Lx)."""
-        pos = self.pos.copy()
-        pos[: self.n_sys] = self.g[0, :, :2]
-        if self.gw.shape[1]:
-            pos[self.first_top :, 0] = self.gw[0, 0, 0] + self.top_off
-            pos[self.first_top :, 1] = self.gw[0, 0, 1]
-        return _wrapped(pos, self.cfg.box_width)
+        return self._kinematics()[0]
 
     @property
     def velocities(self) -> np.ndarray:
-        vel = np.zeros_like(self.pos)
-        vel[: self.n_sys] = self.g[1, :, :2] / self.cfg.dt
-        if self.gw.shape[1]:
-            vel[self.first_top :] = self.gw[1, 0] / self.cfg.dt
-        return vel
+        """(n, 2) velocities of all particles after the last step."""
+        return self._kinematics()[1]
 
     @property
     def omega(self) -> np.ndarray:
-        omg = np.zeros(len(self.pos))
-        omg[: self.n_sys] = self.g[1, :, 2] / self.cfg.dt
-        return omg
+        """(n,) angular velocities (wall particles: 0)."""
+        return self._kinematics()[2]
+
+    def _kinematics(self):
+        return _kinematics(
+            self.g, self.gw, self.pos, self.top_off, self.first_top, self.cfg.dt, self.cfg.box_width
+        )
 
     @property
     def wall(self) -> Wall:
@@ -324,14 +320,10 @@ class System:
         return Contacts(i, j, fn, ft, j >= self.n_sys)
 
     def frame(self) -> Frame:
+        """The current sample: kinematics after the last step, contacts as evaluated in it."""
+        positions, velocities, omega = self._kinematics()
         return Frame(
-            self.step_count,
-            self.time,
-            self.positions,
-            self.velocities,
-            self.omega,
-            self.contacts(),
-            self.wall,
+            self.step_count, self.time, positions, velocities, omega, self.contacts(), self.wall
         )
 
     def energies(self) -> tuple[float, float]:
@@ -382,26 +374,61 @@ def _set_threads(threads: int, n_sys: int) -> None:
     for small ones (where waking threads three times a step costs more than it saves)."""
     cores = numba.config.NUMBA_NUM_THREADS
     want = min(threads, cores) if threads else (cores if n_sys >= PARALLEL_FROM else 1)
-    if numba.get_num_threads() != want:
+    if _THREADS.get("set") != want:  # numba.get_num_threads() itself costs tens of us
         numba.set_num_threads(want)
+        _THREADS["set"] = want
 
 
-def _wrapped(pos: np.ndarray, lx: float) -> np.ndarray:
-    """pos with x in [0, lx) (the corrector may leave x just outside)."""
-    x = np.mod(pos[:, 0], lx)
-    pos[:, 0] = np.where(x >= lx, 0.0, x)
-    return pos
+_THREADS: dict[str, int] = {}
+
+
+@njit(cache=True, nogil=True)
+def _kinematics(g, gw, pos, top_off, first_top, dt, lx):
+    """Positions (x wrapped into [0, lx)), velocities and angular velocities of all
+    particles from the integrator state; fixed particles keep their place in pos."""
+    n, n_sys = pos.shape[0], g.shape[1]
+    positions, velocities, omega = pos.copy(), np.zeros((n, 2)), np.zeros(n)
+    for i in range(n_sys):
+        positions[i, 0] = g[0, i, 0]
+        positions[i, 1] = g[0, i, 1]
+        velocities[i, 0] = g[1, i, 0] / dt
+        velocities[i, 1] = g[1, i, 1] / dt
+        omega[i] = g[1, i, 2] / dt
+    for w in range(top_off.shape[0]):
+        positions[first_top + w, 0] = gw[0, 0, 0] + top_off[w]
+        positions[first_top + w, 1] = gw[0, 0, 1]
+        velocities[first_top + w, 0] = gw[1, 0, 0] / dt
+        velocities[first_top + w, 1] = gw[1, 0, 1] / dt
+    for q in range(n):
+        x = positions[q, 0]
+        if x < 0.0 or x >= lx:
+            x -= lx * math.floor(x / lx)
+            positions[q, 0] = 0.0 if x >= lx else x
+    return positions, velocities, omega
 
 
 @njit(cache=True, nogil=True)
 def _touching(pos, radius, pi, pj, fn, ft, lx):
-    keep = np.zeros(pi.shape[0], np.bool_)
+    """The listed pairs that overlap, with their forces (one pass, no temporaries)."""
+    half = 0.5 * lx
+    keep = np.empty(pi.shape[0], np.int64)
+    m = 0
     for k in range(pi.shape[0]):
         dx = pos[pi[k], 0] - pos[pj[k], 0]
-        dx -= lx * round(dx / lx)
+        if dx > half:
+            dx -= lx
+        elif dx < -half:
+            dx += lx
         dy = pos[pi[k], 1] - pos[pj[k], 1]
-        keep[k] = dx * dx + dy * dy < (radius[pi[k]] + radius[pj[k]]) ** 2
-    return pi[keep], pj[keep], fn[keep], ft[keep]
+        if dx * dx + dy * dy < (radius[pi[k]] + radius[pj[k]]) ** 2:
+            keep[m] = k
+            m += 1
+    i, j = np.empty(m, np.int32), np.empty(m, np.int32)
+    f_n, f_t = np.empty(m), np.empty(m)
+    for c in range(m):
+        k = keep[c]
+        i[c], j[c], f_n[c], f_t[c] = pi[k], pj[k], fn[k], ft[k]
+    return i, j, f_n, f_t
 
 
 @njit(cache=True, nogil=True)

@@ -1,0 +1,74 @@
+"""Cost of sampling and writing in production, against the bare engine.
+
+    python benchmarks/production.py [--samples 2000] [--threads 1]
+
+Runs the production phase of the paper cell (sheared state from benchmarks/engine.py's
+cache) through the real protocol code (stickslip.run.Simulation), sampling every 10
+steps and storing every frame with its contacts, then the same number of steps with no
+sampling. Prints one JSON line per case and the overhead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+from engine import sheared_paper_cell
+
+from stickslip.run import PHASES, Progress, Simulation
+
+
+def production(samples: int, threads: int, frame_every: int) -> dict:
+    base = sheared_paper_cell(50000)
+    cfg = base.cfg.replace(samples=samples, threads=threads, frame_every=frame_every,
+                           checkpoint_every=10**6)  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        sim = Simulation(cfg, Path(tmp) / "run.h5", progress=False)
+        sim.start()
+        sim.system.restore(base.state())
+        sim.at = Progress(phase=PHASES.index("production"))
+        sim.system.advance(100)  # warm up
+        start, cpu = time.perf_counter(), time.thread_time()
+        sim._production()
+        main_cpu = time.thread_time() - cpu  # the writer thread runs beside it
+        sim.writer.close()
+        elapsed = time.perf_counter() - start
+        size = (Path(tmp) / "run.h5").stat().st_size
+    steps = samples * cfg.sample_every
+    return {"case": f"production-frame_every-{frame_every}", "n": base.n_sys,
+            "threads": threads, "steps": steps, "steps_per_s": round(steps / elapsed, 1),
+            "main_thread_steps_per_s": round(steps / main_cpu, 1),
+            "bytes_per_frame": round(size / max(1, samples // frame_every))}  # fmt: skip
+
+
+def bare(steps: int, threads: int) -> dict:
+    system = sheared_paper_cell(50000)
+    system.cfg = system.cfg.replace(threads=threads)
+    system.advance(100)
+    start, cpu = time.perf_counter(), time.thread_time()
+    system.advance(steps)
+    elapsed, main_cpu = time.perf_counter() - start, time.thread_time() - cpu
+    return {"case": "bare-engine", "main_thread_steps_per_s": round(steps / main_cpu, 1), "n": system.n_sys, "threads": threads, "steps": steps,
+            "steps_per_s": round(steps / elapsed, 1)}  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=2000)
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+    engine = bare(args.samples * 10, args.threads)
+    print(json.dumps(engine), flush=True)
+    for frame_every in (1, 10):
+        row = production(args.samples, args.threads, frame_every)
+        row["overhead"] = round(engine["steps_per_s"] / row["steps_per_s"] - 1, 4)
+        main = engine["main_thread_steps_per_s"] / row["main_thread_steps_per_s"] - 1
+        row["main_thread_overhead"] = round(main, 4)
+        print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()
