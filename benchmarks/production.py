@@ -17,7 +17,6 @@ import time
 from pathlib import Path
 
 from engine import sheared_paper_cell
-
 from stickslip.run import PHASES, Progress, Simulation
 
 
@@ -51,7 +50,8 @@ def bare(steps: int, threads: int) -> dict:
     start, cpu = time.perf_counter(), time.thread_time()
     system.advance(steps)
     elapsed, main_cpu = time.perf_counter() - start, time.thread_time() - cpu
-    return {"case": "bare-engine", "main_thread_steps_per_s": round(steps / main_cpu, 1), "n": system.n_sys, "threads": threads, "steps": steps,
+    return {"case": "bare-engine", "main_thread_steps_per_s": round(steps / main_cpu, 1),
+            "n": system.n_sys, "threads": threads, "steps": steps,
             "steps_per_s": round(steps / elapsed, 1)}  # fmt: skip
 
 
