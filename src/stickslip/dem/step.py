@@ -13,6 +13,7 @@ correct. Three parallel loops a step. The caller (dem.system.System.advance) doe
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -101,123 +102,106 @@ def check_state(g, gw, limits):
     return -1, OK
 
 
+class Arrays(NamedTuple):
+    """Every array the step loop reads or writes (see dem.system.System for meanings)."""
+
+    g: np.ndarray  # (5, n_sys, 3) scaled derivatives of x, y, theta
+    gw: np.ndarray  # (5, 1 or 0, 2) the top wall's
+    pos: np.ndarray  # (n, 2) positions at the last prediction, x wrapped
+    vel: np.ndarray  # (n, 2)
+    omg: np.ndarray  # (n,)
+    radius: np.ndarray  # (n,)
+    mass: np.ndarray  # (n,)
+    inv_mass: np.ndarray  # (n_sys,)
+    inv_inertia: np.ndarray  # (n_sys,)
+    top_off: np.ndarray  # (n_top,) x of the top-wall disks relative to the wall
+    pi: np.ndarray  # (P,) pair list, sorted by (i, j)
+    pj: np.ndarray
+    start: np.ndarray  # (n_sys + 1,) pairs of i: start[i]..start[i+1]
+    tstart: np.ndarray  # (n + 1,) pairs with pj == q: tlist[tstart[q]..tstart[q+1]]
+    tlist: np.ndarray
+    hist: np.ndarray  # (P,) tangential histories
+    ref_pos: np.ndarray  # (n_sys, 2) positions at the last rebuild
+    ref_wall: np.ndarray  # (2,) wall position at the last rebuild
+    par: np.ndarray  # contact parameters (dem.contact)
+    drive: np.ndarray  # P_FORCE, K_S, V_S, WALL_MASS
+    clock: np.ndarray  # TIME, ANCHOR
+    limits: np.ndarray  # MAX_OVERLAP, SKIN, Y_LOW, Y_MARGIN
+    fx: np.ndarray  # (P,) outputs of the last force evaluation
+    fy: np.ndarray
+    fn: np.ndarray
+    ft: np.ndarray
+    acc: np.ndarray  # (n_sys, 3) work array
+    acc_w: np.ndarray  # (1 or 0, 2) work array
+    step: np.ndarray  # (1,) int64 step counter
+
+
 @njit(cache=True, nogil=True)
-def advance(
-    n_steps,
-    mid_step,
-    gear,
-    g,
-    gw,
-    pos,
-    vel,
-    omg,
-    radius,
-    mass,
-    inv_mass,
-    inv_inertia,
-    n_sys,
-    first_top,
-    top_off,
-    pi,
-    pj,
-    start,
-    tstart,
-    tlist,
-    hist,
-    ref_pos,
-    ref_wall,
-    par,
-    drive,
-    clock,
-    limits,
-    fx,
-    fy,
-    fn,
-    ft,
-    acc,
-    acc_w,
-    step,
-):
+def _forces(a, hist):
+    """Pair forces (updating `hist`), then the accelerations of every particle into a.acc
+    and of the top wall into a.acc_w. Returns the largest overlap."""
+    n_sys = a.g.shape[1]
+    deepest = pair_forces(a.pos, a.vel, a.omg, a.radius, a.mass, n_sys, a.pi, a.pj, hist,
+                          a.par, a.fx, a.fy, a.fn, a.ft)  # fmt: skip
+    if a.top_off.shape[0] > 0:
+        first_top = a.pos.shape[0] - a.top_off.shape[0]
+        wx, wy = body_force(first_top, a.pos.shape[0], a.tstart, a.tlist, a.fx, a.fy)
+        drive, m_w = a.drive, a.drive[WALL_MASS]
+        a.acc_w[0, 0] = (wx + drive[K_S] * (a.clock[ANCHOR] - a.gw[0, 0, 0])) / m_w
+        a.acc_w[0, 1] = (wy - drive[P_FORCE]) / m_w
+    gather_accelerations(a.start, a.tstart, a.tlist, a.fx, a.fy, a.ft, a.radius, a.inv_mass,
+                         a.inv_inertia, a.acc)  # fmt: skip
+    return deepest
+
+
+@njit(cache=True, nogil=True)
+def _predict(a, gear):
+    """Predict particles and wall; the largest squared displacement since the rebuild."""
+    dt, lx = a.par[DT], a.par[LX]
+    predict(a.g, gear)
+    worst = place_particles(a.g, a.pos, a.vel, a.omg, a.ref_pos, lx, dt)
+    a.clock[TIME] += dt
+    a.clock[ANCHOR] += a.drive[V_S] * dt
+    if a.top_off.shape[0] > 0:
+        predict_serial(a.gw, gear)
+        first_top = a.pos.shape[0] - a.top_off.shape[0]
+        place_wall(a.gw, a.pos, a.vel, first_top, a.top_off, lx, dt)
+        gw, ref = a.gw, a.ref_wall
+        worst = max(worst, (gw[0, 0, 0] - ref[0]) ** 2 + (gw[0, 0, 1] - ref[1]) ** 2)
+    return worst
+
+
+@njit(cache=True, nogil=True)
+def advance(n_steps, mid_step, gear, a):
     """Advance up to n_steps steps. Returns (status, steps_done, particle).
 
     mid_step: the prediction of the first step was already made (after a rebuild).
-    step: (1,) int64 step counter, clock: (TIME, ANCHOR), both updated in place;
-    acc (n_sys, 3), acc_w (n_walls, 2): work arrays.
+    a.step and a.clock are updated in place.
     """
-    dt, lx = par[DT], par[LX]
-    half_skin2 = (0.5 * limits[SKIN]) ** 2
-    has_wall = top_off.shape[0] > 0
+    half_skin2 = (0.5 * a.limits[SKIN]) ** 2
+    dt = a.par[DT]
     done = 0
     while done < n_steps:
-        if not mid_step:
-            predict(g, gear)
-            worst = place_particles(g, pos, vel, omg, ref_pos, lx, dt)
-            clock[TIME] += dt
-            clock[ANCHOR] += drive[V_S] * dt
-            if has_wall:
-                predict_serial(gw, gear)
-                place_wall(gw, pos, vel, first_top, top_off, lx, dt)
-                shift = (gw[0, 0, 0] - ref_wall[0]) ** 2 + (gw[0, 0, 1] - ref_wall[1]) ** 2
-                worst = max(worst, shift)
-            if worst > half_skin2:
-                return REBUILD, done, -1
+        if not mid_step and _predict(a, gear) > half_skin2:
+            return REBUILD, done, -1
         mid_step = False
-        deepest = pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, fn, ft)
-        if deepest > limits[MAX_OVERLAP]:
-            return OVERLAP, done, _deepest(pos, radius, pi, pj, lx)
-        if has_wall:
-            wx, wy = body_force(first_top, pos.shape[0], tstart, tlist, fx, fy)
-            m_w = drive[WALL_MASS]
-            acc_w[0, 0] = (wx + drive[K_S] * (clock[ANCHOR] - gw[0, 0, 0])) / m_w
-            acc_w[0, 1] = (wy - drive[P_FORCE]) / m_w
-            correct_serial(gw, acc_w, dt, gear)
-        gather_accelerations(start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia, acc)
-        correct(g, acc, dt, gear)
-        step[0] += 1
+        if _forces(a, a.hist) > a.limits[MAX_OVERLAP]:
+            return OVERLAP, done, _deepest(a.pos, a.radius, a.pi, a.pj, a.par[LX])
+        correct_serial(a.gw, a.acc_w, dt, gear)
+        correct(a.g, a.acc, dt, gear)
+        a.step[0] += 1
         done += 1
-    bad, status = check_state(g, gw, limits)
+    bad, status = check_state(a.g, a.gw, a.limits)
     return status, done, bad
 
 
 @njit(cache=True, nogil=True)
-def set_accelerations(
-    g,
-    gw,
-    pos,
-    vel,
-    omg,
-    radius,
-    mass,
-    inv_mass,
-    inv_inertia,
-    n_sys,
-    first_top,
-    pi,
-    pj,
-    start,
-    tstart,
-    tlist,
-    hist,
-    par,
-    drive,
-    clock,
-    fx,
-    fy,
-    fn,
-    ft,
-):
+def set_accelerations(a):
     """Store dt^2/2 a of the current state in g[2] and gw[2] (histories untouched)."""
-    h = 0.5 * par[DT] ** 2
-    pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist.copy(), par, fx, fy, fn, ft)
-    for i in range(n_sys):
-        sx, sy, st = particle_force(i, start, tstart, tlist, fx, fy, ft)
-        g[2, i, 0] = h * sx * inv_mass[i]
-        g[2, i, 1] = h * sy * inv_mass[i]
-        g[2, i, 2] = -h * radius[i] * st * inv_inertia[i]
-    if gw.shape[1] > 0:
-        wx, wy = body_force(first_top, pos.shape[0], tstart, tlist, fx, fy)
-        gw[2, 0, 0] = h * (wx + drive[K_S] * (clock[ANCHOR] - gw[0, 0, 0])) / drive[WALL_MASS]
-        gw[2, 0, 1] = h * (wy - drive[P_FORCE]) / drive[WALL_MASS]
+    h = 0.5 * a.par[DT] ** 2
+    _forces(a, a.hist.copy())
+    a.g[2] = h * a.acc
+    a.gw[2] = h * a.acc_w
 
 
 @njit(cache=True, nogil=True)

@@ -170,80 +170,24 @@ class System:
 
     def set_accelerations(self) -> None:
         """Start the integrator from the accelerations of the current forces."""
-        step.set_accelerations(
-            self.g,
-            self.gw,
-            self.pos,
-            self.vel,
-            self.omg,
-            self.radius,
-            self.mass,
-            self.inv_mass,
-            self.inv_inertia,
-            self.n_sys,
-            self.first_top,
-            self.pi,
-            self.pj,
-            self.start,
-            self.tstart,
-            self.tlist,
-            self.hist,
-            self.par,
-            self.drive,
-            self.clock,
-            self.fx,
-            self.fy,
-            self.fn,
-            self.ft,
-        )
+        step.set_accelerations(self._arrays())
 
     def advance(self, n_steps: int) -> None:
         """Integrate n_steps time steps; raises InstabilityError on a blow-up."""
         _set_threads(self.cfg.threads, self.n_sys)
+        gear = self.cfg.integrator == "gear"
         mid, left = False, int(n_steps)
         while left > 0:
-            status, done, bad = step.advance(
-                left,
-                mid,
-                self.cfg.integrator == "gear",
-                self.g,
-                self.gw,
-                self.pos,
-                self.vel,
-                self.omg,
-                self.radius,
-                self.mass,
-                self.inv_mass,
-                self.inv_inertia,
-                self.n_sys,
-                self.first_top,
-                self.top_off,
-                self.pi,
-                self.pj,
-                self.start,
-                self.tstart,
-                self.tlist,
-                self.hist,
-                self.ref_pos,
-                self.ref_wall,
-                self.par,
-                self.drive,
-                self.clock,
-                self.limits,
-                self.fx,
-                self.fy,
-                self.fn,
-                self.ft,
-                self.acc,
-                self.acc_w,
-                self.step,
-            )
+            status, done, bad = step.advance(left, mid, gear, self._arrays())
             left -= done
             mid = status == step.REBUILD
             if mid:
                 self.rebuild()
             elif status != step.OK:
                 raise InstabilityError(self._blowup_message(status, bad))
+
+    def _arrays(self) -> step.Arrays:
+        return step.Arrays(*(getattr(self, name) for name in step.Arrays._fields))
 
     def _blowup_message(self, status, bad):
         what = {
