@@ -17,6 +17,8 @@ import math
 
 from numba import njit, prange
 
+from stickslip.dem.space import min_image
+
 # indices into the parameter vector of the kernels
 K_N, K_T, G0, G1, GT_RATIO, MU, MU_WALL, DT, LX = range(9)
 N_PARAMS = 9
@@ -33,16 +35,11 @@ def pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, f
     gt_ratio, dt, lx = par[GT_RATIO], par[DT], par[LX]
     mu, mu_wall = par[MU], par[MU_WALL]
     inv_kt = 1.0 / kt if kt > 0 else 0.0
-    half = 0.5 * lx
     worst = 0.0
     for k in prange(pi.shape[0]):
         i = pi[k]
         j = pj[k]
-        dx = pos[i, 0] - pos[j, 0]
-        if dx > half:
-            dx -= lx
-        elif dx < -half:
-            dx += lx
+        dx = min_image(pos[i, 0] - pos[j, 0], lx)
         dy = pos[i, 1] - pos[j, 1]
         reach = radius[i] + radius[j]
         r2 = dx * dx + dy * dy

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from stickslip.dem.space import min_image
+
 MAX_HALF_NEIGHBORS = 48  # per particle, within the cutoff and with a larger index
 
 
@@ -62,7 +64,6 @@ def build_pairs(pos, radius, n_sys, lx, skin):
     cell_size = 2 * rmax + skin
     ncx, ncy, cell, cstart, members = _cell_grid(pos, lx, cell_size)
     nbx = 3 if ncx >= 3 else ncx  # fewer than 3 columns: visit each column once
-    half = 0.5 * lx
     buf = np.empty((n_sys, MAX_HALF_NEIGHBORS), np.int32)
     count = np.zeros(n_sys, np.int64)
     overflow = 0
@@ -81,11 +82,7 @@ def build_pairs(pos, radius, n_sys, lx, skin):
                     j = members[s]
                     if j <= i:
                         continue
-                    dx = pos[i, 0] - pos[j, 0]
-                    if dx > half:
-                        dx -= lx
-                    elif dx < -half:
-                        dx += lx
+                    dx = min_image(pos[i, 0] - pos[j, 0], lx)
                     dy = pos[i, 1] - pos[j, 1]
                     cut = radius[i] + radius[j] + skin
                     if dx * dx + dy * dy < cut * cut:

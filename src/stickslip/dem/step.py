@@ -20,6 +20,7 @@ from numba import njit, prange
 
 from stickslip.dem.contact import DT, LX, body_force, pair_forces, particle_force
 from stickslip.dem.integrate import correct, correct_serial, predict, predict_serial
+from stickslip.dem.space import min_image, wrap
 
 OK, REBUILD, OVERLAP, NOT_FINITE, ESCAPED = range(5)
 
@@ -31,26 +32,12 @@ TIME, ANCHOR = range(2)
 MAX_OVERLAP, SKIN, Y_LOW, Y_MARGIN = range(4)
 
 
-@njit(inline="always")
-def _wrap(x, lx):
-    return x - lx * math.floor(x / lx)
-
-
-@njit(inline="always")
-def _min_image(dx, half, lx):
-    if dx > half:
-        return dx - lx
-    if dx < -half:
-        return dx + lx
-    return dx
-
-
 @njit(cache=True, nogil=True)
 def place_wall(gw, pos, vel, first_top, top_off, lx, dt):
     """Top-wall particles on the rigid wall: positions (x wrapped) and velocities."""
     for w in range(top_off.shape[0]):
         q = first_top + w
-        pos[q, 0] = _wrap(gw[0, 0, 0] + top_off[w], lx)
+        pos[q, 0] = wrap(gw[0, 0, 0] + top_off[w], lx)
         pos[q, 1] = gw[0, 0, 1]
         vel[q, 0] = gw[1, 0, 0] / dt
         vel[q, 1] = gw[1, 0, 1] / dt
@@ -60,20 +47,20 @@ def place_wall(gw, pos, vel, first_top, top_off, lx, dt):
 def place_particles(g, pos, vel, omg, ref_pos, lx, dt):
     """Wrap x into [0, lx) in g, copy the prediction to pos/vel/omg; the largest squared
     displacement since the last rebuild."""
-    half = 0.5 * lx
+
     inv_dt = 1.0 / dt
     worst = 0.0
     for i in prange(g.shape[1]):
         x = g[0, i, 0]
         if x < 0.0 or x >= lx:
-            x = _wrap(x, lx)
+            x = wrap(x, lx)
             g[0, i, 0] = x
         pos[i, 0] = x
         pos[i, 1] = g[0, i, 1]
         vel[i, 0] = g[1, i, 0] * inv_dt
         vel[i, 1] = g[1, i, 1] * inv_dt
         omg[i] = g[1, i, 2] * inv_dt
-        dx = _min_image(x - ref_pos[i, 0], half, lx)
+        dx = min_image(x - ref_pos[i, 0], lx)
         dy = pos[i, 1] - ref_pos[i, 1]
         worst = max(worst, dx * dx + dy * dy)
     return worst

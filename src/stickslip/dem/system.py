@@ -17,6 +17,7 @@ from stickslip.config import Config, collision_time
 from stickslip.dem import neighbors, step
 from stickslip.dem.contact import N_PARAMS
 from stickslip.dem.packing import build_cell
+from stickslip.dem.space import min_image
 from stickslip.errors import InstabilityError
 from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 
@@ -354,15 +355,10 @@ def _kinematics(g, gw, pos, top_off, first_top, dt, lx):
 @njit(cache=True, nogil=True)
 def _touching(pos, radius, pi, pj, fn, ft, lx):
     """The listed pairs that overlap, with their forces (one pass, no temporaries)."""
-    half = 0.5 * lx
     keep = np.empty(pi.shape[0], np.int64)
     m = 0
     for k in range(pi.shape[0]):
-        dx = pos[pi[k], 0] - pos[pj[k], 0]
-        if dx > half:
-            dx -= lx
-        elif dx < -half:
-            dx += lx
+        dx = min_image(pos[pi[k], 0] - pos[pj[k], 0], lx)
         dy = pos[pi[k], 1] - pos[pj[k], 1]
         if dx * dx + dy * dy < (radius[pi[k]] + radius[pj[k]]) ** 2:
             keep[m] = k
