@@ -76,11 +76,14 @@ def cmd_config(args) -> int:
     return 0
 
 
-def _add_config_args(p):
+def _add_config_args(p, default=None):
     p.add_argument(
         "config",
+        nargs="?" if default else None,
+        default=default,
         metavar="PRESET|CONFIG.toml",
-        help="a preset name (paper, demo) or a TOML config file",
+        help="a preset name (paper, demo) or a TOML config file"
+        + (f" (default {default})" if default else ""),
     )
     p.add_argument(
         "--set",
@@ -88,6 +91,12 @@ def _add_config_args(p):
         metavar="KEY=VALUE",
         help="override a config value (repeatable), e.g. --set samples=50000",
     )
+
+
+def _add_run_file_args(p, output_help: str):
+    p.add_argument("run", type=Path, metavar="RUN.h5")
+    p.add_argument("-o", "--output", type=Path, default=None, help=output_help)
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -108,14 +117,7 @@ def parser() -> argparse.ArgumentParser:
         "before each slip and write an HTML report. Running it again resumes an "
         "interrupted run and reuses finished stages.",
     )
-    p.add_argument(
-        "config",
-        nargs="?",
-        default="demo",
-        metavar="PRESET|CONFIG.toml",
-        help="a preset name (paper, demo) or a TOML config file (default demo)",
-    )
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a value")
+    _add_config_args(p, default="demo")
     p.add_argument(
         "-o",
         "--output",
@@ -134,16 +136,7 @@ def parser() -> argparse.ArgumentParser:
         description="Detect the slips of a run, measure every quantity before each (by "
         "exact replay from its snapshots) and write an HTML report.",
     )
-    p.add_argument("run", type=Path, metavar="RUN.h5")
-    p.add_argument(
-        "-o",
-        "--output",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="report folder (default RUN-report/ beside the file)",
-    )
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_run_file_args(p, "report folder (default RUN-report/ beside the file)")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser(
@@ -174,11 +167,7 @@ def parser() -> argparse.ArgumentParser:
         description="Stream the frames of a run and write one row per frame "
         "with every measure of the paper (Parquet or CSV by suffix).",
     )
-    p.add_argument("run", type=Path, metavar="RUN.h5")
-    p.add_argument(
-        "-o", "--output", type=Path, default=None, help="table path (default RUN.measures.parquet)"
-    )
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_run_file_args(p, "table path (default RUN.measures.parquet)")
     p.set_defaults(func=cmd_measures)
 
     p = sub.add_parser(
