@@ -36,12 +36,13 @@ def test_main_job_refuses_a_folder_of_another_config(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_demo_preset_sticks_and_slips(tmp_path):
-    """The demo cell: quiet sticks below v*_f broken by at least 20 slips well above it."""
+    """The demo cell: quiet sticks below v*_f broken by at least 20 slips an order of
+    magnitude above it (the paper's rule also counts the smaller crossings)."""
     result = run_job(load_preset("demo"), tmp_path / "demo", progress=False)
     with open_run(tmp_path / "demo" / "run.h5") as run:
         events = detect_slips(run.wall["time"], run.wall["vx"])
     assert len(events) >= 20
     assert (events.table["peak_vx"] > 2e-3).all()
-    assert (events.table["peak_vx"] > 1e-2).sum() >= 5  # an order of magnitude above v*_f
+    assert (events.table["peak_vx"] > 1e-2).sum() >= 20  # an order of magnitude above v*_f
     assert events.v_fine < 1e-3
     assert result.report.exists()
