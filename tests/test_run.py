@@ -184,3 +184,18 @@ def test_window_measures_by_replay_equal_measures_of_stored_frames(tmp_path):
                                rtol=1e-6, atol=1e-12)  # fmt: skip
     np.testing.assert_array_equal(table.loc[rows, "W2B0"], full.loc[rows, "W2B0"])
     assert table["wall_vx"].notna().all()
+
+
+def test_replay_that_differs_from_the_run_fails_loudly(tmp_path):
+    from stickslip.errors import StickslipError
+    from stickslip.replay import Replayer
+
+    path = simulate(tiny(), tmp_path / "run.h5", progress=False)
+    replayer = Replayer(path)
+    replayer.wall_x[25] += 1e-12  # as if another engine build had made the run
+    with pytest.raises(StickslipError, match="differs from the stored run at sample 25"):
+        list(replayer.frames(22, 30))
+    with open_run(path) as run:
+        from stickslip.dem import engine_fingerprint
+
+        assert run.versions["engine"] == engine_fingerprint()

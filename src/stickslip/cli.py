@@ -65,9 +65,68 @@ def cmd_measures(args) -> int:
     from stickslip.store import open_run
 
     out = args.output or args.run.with_suffix(".measures.parquet")
-    with open_run(args.run) as run:
-        table = measure_table(run.cell, run.frames(), progress=not args.quiet)
+    if args.workers > 1 or args.scheduler:
+        from stickslip.distributed import measure_table_dask
+
+        table = measure_table_dask(
+            args.run, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet
+        )
+    else:
+        with open_run(args.run) as run:
+            table = measure_table(run.cell, run.frames(), progress=not args.quiet)
     print(f"wrote {write_table(table, out)} ({len(table)} frames)")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from stickslip.distributed import sweep
+
+    summary = sweep(
+        args.sweep,
+        args.output,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not args.quiet,
+    )
+    print(summary.to_string(index=False))
+    return 0
+
+
+def cmd_import_lammps(args) -> int:
+    from stickslip.io import import_lammps
+
+    path = import_lammps(
+        args.atoms,
+        args.contacts,
+        args.output,
+        box_width=args.box_width,
+        wall_types=tuple(args.wall_types),
+        wall_table=args.wall_table,
+        overwrite=args.force,
+    )
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_forecast(args) -> int:
+    from stickslip.forecast import forecast_run
+
+    out = args.output or args.run.with_name(args.run.stem + "-forecast")
+    forecast_run(
+        args.run, out, horizons=tuple(args.horizons), stride=args.stride, progress=not args.quiet
+    )
+    print(f"wrote {out / 'forecast.json'}")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from stickslip.io import export_gsd, export_lammps
+
+    if args.to == "gsd":
+        print(f"wrote {export_gsd(args.run, args.output)}")
+    else:
+        for path in export_lammps(args.run, args.output).values():
+            print(f"wrote {path}")
     return 0
 
 
@@ -97,6 +156,16 @@ def _add_run_file_args(p, output_help: str):
     p.add_argument("run", type=Path, metavar="RUN.h5")
     p.add_argument("-o", "--output", type=Path, default=None, help=output_help)
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+
+def _add_dask_args(p, workers: int):
+    p.add_argument("--workers", type=int, default=workers, help="Dask workers on this machine")
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="an existing Dask scheduler instead of a local cluster",
+    )
 
 
 def parser() -> argparse.ArgumentParser:
@@ -168,7 +237,65 @@ def parser() -> argparse.ArgumentParser:
         "with every measure of the paper (Parquet or CSV by suffix).",
     )
     _add_run_file_args(p, "table path (default RUN.measures.parquet)")
+    _add_dask_args(p, workers=1)
     p.set_defaults(func=cmd_measures)
+
+    p = sub.add_parser(
+        "sweep",
+        help="many simulations over a grid of config values (Dask)",
+        description="Run every point of a sweep file's grid as a Dask task (each its own "
+        "resumable run file), then summarise slips and regime per point.",
+    )
+    p.add_argument("sweep", type=Path, metavar="SWEEP.toml")
+    p.add_argument("-o", "--output", type=Path, required=True, metavar="DIR")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_dask_args(p, workers=2)
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser(
+        "forecast",
+        help="forecast slips from the precursor measures",
+        description="Label every stick-phase sample by whether a slip starts within H "
+        "tau_c, fit logistic regression and boosted trees on earlier slips, score them on "
+        "later ones against the time-since-slip and spring-force baselines.",
+    )
+    _add_run_file_args(p, "output folder (default RUN-forecast/ beside the file)")
+    p.add_argument(
+        "--horizons",
+        type=float,
+        nargs="+",
+        default=[1.0, 2.0, 5.0],
+        metavar="H",
+        help="warning horizons in tau_c (default 1 2 5)",
+    )
+    p.add_argument("--stride", type=int, default=5, help="samples between measured rows")
+    p.set_defaults(func=cmd_forecast)
+
+    p = sub.add_parser(
+        "import-lammps",
+        help="convert LAMMPS dump files into a run file",
+        description="Read a per-atom dump custom file and a per-contact dump local file "
+        "(see docs/interop.md for the columns) into the stickslip trajectory format.",
+    )
+    p.add_argument("atoms", type=Path, metavar="ATOMS.dump")
+    p.add_argument("contacts", type=Path, metavar="CONTACTS.dump")
+    p.add_argument("-o", "--output", type=Path, required=True, metavar="RUN.h5")
+    p.add_argument("--box-width", type=float, default=None, help="Lx (default: from the dump)")
+    p.add_argument("--wall-types", type=int, nargs=2, default=[2, 3], metavar=("BOTTOM", "TOP"))
+    p.add_argument("--wall-table", type=Path, default=None, help="text table of the wall state")
+    p.add_argument("--force", action="store_true", help="replace an existing run file")
+    p.set_defaults(func=cmd_import_lammps)
+
+    p = sub.add_parser(
+        "export",
+        help="write a run as GSD (OVITO, freud) or LAMMPS dump files",
+        description="GSD: contacts as bonds with per-bond forces. LAMMPS: dump custom + "
+        "dump local files (and a wall table) that import-lammps reads back.",
+    )
+    p.add_argument("run", type=Path, metavar="RUN.h5")
+    p.add_argument("--to", choices=("gsd", "lammps"), required=True)
+    p.add_argument("-o", "--output", type=Path, required=True, help="file (gsd) or prefix")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser(
         "config",

@@ -15,6 +15,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from stickslip.config import from_dict
+from stickslip.dem import engine_fingerprint
 from stickslip.dem.system import System
 from stickslip.errors import StickslipError
 from stickslip.frame import Frame
@@ -22,7 +23,11 @@ from stickslip.store import open_run
 
 
 class Replayer:
-    """Recompute production frames of a run; consecutive requests reuse the engine."""
+    """Recompute production frames of a run; consecutive requests reuse the engine.
+
+    Every recomputed frame is checked against the run's stored wall series, so a replay
+    that does not reproduce the run (a run made by another engine build) fails loudly.
+    """
 
     def __init__(self, path):
         self.path = path
@@ -30,6 +35,14 @@ class Replayer:
             self.cfg = from_dict(tomllib.loads(run.config_toml), source=str(path))
             self.n_samples = run.n_samples
             self.snapshot_samples = run.snapshot_samples
+            self.wall_x = np.asarray(run.wall["x"])
+            built_by = run.versions.get("engine")
+        if built_by is not None and built_by != engine_fingerprint():
+            raise StickslipError(
+                f"{path}: made by another engine build ({built_by}, this is "
+                f"{engine_fingerprint()}); its unstored frames cannot be "
+                "recomputed exactly"
+            )
         self._system: System | None = None
         self._at = -1  # samples the engine has completed
 
@@ -47,6 +60,11 @@ class Replayer:
         for sample in range(self._at, stop):
             self._system.advance(self.cfg.sample_every)
             self._at = sample + 1
+            if self._system.wall.x != self.wall_x[sample]:
+                raise StickslipError(
+                    f"{self.path}: replay differs from the stored run at "
+                    f"sample {sample}; its frames cannot be recomputed"
+                )
             if sample >= start:
                 yield self._system.frame()
 

@@ -148,6 +148,9 @@ def _versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             versions[dist] = "not installed"
     versions["hdf5"] = h5py.version.hdf5_version
+    from stickslip.dem import engine_fingerprint
+
+    versions["engine"] = engine_fingerprint()
     return versions
 
 

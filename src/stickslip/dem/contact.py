@@ -24,78 +24,106 @@ K_N, K_T, G0, G1, GT_RATIO, MU, MU_WALL, DT, LX = range(9)
 N_PARAMS = 9
 
 
+@njit(inline="always")
+def _pair(k, pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par):
+    """Physics of pair k: (overlap, F_x on i, F_y on i, F_n, F_t, new history xi).
+
+    A pair not touching has overlap <= 0, zero forces and xi = 0.
+    """
+    kn, kt, g0, g1 = par[K_N], par[K_T], par[G0], par[G1]
+    i = pi[k]
+    j = pj[k]
+    dx = min_image(pos[i, 0] - pos[j, 0], par[LX])
+    dy = pos[i, 1] - pos[j, 1]
+    reach = radius[i] + radius[j]
+    r2 = dx * dx + dy * dy
+    if r2 >= reach * reach:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    r = math.sqrt(r2)
+    inv_r = 1.0 / r
+    nx = dx * inv_r
+    ny = dy * inv_r
+    wall = j >= n_sys
+    meff = mass[i] if wall else mass[i] * mass[j] / (mass[i] + mass[j])
+    gamma_n = g0 + g1 * math.sqrt(kn / meff) if g1 != 0.0 else g0
+    dvx = vel[i, 0] - vel[j, 0]
+    dvy = vel[i, 1] - vel[j, 1]
+    vn = dvx * nx + dvy * ny
+    vt = -dvx * ny + dvy * nx - (radius[i] * omg[i] + radius[j] * omg[j])
+    f_n = max(kn * (reach - r) - gamma_n * meff * vn, 0.0)
+    xi = hist[k] + vt * par[DT]
+    f_t = -kt * xi - par[GT_RATIO] * gamma_n * meff * vt
+    limit = (par[MU_WALL] if wall else par[MU]) * f_n
+    if abs(f_t) > limit:
+        f_t = math.copysign(limit, f_t)
+        xi = -f_t / kt if kt > 0 else 0.0
+    return reach - r, f_n * nx - f_t * ny, f_n * ny + f_t * nx, f_n, f_t, xi
+
+
 @njit(parallel=True, cache=True, nogil=True)
 def pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, fn, ft):
     """Forces of every listed pair; updates the histories xi. Returns the largest overlap.
 
     pos, vel: (n, 2); omg, radius, mass: (n,); pi, pj, hist: (P,); par: parameter vector;
-    outputs fx, fy (force on i), fn, ft: (P,). Pairs not touching get zero force and xi = 0.
+    outputs fx, fy (force on i), fn, ft: (P,).
     """
-    kn, kt, g0, g1 = par[K_N], par[K_T], par[G0], par[G1]
-    gt_ratio, dt, lx = par[GT_RATIO], par[DT], par[LX]
-    mu, mu_wall = par[MU], par[MU_WALL]
-    inv_kt = 1.0 / kt if kt > 0 else 0.0
     worst = 0.0
     for k in prange(pi.shape[0]):
-        i = pi[k]
-        j = pj[k]
-        dx = min_image(pos[i, 0] - pos[j, 0], lx)
-        dy = pos[i, 1] - pos[j, 1]
-        reach = radius[i] + radius[j]
-        r2 = dx * dx + dy * dy
-        if r2 >= reach * reach:
-            hist[k] = 0.0
-            fx[k] = 0.0
-            fy[k] = 0.0
-            fn[k] = 0.0
-            ft[k] = 0.0
-            continue
-        r = math.sqrt(r2)
-        inv_r = 1.0 / r
-        nx = dx * inv_r
-        ny = dy * inv_r
-        delta = reach - r
+        delta, fx[k], fy[k], fn[k], ft[k], hist[k] = _pair(
+            k, pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par
+        )
         worst = max(worst, delta)
-        wall = j >= n_sys
-        meff = mass[i] if wall else mass[i] * mass[j] / (mass[i] + mass[j])
-        gamma_n = g0 + g1 * math.sqrt(kn / meff) if g1 != 0.0 else g0
-        dvx = vel[i, 0] - vel[j, 0]
-        dvy = vel[i, 1] - vel[j, 1]
-        vn = dvx * nx + dvy * ny
-        vt = -dvx * ny + dvy * nx - (radius[i] * omg[i] + radius[j] * omg[j])
-        f_n = max(kn * delta - gamma_n * meff * vn, 0.0)
-        xi = hist[k] + vt * dt
-        f_t = -kt * xi - gt_ratio * gamma_n * meff * vt
-        limit = (mu_wall if wall else mu) * f_n
-        if abs(f_t) > limit:
-            f_t = math.copysign(limit, f_t)
-            xi = -f_t * inv_kt
-        hist[k] = xi
-        fx[k] = f_n * nx - f_t * ny
-        fy[k] = f_n * ny + f_t * nx
-        fn[k] = f_n
-        ft[k] = f_t
+    return worst
+
+
+@njit(cache=True, nogil=True)
+def pair_forces_scatter(
+    pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, fn, ft, total
+):
+    """`pair_forces` on one thread, also summing (F_x, F_y, sum of F_t) per system
+    particle into total (n_sys, 3) in increasing pair order, as `particle_force` does."""
+    total[:] = 0.0
+    worst = 0.0
+    for k in range(pi.shape[0]):
+        delta, fx[k], fy[k], fn[k], ft[k], hist[k] = _pair(
+            k, pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par
+        )
+        worst = max(worst, delta)
+        i, j = pi[k], pj[k]
+        total[i, 0] += fx[k]
+        total[i, 1] += fy[k]
+        total[i, 2] += ft[k]
+        if j < n_sys:
+            total[j, 0] -= fx[k]
+            total[j, 1] -= fy[k]
+            total[j, 2] += ft[k]
     return worst
 
 
 @njit(inline="always")
 def particle_force(q, start, tstart, tlist, fx, fy, ft):
-    """(F_x, F_y, sum of F_t) on particle q, summed over its pairs in a fixed order.
+    """(F_x, F_y, sum of F_t) on particle q, summed over its pairs in increasing pair
+    order (the order of `pair_forces_scatter`, so both give the same bits).
 
     The torque on q is -R_q times the returned sum of F_t.
     """
     sx = 0.0
     sy = 0.0
     st = 0.0
-    for k in range(start[q], start[q + 1]):
-        sx += fx[k]
-        sy += fy[k]
-        st += ft[k]
-    for m in range(tstart[q], tstart[q + 1]):
-        k = tlist[m]
-        sx -= fx[k]
-        sy -= fy[k]
-        st += ft[k]
+    a, a_end = start[q], start[q + 1]  # pairs (q, j), increasing k
+    m, m_end = tstart[q], tstart[q + 1]  # pairs (i, q), increasing k
+    while a < a_end or m < m_end:
+        if m == m_end or (a < a_end and a < tlist[m]):
+            sx += fx[a]
+            sy += fy[a]
+            st += ft[a]
+            a += 1
+        else:
+            k = tlist[m]
+            sx -= fx[k]
+            sy -= fy[k]
+            st += ft[k]
+            m += 1
     return sx, sy, st
 
 

@@ -175,11 +175,11 @@ class System:
 
     def advance(self, n_steps: int) -> None:
         """Integrate n_steps time steps; raises InstabilityError on a blow-up."""
-        _set_threads(self.cfg.threads, self.n_sys)
+        serial = _set_threads(self.cfg.threads, self.n_sys) == 1
         gear = self.cfg.integrator == "gear"
         mid, left = False, int(n_steps)
         while left > 0:
-            status, done, bad = step.advance(left, mid, gear, self._arrays())
+            status, done, bad = step.advance(left, mid, gear, serial, self._arrays())
             left -= done
             mid = status == step.REBUILD
             if mid:
@@ -314,7 +314,7 @@ class System:
 PARALLEL_FROM = 2000  # threads = 0 (auto) uses every core from this many system disks on
 
 
-def _set_threads(threads: int, n_sys: int) -> None:
+def _set_threads(threads: int, n_sys: int) -> int:
     """Thread count of the kernels: `threads`, or for 0 every core for large cells and one
     for small ones (where waking threads three times a step costs more than it saves)."""
     cores = numba.config.NUMBA_NUM_THREADS
@@ -322,6 +322,7 @@ def _set_threads(threads: int, n_sys: int) -> None:
     if _THREADS.get("set") != want:  # numba.get_num_threads() itself costs tens of us
         numba.set_num_threads(want)
         _THREADS["set"] = want
+    return want
 
 
 _THREADS: dict[str, int] = {}

@@ -1,0 +1,282 @@
+"""Measures and parameter sweeps on a Dask cluster (usage and file format: docs/interop.md).
+
+`measure_table_dask` splits a run's stored frames into chunks of consecutive frames, one
+task per chunk; each task opens the run file itself (workers must see the same path)
+and measures its frames plus the first frame of the next chunk, for the pair measures of
+its last row. The table equals `measure_table` over the whole run, bit for bit.
+
+`sweep` runs one simulation per point of a grid over config keys, each a task writing
+its own run file (resumed if a checkpoint exists, skipped if complete), and summarises
+every run's slips and regime in one table.
+
+Dask (``pip install "stickslip[dask]"``) is imported only when these functions run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import logging
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from stickslip.config import Config, from_dict
+from stickslip.config import load as load_config
+from stickslip.errors import StickslipError
+from stickslip.events import SlipDetection, detect_slips
+from stickslip.measures.pipeline import measure_table
+from stickslip.run import checkpoint_path, is_complete, simulate
+from stickslip.store import open_run
+
+REGIMES = ("stick-slip", "steady sliding", "creep/stick")
+SLIP_PEAK_FACTOR = 10.0  # a stick-slip slip peaks above 10 v*_f
+MIN_SLIPS = 3
+SLIDING_FRACTION = 0.5  # steady sliding: v_x > v*_f in more than half the samples
+SWEEP_KEYS = ("base", "name", "set", "grid", "detection")
+
+
+def _distributed():
+    try:
+        import distributed
+    except ImportError:
+        raise StickslipError('Dask is needed for this: pip install "stickslip[dask]"') from None
+    return distributed
+
+
+@contextlib.contextmanager
+def dask_client(workers: int = 2, scheduler: str | None = None):
+    """A dask.distributed Client: on ``scheduler`` (an address) if given, else on a new
+    LocalCluster of ``workers`` processes with one thread each (closed on exit)."""
+    dd = _distributed()
+    if scheduler is not None:
+        with dd.Client(scheduler) as client:
+            yield client
+        return
+    if workers < 1:
+        raise StickslipError(f"workers must be >= 1, got {workers}")
+    cluster = dd.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                              dashboard_address=None, silence_logs=logging.ERROR)  # fmt: skip
+    with cluster, dd.Client(cluster) as client:
+        yield client
+
+
+def _gather(client, futures: list, progress: bool, desc: str) -> list:
+    """Results of ``futures`` in order, with a progress bar as they complete."""
+    if progress:
+        from tqdm import tqdm
+
+        dd = _distributed()
+        for _ in tqdm(dd.as_completed(futures), total=len(futures), desc=desc):
+            pass
+    return client.gather(futures)
+
+
+# ----------------------------------------------------------------------------- measures
+
+
+def frame_chunks(n_frames: int, chunk: int) -> list[tuple[int, int]]:
+    """[a, b) ranges of ``chunk`` consecutive frames covering 0 .. n_frames."""
+    if chunk < 1:
+        raise StickslipError(f"chunk must be >= 1 frame, got {chunk}")
+    return [(a, min(a + chunk, n_frames)) for a in range(0, n_frames, chunk)]
+
+
+def measure_chunk(run_path, a: int, b: int, triangles: bool = True) -> pd.DataFrame:
+    """Rows a .. b-1 of the run's measure table (reads frames a .. b, one past the chunk
+    for the pair measures of row b-1 unless b is the last frame)."""
+    with open_run(run_path) as run:
+        stop = min(b + 1, run.n_frames)
+        table = measure_table(run.cell, run.frames(a, stop), triangles=triangles)
+    return table.iloc[: b - a]
+
+
+def measure_table_dask(
+    run_path,
+    *,
+    workers: int = 2,
+    scheduler: str | None = None,
+    chunk: int = 256,
+    progress: bool = False,
+    triangles: bool = True,
+) -> pd.DataFrame:
+    """The measure table of a run (see stickslip.measures.pipeline), computed by Dask in
+    chunks of ``chunk`` frames; identical to ``measure_table(run.cell, run.frames())``."""
+    run_path = str(Path(run_path).resolve())
+    with open_run(run_path) as run:
+        chunks = frame_chunks(run.n_frames, chunk)
+    if not chunks:
+        return measure_chunk(run_path, 0, 0, triangles)
+    with dask_client(workers, scheduler) as client:
+        futures = [client.submit(measure_chunk, run_path, a, b, triangles, pure=False)
+                   for a, b in chunks]  # fmt: skip
+        parts = _gather(client, futures, progress, "measures")
+    return pd.concat(parts, ignore_index=True)
+
+
+# ----------------------------------------------------------------------------- sweeps
+
+
+def regime(vx: np.ndarray, peaks: np.ndarray, v_rough: float) -> str:
+    """'steady sliding' if v_x > v*_f in more than half the samples; else 'stick-slip' if
+    at least 3 slips peak above 10 v*_f; else 'creep/stick'. v*_f = v_rough."""
+    if vx.size and np.mean(vx > v_rough) > SLIDING_FRACTION:
+        return "steady sliding"
+    if np.count_nonzero(peaks > SLIP_PEAK_FACTOR * v_rough) >= MIN_SLIPS:
+        return "stick-slip"
+    return "creep/stick"
+
+
+def run_summary(run_path, detection: SlipDetection | None = None) -> dict:
+    """Slip count, mean interval, mean force drop, moving fraction and regime of a run."""
+    params = detection or SlipDetection()
+    with open_run(run_path) as run:
+        w = run.wall
+        vx = np.asarray(w["vx"])
+        events = detect_slips(w["time"], vx, x=w["x"], y=w["y"],
+                              spring_force=w["spring_force"], params=params)  # fmt: skip
+    table = events.table
+    return {
+        "slips": len(events),
+        "mean_interval": float(table["interval"].mean()) if len(table) else np.nan,
+        "mean_force_drop": float(table["force_drop"].mean()) if len(table) else np.nan,
+        "moving_fraction": float(np.mean(vx > params.v_rough)) if vx.size else np.nan,
+        "regime": regime(vx, table["peak_vx"].to_numpy(float), params.v_rough),
+    }
+
+
+def run_point(cfg: Config, path, detection: SlipDetection | None = None) -> dict:
+    """Simulate one sweep point into ``path`` (resume from its checkpoint, skip if the
+    run is complete) and summarise it."""
+    path = Path(path)
+    if path.exists() and is_complete(path):
+        status = "skipped"
+    else:
+        resume = checkpoint_path(path).exists() or path.exists()
+        simulate(cfg, path, resume=resume, progress=False)
+        status = "resumed" if resume else "ran"
+    return {"run": path.name, "status": status} | run_summary(path, detection)
+
+
+def _sweep_error(path, message: str) -> StickslipError:
+    return StickslipError(f"{path}: {message}")
+
+
+def _read_sweep(path: Path) -> dict:
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise _sweep_error(path, "no such sweep file") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise _sweep_error(path, f"cannot read: {exc}") from None
+    for key in data:
+        if key not in SWEEP_KEYS:
+            raise _sweep_error(path, f"unknown key '{key}' (known: {', '.join(SWEEP_KEYS)})")
+    if not isinstance(data.get("base"), str):
+        raise _sweep_error(path, "'base' must name a preset or a config TOML file")
+    for table in ("set", "grid", "detection"):
+        if not isinstance(data.get(table, {}), dict):
+            raise _sweep_error(path, f"'{table}' must be a table")
+    return data
+
+
+def _grid(path: Path, grid: Mapping, fixed: Mapping) -> dict[str, list]:
+    if not grid:
+        raise _sweep_error(path, "[grid] is empty: name at least one key and its values")
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            raise _sweep_error(path, f"[grid] '{key}' must be a non-empty list of values")
+        if len(set(map(repr, values))) != len(values):
+            raise _sweep_error(path, f"[grid] '{key}' repeats a value")
+        if key in fixed:
+            raise _sweep_error(path, f"'{key}' is both in [set] and in [grid]")
+    return dict(grid)
+
+
+def _detection(path: Path, values: Mapping) -> SlipDetection:
+    try:
+        return SlipDetection(**values)
+    except TypeError as exc:
+        raise _sweep_error(path, f"[detection]: {exc}") from None
+    except ValueError as exc:
+        raise _sweep_error(path, f"[detection] {exc}") from None
+
+
+def load_sweep(sweep_toml) -> tuple[list[dict], list[Config], SlipDetection, str]:
+    """(points, their configs, slip detection, name) of a sweep file, all validated."""
+    path = Path(sweep_toml)
+    data = _read_sweep(path)
+    base_spec = data["base"]
+    if base_spec.endswith(".toml") and not Path(base_spec).is_absolute():
+        base_spec = str(path.parent / base_spec)
+    base = from_dict(data.get("set", {}), load_config(base_spec), source=f"{path} [set]")
+    grid = _grid(path, data.get("grid", {}), data.get("set", {}))
+    points = [dict(zip(grid, values, strict=True)) for values in itertools.product(*grid.values())]
+    configs = [from_dict(p, base, source=f"{path} [grid]") for p in points]
+    name = str(data.get("name", path.stem))
+    return points, configs, _detection(path, data.get("detection", {})), name
+
+
+def point_name(point: Mapping) -> str:
+    """File stem of a sweep point, e.g. ``pressure=0.01_v_s=0.002``."""
+    return "_".join(f"{key}={value!r}".replace("'", "") for key, value in point.items())
+
+
+def sweep(
+    sweep_toml,
+    out_dir,
+    *,
+    workers: int = 2,
+    scheduler: str | None = None,
+    progress: bool = False,
+) -> pd.DataFrame:
+    """Run every point of a sweep file as a Dask task, one run file each under
+    ``out_dir``; write ``NAME-summary.csv`` (and ``NAME-regimes.png`` when the grid has
+    two keys) there and return the summary table (a row per point)."""
+    points, configs, detection, name = load_sweep(sweep_toml)
+    out = Path(out_dir).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [str(out / f"{point_name(p)}.h5") for p in points]
+    with dask_client(workers, scheduler) as client:
+        futures = [client.submit(run_point, cfg, path, detection, pure=False)
+                   for cfg, path in zip(configs, paths, strict=True)]  # fmt: skip
+        rows = _gather(client, futures, progress, "sweep")
+    summary = pd.DataFrame([p | r for p, r in zip(points, rows, strict=True)])
+    summary.to_csv(out / f"{name}-summary.csv", index=False)
+    keys = list(points[0])
+    if len(keys) == 2:
+        plot_regime_map(summary, keys, out / f"{name}-regimes.png")
+    return summary
+
+
+def plot_regime_map(summary: pd.DataFrame, keys: list[str], path) -> Path:
+    """A grid of the sweep's points (``keys[0]`` across, ``keys[1]`` up), each cell
+    coloured by regime and labelled with its slip count; saved as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    xs, ys = (list(dict.fromkeys(summary[k])) for k in keys)
+    colours = {"stick-slip": "tab:red", "steady sliding": "tab:blue", "creep/stick": "0.75"}
+    fig, ax = plt.subplots(figsize=(1.2 * len(xs) + 2.5, 1.0 * len(ys) + 1.8))
+    for row in summary.itertuples(index=False):
+        values = row._asdict()
+        x, y = xs.index(values[keys[0]]), ys.index(values[keys[1]])
+        ax.add_patch(plt.Rectangle((x - 0.45, y - 0.45), 0.9, 0.9,
+                                   color=colours[values["regime"]]))  # fmt: skip
+        ax.text(x, y, f"{values['slips']}", ha="center", va="center")
+    ax.set(xlim=(-0.5, len(xs) - 0.5), ylim=(-0.5, len(ys) - 0.5), xlabel=keys[0],
+           ylabel=keys[1], xticks=range(len(xs)), yticks=range(len(ys)))  # fmt: skip
+    ax.set_xticklabels([f"{v:g}" if isinstance(v, float) else str(v) for v in xs])
+    ax.set_yticklabels([f"{v:g}" if isinstance(v, float) else str(v) for v in ys])
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in colours.values()]
+    ax.legend(handles, list(colours), loc="upper left", bbox_to_anchor=(1.02, 1), frameon=False)
+    ax.set_title("regime (number: slips)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)

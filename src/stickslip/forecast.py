@@ -1,0 +1,731 @@
+"""Forecasting slips from the precursor measures, evaluated on later, unseen slips.
+
+Every `stride`-th production sample s of a run is measured (the frame pair s, s+1, so the
+pair measures of row s are complete; `strided_measures`). Each measured sample in a stick
+phase (at or after the previous slip's end, before the next onset) gets, per horizon H
+(tau_c), the label "a slip starts within the next H tau_c", counted from the time the
+row is fully known (t_s plus one sample spacing). Features are the measures over a short
+trailing window; models are a logistic regression and gradient-boosted trees. Training
+uses the earlier slip cycles, testing the later ones, with at least one whole cycle left
+out between them. Details and how to read the results: docs/forecast.md.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from tqdm import tqdm
+
+from stickslip.analysis import run_events, windows
+from stickslip.events import SlipEvents
+from stickslip.measures.networks import system_contacts
+from stickslip.measures.pipeline import COLUMNS, frame_diagrams, frame_measures, pair_measures
+from stickslip.replay import Replayer
+from stickslip.store import open_run
+
+# ----------------------------------------------------------------------------- measuring
+
+
+def strided_measures(run_path, stride: int, *, progress: bool = False) -> pd.DataFrame:
+    """Every measure (COLUMNS) at production samples 0, stride, 2 stride, ...
+
+    Row s is measured from the replayed frames s and s+1 (pair measures complete); the
+    `sample` column holds s, `replay_dx` (d) the replayed minus the stored wall x at s (0
+    when the replay reproduces the run). Samples whose s+1 is past the run's end are left
+    out.
+    """
+    if int(stride) != stride or stride < 1:
+        raise ValueError(f"stride must be a positive integer, got {stride}")
+    with open_run(run_path) as run:
+        cell, n, wall_x = run.cell, run.n_samples, run.wall["x"]
+    samples = np.arange(0, max(n - 1, 0), int(stride))
+    wanted = set(samples.tolist())
+    replayer = Replayer(run_path)
+    bar = tqdm(total=samples.size, desc="  forecast measures", unit="sample",
+               disable=not progress, mininterval=1.0)  # fmt: skip
+    rows = []
+    for a, b in windows(samples, 0, n):
+        for sample, row in _span_rows(cell, replayer.frames(a, b), a, wanted):
+            rows.append([sample, *(row.get(c, np.nan) for c in COLUMNS)])
+            bar.update(1)
+    bar.close()
+    table = pd.DataFrame(rows, columns=["sample", *COLUMNS], dtype=float)
+    table = table.astype({"sample": np.int64})
+    table["replay_dx"] = table["wall_x"].to_numpy() - wall_x[table["sample"].to_numpy()]
+    return table
+
+
+def _span_rows(cell, frames, first: int, wanted: set):
+    """(sample, measures) for each wanted sample whose next frame is in `frames`."""
+    prev = None
+    for sample, frame in enumerate(frames, start=first):
+        sc = system_contacts(cell, frame)
+        cur = (frame, sc, frame_diagrams(cell, frame, sc=sc))
+        if prev is not None and sample - 1 in wanted:
+            yield sample - 1, _pair_row(cell, prev, cur)
+        prev = cur
+
+
+def _pair_row(cell, a, b) -> dict[str, float]:
+    (fa, sa, da), (fb, sb, db) = a, b
+    row = frame_measures(cell, fa, sc=sa, diagrams=da)
+    row.update(pair_measures(cell, fa, fb, sc_a=sa, sc_b=sb, diagrams_a=da, diagrams_b=db))
+    return row
+
+
+# ----------------------------------------------------------------------------- labels
+
+LOCAL = ("W2B0", "W2B1", "f_plr", "f_ptb", "r_bc", "f_bc", "v_mean", "v_std", "Ek_Ep")
+GLOBAL = ("TP0", "TP1", "Z", "Ft_Fn", "RMN", "sxx", "sxy", "syx", "syy", "wall_y")
+WALL_VELOCITY = ("wall_vx", "wall_ax")
+FEATURE_SETS = {
+    "local": LOCAL,
+    "global": GLOBAL,
+    "wall_velocity": WALL_VELOCITY,
+    "all": LOCAL + GLOBAL + WALL_VELOCITY,
+}
+BASELINES = ("time_since_slip", "spring_force")
+SETS = (*FEATURE_SETS, *BASELINES)
+MODELS = ("logistic", "boosted")
+TRAILING = (1.0, 5.0)  # tau_c: differences over these lags; mean over the longest
+
+
+def slip_cycles(events: SlipEvents, time) -> pd.DataFrame:
+    """One row per slip: onset_time and prev_end_time (tau_c), the end of the slip
+    before it (NaN when unknown, inf when that slip never ended). `time`: wall times."""
+    time = np.asarray(time, dtype=float)
+    prev = events.previous_ends()
+    end = np.where(prev < 0, np.nan, time[np.clip(prev, 0, time.size - 1)])
+    end = np.where(prev >= events.n_samples, np.inf, end)
+    return pd.DataFrame({"onset_time": events.table["onset_time"].to_numpy(float),
+                         "prev_end_time": end})  # fmt: skip
+
+
+def stick_labels(table: pd.DataFrame, cycles: pd.DataFrame, delay: float = 0.0) -> pd.DataFrame:
+    """The measured rows in stick phases, with what the labels need.
+
+    A row at time t (known at t + delay, tau_c) is in the stick phase of slip k when
+    prev_end_time[k] <= t and onset k is the first onset after t + delay. Columns: row
+    (position in `table`), time (t + delay), cycle (k), since_slip (t + delay -
+    prev_end_time), to_onset (onset_time - t - delay), all in tau_c.
+    """
+    t = table["time"].to_numpy(float)
+    known = t + delay
+    onset = cycles["onset_time"].to_numpy(float)
+    k = np.searchsorted(onset, known, side="right")
+    kk = np.minimum(k, max(onset.size - 1, 0))
+    prev_end = np.append(cycles["prev_end_time"].to_numpy(float), np.nan)[kk]
+    stick = (k < onset.size) & np.isfinite(prev_end) & (prev_end <= t)
+    rows = np.flatnonzero(stick)
+    return pd.DataFrame({
+        "row": rows, "time": known[rows], "cycle": k[rows],
+        "since_slip": known[rows] - prev_end[rows],
+        "to_onset": onset[kk[rows]] - known[rows],
+    })  # fmt: skip
+
+
+def horizon_labels(labels: pd.DataFrame, horizon: float) -> np.ndarray:
+    """1 where a slip starts within the next `horizon` tau_c, else 0."""
+    return (labels["to_onset"].to_numpy() <= horizon).astype(int)
+
+
+# ----------------------------------------------------------------------------- features
+
+
+def row_spacing(table: pd.DataFrame) -> float:
+    """Median time between measured rows (tau_c)."""
+    steps = np.diff(table["time"].to_numpy(float))
+    if steps.size == 0 or not np.median(steps) > 0:
+        raise ValueError("the measure table needs at least two rows in time order")
+    return float(np.median(steps))
+
+
+def lag_rows(spacing: float, lags=TRAILING) -> tuple[int, ...]:
+    """Each lag (tau_c) in rows of the table: the nearest whole number, at least 1."""
+    return tuple(max(1, round(lag / spacing)) for lag in lags)
+
+
+def trailing_features(table: pd.DataFrame, columns, lags: tuple[int, ...]) -> pd.DataFrame:
+    """Per measure: the value, its differences over each lag (rows) and its mean over the
+    longest lag plus the current row. Uses only the row and earlier ones."""
+    out = {}
+    for c in columns:
+        x = table[c].replace([np.inf, -np.inf], np.nan)
+        out[c] = x
+        for lag in lags:
+            out[f"{c}_d{lag}"] = x - x.shift(lag)
+        out[f"{c}_m{max(lags)}"] = x.rolling(max(lags) + 1, min_periods=1).mean()
+    return pd.DataFrame(out, index=table.index)
+
+
+def feature_matrices(table: pd.DataFrame, labels: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """The feature matrix (one row per stick row of `labels`) of every set in SETS."""
+    lags = lag_rows(row_spacing(table))
+    measures = sorted({c for cols in FEATURE_SETS.values() for c in cols} | {"spring_force"})
+    feats = trailing_features(table, measures, lags).iloc[labels["row"].to_numpy()]
+    feats = feats.reset_index(drop=True)
+    out = {name: feats[_derived(feats, cols)] for name, cols in FEATURE_SETS.items()}
+    out["spring_force"] = feats[_derived(feats, ("spring_force",))]
+    out["time_since_slip"] = labels[["since_slip"]].reset_index(drop=True)
+    return out
+
+
+def _derived(feats: pd.DataFrame, measures) -> list[str]:
+    return [f for f in feats.columns if _measure_of(f) in measures]
+
+
+def _measure_of(feature: str) -> str:
+    head, _, tail = feature.rpartition("_")
+    return head if head and tail[:1] in "dm" and tail[1:].isdigit() else feature
+
+
+# ----------------------------------------------------------------------------- splits
+
+
+@dataclass(frozen=True)
+class Split:
+    """Slip cycles (indices into the cycles table) for training and testing, in time order;
+    `gap` cycles are left out between them. Times in tau_c."""
+
+    train: tuple[int, ...]
+    gap: tuple[int, ...]
+    test: tuple[int, ...]
+    train_end: float  # last training row's time
+    test_start: float  # first test row's time
+
+    def as_dict(self) -> dict:
+        return {"train_events": list(self.train), "gap_events": list(self.gap),
+                "test_events": list(self.test), "train_end_time": self.train_end,
+                "test_start_time": self.test_start,
+                "gap_time": self.test_start - self.train_end}  # fmt: skip
+
+
+def time_split(labels: pd.DataFrame, train_fraction: float = 0.6, min_gap: float = 0.0,
+               gap_cycles: int = 1) -> Split | None:  # fmt: skip
+    """Train on the first `train_fraction` of the cycles that have stick rows, leave out at
+    least `gap_cycles` whole cycles and at least `min_gap` tau_c, test on the rest. None
+    when fewer than two cycles would remain on either side."""
+    cycles = np.unique(labels["cycle"].to_numpy())
+    first = labels.groupby("cycle")["time"].min()
+    last = labels.groupby("cycle")["time"].max()
+    n_train = int(np.floor(train_fraction * cycles.size))
+    if n_train < 2:
+        return None
+    train_end = float(last[cycles[:n_train]].max())
+    start = n_train + gap_cycles
+    while start < cycles.size and first[cycles[start]] - train_end < min_gap:
+        start += 1
+    if cycles.size - start < 2:
+        return None
+    return Split(tuple(cycles[:n_train].tolist()), tuple(cycles[n_train:start].tolist()),
+                 tuple(cycles[start:].tolist()), train_end,
+                 float(first[cycles[start]]))  # fmt: skip
+
+
+def split_leaks(labels: pd.DataFrame, split: Split, cycles: pd.DataFrame,
+                min_gap: float = 0.0) -> list[str]:  # fmt: skip
+    """What, if anything, lets the test data reach the training data (empty: nothing).
+
+    Checked: no cycle on two sides; every test row comes at least `min_gap` tau_c after
+    the last training row, and after every training onset and the whole gap."""
+    problems = []
+    sides = [set(split.train), set(split.gap), set(split.test)]
+    if sides[0] & sides[1] or sides[0] & sides[2] or sides[1] & sides[2]:
+        problems.append("a slip cycle is on two sides of the split")
+    cyc = labels["cycle"].to_numpy()
+    t_train = labels["time"].to_numpy()[np.isin(cyc, split.train)]
+    t_test = labels["time"].to_numpy()[np.isin(cyc, split.test)]
+    t_gap = labels["time"].to_numpy()[np.isin(cyc, split.gap)]
+    if t_train.size and t_test.size and t_test.min() - t_train.max() < min_gap:
+        problems.append(f"a test row is within {min_gap} tau_c of the training rows")
+    onsets = cycles["onset_time"].to_numpy()[list(split.train + split.gap)]
+    if t_test.size and onsets.size and t_test.min() <= onsets.max():
+        problems.append("a test row comes before a training or gap onset")
+    if t_test.size and t_gap.size and t_test.min() <= t_gap.max():
+        problems.append("a test row comes before the end of the gap")
+    return problems
+
+
+# ----------------------------------------------------------------------------- models
+
+
+def make_model(kind: str):
+    """A scikit-learn pipeline: median imputation, StandardScaler, then the classifier."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
+    from sklearn.impute import SimpleImputer
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    if kind == "logistic":
+        clf = LogisticRegression(C=1.0, class_weight="balanced", max_iter=2000)
+    elif kind == "boosted":
+        clf = HistGradientBoostingClassifier(
+            learning_rate=0.1, max_iter=100, max_leaf_nodes=15, min_samples_leaf=40,
+            l2_regularization=1.0, early_stopping=False, random_state=0,
+        )  # fmt: skip
+    else:
+        raise ValueError(f"unknown model {kind!r}: use one of {MODELS}")
+    imputer = SimpleImputer(strategy="median", keep_empty_features=True)
+    return make_pipeline(imputer, StandardScaler(), clf)
+
+
+def _fit_score(kind: str, X: pd.DataFrame, y: np.ndarray, train: np.ndarray,
+               test: np.ndarray):  # fmt: skip
+    """Fit on the `train` rows; (model, scores on the `test` rows)."""
+    with _one_thread():
+        model = make_model(kind).fit(X.iloc[train], y[train])
+        return model, model.predict_proba(X.iloc[test])[:, 1]
+
+
+def _one_thread():
+    """Run the models single-threaded: they are small, and OpenMP threads on a busy
+    machine cost far more than they save."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1)
+
+
+def _auc_ap(y: np.ndarray, score: np.ndarray) -> dict:
+    from sklearn.metrics import average_precision_score, roc_auc_score
+
+    if y.min() == y.max():
+        return {"auc": None, "ap": None}
+    return {"auc": float(roc_auc_score(y, score)), "ap": float(average_precision_score(y, score))}
+
+
+def _choose_model(X, y, labels, train_rows, min_gap) -> tuple[str, dict]:
+    """The model with the better AUC on the last training cycles (an inner time split of
+    the training rows, itself with a gap); 'logistic' when that split has no positives."""
+    inner_labels = labels.iloc[train_rows]
+    inner = time_split(inner_labels, 0.7, min_gap)
+    if inner is None:
+        return "logistic", {}
+    cyc = inner_labels["cycle"].to_numpy()
+    fit_rows = train_rows[np.isin(cyc, inner.train)]
+    val_rows = train_rows[np.isin(cyc, inner.test)]
+    if y[fit_rows].min() == y[fit_rows].max() or y[val_rows].min() == y[val_rows].max():
+        return "logistic", {}
+    scores = {k: _auc_ap(y[val_rows], _fit_score(k, X, y, fit_rows, val_rows)[1])["auc"]
+              for k in MODELS}  # fmt: skip
+    return max(MODELS, key=lambda k: scores[k]), scores
+
+
+# ----------------------------------------------------------------------------- evaluation
+
+
+@dataclass(frozen=True)
+class Setup:
+    """What every horizon's evaluation shares: the stick rows, their features, the split."""
+
+    labels: pd.DataFrame
+    features: dict[str, pd.DataFrame]
+    split: Split
+    train_rows: np.ndarray
+    test_rows: np.ndarray
+    min_gap: float
+    false_alarm: float
+
+
+def _evaluate_set(setup: Setup, X: pd.DataFrame, y: np.ndarray) -> dict:
+    """Both models of one feature set at one horizon; the chosen one's test scores."""
+    tr, te = setup.train_rows, setup.test_rows
+    chosen, validation = _choose_model(X, y, setup.labels, tr, setup.min_gap)
+    fits = {k: _fit_score(k, X, y, tr, te) for k in MODELS}
+    model, score = fits[chosen]
+    with _one_thread():
+        negatives = model.predict_proba(X.iloc[tr[y[tr] == 0]])[:, 1]
+    threshold = float(np.quantile(negatives, 1.0 - setup.false_alarm))
+    return {
+        "chosen": chosen,
+        "validation_auc": validation,
+        "models": {k: _auc_ap(y[te], s) for k, (_, s) in fits.items()},
+        "model": model,
+        "score": score,
+        "threshold": threshold,
+    }
+
+
+def lead_times(labels: pd.DataFrame, alarm: np.ndarray) -> dict:
+    """Warning lead times (tau_c) per cycle of `labels` (its rows in time order).
+
+    first: onset time minus the first alarm of the stick phase; sustained: onset time
+    minus the start of the alarm that is still on at the last stick row (none if off).
+    """
+    first, sustained = [], []
+    for _, rows in labels.groupby("cycle").indices.items():
+        on, to_onset = alarm[rows], labels["to_onset"].to_numpy()[rows]
+        first.append(float(to_onset[np.argmax(on)]) if on.any() else None)
+        if on[-1]:
+            off = np.flatnonzero(~on)
+            sustained.append(float(to_onset[off[-1] + 1 if off.size else 0]))
+        else:
+            sustained.append(None)
+    return {"first": first, "sustained": sustained}
+
+
+def _lead_summary(setup: Setup, y_test: np.ndarray, fit: dict) -> dict:
+    alarm = fit["score"] >= fit["threshold"]
+    leads = lead_times(setup.labels.iloc[setup.test_rows], alarm)
+    found = [v for v in leads["sustained"] if v is not None]
+    return {
+        "threshold": fit["threshold"],
+        "test_false_alarm_rate": float(alarm[y_test == 0].mean()),
+        "n_events": len(leads["first"]),
+        "n_warned": len(found),
+        "median_sustained": float(np.median(found)) if found else None,
+        **leads,
+    }
+
+
+def _roc_points(y: np.ndarray, score: np.ndarray, n: int = 101) -> dict:
+    """The ROC curve on a grid of n false-positive rates (for plotting)."""
+    from sklearn.metrics import roc_curve
+
+    fpr, tpr, _ = roc_curve(y, score)
+    grid = np.linspace(0.0, 1.0, n)
+    return {"fpr": grid.round(4).tolist(), "tpr": np.interp(grid, fpr, tpr).round(4).tolist()}
+
+
+def _bootstrap(y: np.ndarray, cycle: np.ndarray, scores: dict, n: int = 200,
+               seed: int = 0) -> dict:  # fmt: skip
+    """95 % intervals of the test AUC by resampling test cycles, and per set the fraction
+    of resamples in which it beats both baselines' AUC (same resample)."""
+    from sklearn.metrics import roc_auc_score
+
+    rng = np.random.default_rng(seed)
+    groups = list(pd.Series(np.arange(y.size)).groupby(cycle).indices.values())
+    draws = {name: [] for name in scores}
+    for _ in range(n):
+        idx = np.concatenate([groups[i] for i in rng.integers(0, len(groups), len(groups))])
+        if y[idx].min() == y[idx].max():
+            continue
+        for name, s in scores.items():
+            draws[name].append(roc_auc_score(y[idx], s[idx]))
+    arr = {k: np.asarray(v) for k, v in draws.items()}
+    if not all(v.size for v in arr.values()):
+        return {}
+    best_base = np.max([arr[b] for b in BASELINES if b in arr], axis=0)
+    return {name: {"auc_ci": np.quantile(v, [0.025, 0.975]).tolist(),
+                   "p_beats_baselines": float(np.mean(v > best_base))}
+            for name, v in arr.items()}  # fmt: skip
+
+
+def grouped_importance(model, X: pd.DataFrame, y: np.ndarray, repeats: int = 3,
+                       seed: int = 0) -> dict[str, float]:  # fmt: skip
+    """Permutation importance per measure: the mean drop of the AUC on (X, y) when all of
+    a measure's features are shuffled together, rows permuted jointly."""
+    from sklearn.metrics import roc_auc_score
+
+    rng = np.random.default_rng(seed)
+    base = roc_auc_score(y, model.predict_proba(X)[:, 1])
+    groups = pd.Series(range(X.shape[1])).groupby([_measure_of(c) for c in X.columns]).indices
+    out = {}
+    for measure, cols in groups.items():
+        drops = []
+        for _ in range(repeats):
+            Xp = X.copy()
+            perm = rng.permutation(len(X))
+            Xp.iloc[:, cols] = X.iloc[perm, cols].to_numpy()
+            drops.append(base - roc_auc_score(y, model.predict_proba(Xp)[:, 1]))
+        out[str(measure)] = float(np.mean(drops))
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
+
+
+def evaluate_horizon(setup: Setup, horizon: float, *, importance: bool = True) -> dict:
+    """Every set and model at one horizon (tau_c); see `forecast_table` for the keys."""
+    y = horizon_labels(setup.labels, horizon)
+    tr, te = setup.train_rows, setup.test_rows
+    counts = {"train": int(tr.size), "train_positive": int(y[tr].sum()),
+              "test": int(te.size), "test_positive": int(y[te].sum())}  # fmt: skip
+    if min(counts["train_positive"], counts["test_positive"]) == 0 or y[te].all():
+        reason = "no positive (or no negative) samples in the training or test rows"
+        return {"status": "no_positives", "message": reason, "counts": counts}
+    fits = {name: _evaluate_set(setup, X, y) for name, X in setup.features.items()}
+    scores = {name: f["score"] for name, f in fits.items()}
+    cycle = setup.labels["cycle"].to_numpy()[te]
+    boot = _bootstrap(y[te], cycle, scores)
+    sets = {name: {**f["models"][f["chosen"]], "model": f["chosen"], **boot.get(name, {})}
+            for name, f in fits.items()}  # fmt: skip
+    _mark_winners(sets)
+    out = {
+        "status": "ok",
+        "counts": counts,
+        "sets": sets,
+        "models": {n: {**f["models"], "validation_auc": f["validation_auc"]}
+                   for n, f in fits.items()},
+        "lead_times": {n: _lead_summary(setup, y[te], f) for n, f in fits.items()},
+        "roc": {n: _roc_points(y[te], s) for n, s in scores.items()},
+    }  # fmt: skip
+    if importance:
+        with _one_thread():
+            out["importance"] = {
+                n: grouped_importance(fits[n]["model"], setup.features[n].iloc[te], y[te])
+                for n in FEATURE_SETS
+            }
+    return out
+
+
+def _mark_winners(sets: dict) -> None:
+    """beats_baselines: the set's test AUC and AP are above both baselines'."""
+    for metric in ("auc", "ap"):
+        best = max(sets[b][metric] for b in BASELINES)
+        for entry in sets.values():
+            entry[f"{metric}_over_baselines"] = entry[metric] - best
+    for name, entry in sets.items():
+        entry["beats_baselines"] = name not in BASELINES and (
+            entry["auc_over_baselines"] > 0 and entry["ap_over_baselines"] > 0
+        )
+
+
+def forecast_table(table: pd.DataFrame, cycles: pd.DataFrame, *, horizons=(1, 2, 5),
+                   delay: float = 0.0, train_fraction: float = 0.6,
+                   false_alarm: float = 0.05, min_events: int = 6,
+                   importance: bool = True) -> dict:  # fmt: skip
+    """Forecast the slips of `cycles` (see `slip_cycles`) from a strided measure table.
+
+    table: a row per measured sample with `time` (tau_c) and the measure columns, rows
+    evenly spaced in time. delay: how long after its time a row is known (tau_c).
+    Returns the result dict written as forecast.json (docs/forecast.md): status,
+    message, split, features, and per horizon (keys str(H)): horizons[H][set] = {auc, ap,
+    model, auc_ci, p_beats_baselines, beats_baselines, ...}; counts, models, lead_times,
+    roc and importance[H][set].
+    """
+    labels = stick_labels(table, cycles, delay)
+    gap = max(TRAILING) + max(horizons)
+    n_cycles = int(labels["cycle"].nunique())
+    split = time_split(labels, train_fraction, gap) if n_cycles >= min_events else None
+    if split is None:
+        return _too_few(horizons, n_cycles, min_events)
+    leaks = split_leaks(labels, split, cycles, gap)
+    if leaks:
+        raise RuntimeError(f"time split leaks: {leaks}")
+    cyc = labels["cycle"].to_numpy()
+    setup = Setup(labels, feature_matrices(table, labels), split,
+                  np.flatnonzero(np.isin(cyc, split.train)),
+                  np.flatnonzero(np.isin(cyc, split.test)), gap, false_alarm)  # fmt: skip
+    per = {_key(h): evaluate_horizon(setup, h, importance=importance) for h in horizons}
+    result = _assemble(per, horizons)
+    result["split"] = split.as_dict()
+    result["features"] = {
+        "lag_rows": list(lag_rows(row_spacing(table))),
+        "row_spacing": row_spacing(table),
+        "delay": delay,
+        "sets": {n: list(X.columns) for n, X in setup.features.items()},
+    }
+    result.update(n_events=n_cycles, false_alarm=false_alarm, train_fraction=train_fraction)
+    return result
+
+
+def _assemble(per: dict, horizons) -> dict:
+    """Re-key the per-horizon results into the forecast.json layout."""
+    result = {"status": "ok", "message": "", "horizons": {}}
+    for key in ("counts", "models", "lead_times", "roc", "importance"):
+        result[key] = {h: r[key] for h, r in per.items() if key in r}
+    result["horizons"] = {h: r.get("sets") or _empty_sets() for h, r in per.items()}
+    result["horizon_status"] = {h: r.get("message", "ok") for h, r in per.items()}
+    if all(r["status"] != "ok" for r in per.values()):
+        result["status"] = "no_positives"
+        result["message"] = "no horizon has positive and negative samples on both sides"
+    return result
+
+
+def _key(horizon) -> str:
+    """The forecast.json key of a horizon: 2 and 2.0 both give "2", 0.5 gives "0.5"."""
+    return f"{float(horizon):g}"
+
+
+def _empty_sets() -> dict:
+    return {name: {"auc": None, "ap": None} for name in SETS}
+
+
+def _too_few(horizons, n_cycles: int, min_events: int) -> dict:
+    return {
+        "status": "too_few_slips",
+        "message": f"the forecast needs more slips: {n_cycles} slip cycles with stick "
+                   f"samples, at least {min_events} (and two on each side of the split)",
+        "n_events": n_cycles,
+        "horizons": {_key(h): _empty_sets() for h in horizons},
+    }  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- the run
+
+MEASURES_CSV = "forecast_measures.csv"
+ROC_PNG = "forecast_roc.png"
+LEAD_PNG = "forecast_lead_times.png"
+
+
+def forecast_run(run_path, out_dir, *, horizons=(1, 2, 5), stride: int = 5,
+                 progress: bool = False, table: pd.DataFrame | None = None) -> dict:  # fmt: skip
+    """Forecast the slips of a run; write forecast.json, the strided measures as CSV and
+    the figures into `out_dir`; return the result (see `forecast_table`).
+
+    stride: samples between measured rows (5 = 1 tau_c at the paper's spacing);
+    table: an already measured `strided_measures` table to reuse instead.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if table is None:
+        table = strided_measures(run_path, stride, progress=progress)
+    table.to_csv(out / MEASURES_CSV, index=False)
+    events = run_events(run_path)
+    with open_run(run_path) as run:
+        time = run.wall["time"]
+    dt = float(np.median(np.diff(time))) if time.size > 1 else 0.0
+    cycles = slip_cycles(events, time)
+    if len(table) >= 2:
+        result = forecast_table(table, cycles, horizons=horizons, delay=dt)
+    else:
+        result = _too_few(horizons, 0, 6)
+    result.update(run=Path(run_path).name, stride=int(stride), sample_spacing=dt,
+                  n_slips=len(events), measures_csv=MEASURES_CSV,
+                  replay_max_dx=_max_abs(table.get("replay_dx")))  # fmt: skip
+    result["figures"] = _figures(result, out)
+    (out / "forecast.json").write_text(json.dumps(_jsonable(result), indent=1) + "\n")
+    return result
+
+
+def _max_abs(x) -> float | None:
+    return None if x is None or not len(x) else float(np.nanmax(np.abs(x)))
+
+
+def _jsonable(value):
+    """The result with numpy scalars as Python numbers and NaN / inf as null."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
+def _figures(result: dict, out: Path) -> dict[str, str]:
+    """ROC curves per horizon and the sustained lead-time histograms, as PNG."""
+    if not result.get("roc"):
+        return {}
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figs = {"roc": (ROC_PNG, _plot_roc), "lead_times": (LEAD_PNG, _plot_leads)}
+    for png, draw in figs.values():
+        hs = list(result["roc"])
+        fig, axes = plt.subplots(1, len(hs), figsize=(4 * len(hs), 3.6), squeeze=False)
+        for ax, h in zip(axes[0], hs, strict=True):
+            draw(ax, result, h)
+        axes[0][0].legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / png, dpi=110)
+        plt.close(fig)
+    return {name: png for name, (png, _) in figs.items()}
+
+
+def _plot_roc(ax, result: dict, h: str) -> None:
+    for name, pts in result["roc"][h].items():
+        auc = result["horizons"][h][name]["auc"]
+        style = "--" if name in BASELINES else "-"
+        ax.plot(pts["fpr"], pts["tpr"], style, label=f"{name} ({auc:.2f})")
+    ax.plot([0, 1], [0, 1], ":", color="0.6")
+    ax.set(xlabel="false-positive rate", ylabel="true-positive rate",
+           title=f"slip within {h} " + r"$\tau_c$")  # fmt: skip
+
+
+def _plot_leads(ax, result: dict, h: str) -> None:
+    leads = result["lead_times"][h]
+    values = {n: [v for v in leads[n]["sustained"] if v is not None] for n in leads}
+    pooled = np.concatenate([[0.1, 10.0], *values.values()])
+    bins = np.geomspace(max(pooled.min(), 0.05), pooled.max() * 1.5, 25)
+    for name in ("all", "local", *BASELINES):
+        if values.get(name):
+            ax.hist(values[name], bins=bins, histtype="step", label=name)
+    ax.set_xscale("log")
+    ax.set(
+        xlabel=r"lead time ($\tau_c$)",
+        ylabel="test slips",
+        title=f"H = {h} " + r"$\tau_c$, " + f"{result['false_alarm']:.0%} false alarms",
+    )
+
+
+# ----------------------------------------------------------------------------- HTML
+
+
+def forecast_html(result: dict) -> str:
+    """An HTML section for the run report: AUC / AP per set and horizon (sets that beat
+    both baselines in bold, with a check mark), lead times, importances, the figures."""
+    parts = ['<section id="forecast">', "<h2>Forecasting slips</h2>"]
+    if result.get("status") != "ok":
+        parts.append(f'<p class="note">{html.escape(result.get("message", ""))}</p>')
+        return "\n".join([*parts, "</section>"]) + "\n"
+    split = result["split"]
+    parts.append(
+        f"<p>Trained on {len(split['train_events'])} earlier slip cycles, tested on "
+        f"{len(split['test_events'])} later ones ({len(split['gap_events'])} left out in "
+        f"between, a gap of {split['gap_time']:.4g} τ<sub>c</sub>). Label: a slip starts "
+        "within the next H τ<sub>c</sub>. Cells: test ROC AUC [95 % interval over "
+        "resampled test slips] / average precision; <b>bold ✓</b>: beats both "
+        "baselines (time since the previous slip, spring force) in AUC and AP.</p>"
+    )
+    parts += [_score_table(result), _lead_table(result), _importance_table(result)]
+    for name, caption in (("roc", "ROC curves on the test slips (AUC in brackets)."),
+                          ("lead_times", "Sustained warning lead times of the test slips "
+                           "at the training threshold.")):  # fmt: skip
+        src = result.get("figures", {}).get(name)
+        if src:
+            parts.append(f'<figure><img src="{src}" alt="{name}">'
+                         f"<figcaption>{caption}</figcaption></figure>")  # fmt: skip
+    return "\n".join([*parts, "</section>"]) + "\n"
+
+
+def _score_table(result: dict) -> str:
+    hs = list(result["horizons"])
+    head = "".join(f"<th>H = {h} τ<sub>c</sub></th>" for h in hs)
+    rows = [f'<tr><th class="l">set</th>{head}</tr>']
+    for name in SETS:
+        cells = "".join(_score_cell(result["horizons"][h].get(name, {})) for h in hs)
+        rows.append(f'<tr><td class="l">{name}</td>{cells}</tr>')
+    return f"<table>{''.join(rows)}</table>"
+
+
+def _score_cell(entry: dict) -> str:
+    if entry.get("auc") is None:
+        return "<td>n/a</td>"
+    ci = entry.get("auc_ci")
+    ci_text = f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci else ""
+    text = f"{entry['auc']:.3f}{ci_text} / {entry['ap']:.3f} ({entry['model']})"
+    return f"<td><b>{text} ✓</b></td>" if entry.get("beats_baselines") else f"<td>{text}</td>"
+
+
+def _lead_table(result: dict) -> str:
+    rows = ['<tr><th class="l">H, set</th><th>warned at onset</th><th>median lead '
+            "(τ<sub>c</sub>)</th><th>test false-alarm rate</th></tr>"]  # fmt: skip
+    for h, per in result.get("lead_times", {}).items():
+        for name in ("all", "local", *BASELINES):
+            lt = per[name]
+            med = "n/a" if lt["median_sustained"] is None else f"{lt['median_sustained']:.3g}"
+            rows.append(f'<tr><td class="l">{h}, {name}</td><td>{lt["n_warned"]} / '
+                        f'{lt["n_events"]}</td><td>{med}</td>'
+                        f'<td>{lt["test_false_alarm_rate"]:.3f}</td></tr>')  # fmt: skip
+    return (
+        f"<p>Warnings at a threshold set for {result['false_alarm']:.0%} false alarms "
+        f"on the training stick samples:</p><table>{''.join(rows)}</table>"
+    )
+
+
+def _importance_table(result: dict, top: int = 6) -> str:
+    rows = ['<tr><th class="l">H</th><th class="l">measures of set "all", by drop of the '
+            "test AUC when shuffled</th></tr>"]  # fmt: skip
+    for h, per in result.get("importance", {}).items():
+        best = list(per.get("all", {}).items())[:top]
+        text = ", ".join(f"{html.escape(m)} {d:.3f}" for m, d in best)
+        rows.append(f'<tr><td class="l">{h}</td><td class="l">{text}</td></tr>')
+    return f"<table>{''.join(rows)}</table>"

@@ -1,0 +1,161 @@
+"""Dask measures and sweeps (stickslip.distributed)."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+pytest.importorskip("distributed", reason='needs Dask: pip install "stickslip[dask]"')
+
+from stickslip.config import Config  # noqa: E402
+from stickslip.distributed import (  # noqa: E402
+    dask_client,
+    frame_chunks,
+    load_sweep,
+    measure_table_dask,
+    plot_regime_map,
+    regime,
+    sweep,
+)
+from stickslip.errors import StickslipError  # noqa: E402
+from stickslip.measures.pipeline import measure_table  # noqa: E402
+from stickslip.run import checkpoint_path, simulate  # noqa: E402
+from stickslip.store import open_run  # noqa: E402
+
+TINY = dict(n_particles=60, box_width=8.0, top_wall_particles=7, relax_ratio=1e-2,
+            relax_max_steps=20000, prepare_steps=300, discard_steps=100, samples=200,
+            frame_every=1, checkpoint_every=50, threads=1)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def run_path(tmp_path_factory):
+    return simulate(Config(**TINY), tmp_path_factory.mktemp("dask") / "run.h5", progress=False)
+
+
+@pytest.fixture(scope="module")
+def serial(run_path):
+    with open_run(run_path) as run:
+        return measure_table(run.cell, run.frames())
+
+
+@pytest.fixture(scope="module")
+def scheduler():
+    with dask_client(workers=2) as client:
+        yield client.scheduler.address
+
+
+def test_frame_chunks():
+    assert frame_chunks(5, 2) == [(0, 2), (2, 4), (4, 5)]
+    assert frame_chunks(0, 3) == []
+    with pytest.raises(StickslipError, match="chunk"):
+        frame_chunks(5, 0)
+
+
+def test_table_identical_on_local_cluster(run_path, serial):
+    table = measure_table_dask(run_path, workers=2, chunk=64)
+    assert list(table.columns) == list(serial.columns)
+    np.testing.assert_array_equal(table.to_numpy(), serial.to_numpy())
+
+
+@pytest.mark.parametrize("chunk", [1, 37, 1000])
+def test_table_identical_on_scheduler(run_path, serial, scheduler, chunk):
+    table = measure_table_dask(run_path, scheduler=scheduler, chunk=chunk)
+    np.testing.assert_array_equal(table.to_numpy(), serial.to_numpy())
+
+
+def test_regime():
+    v = 2e-3
+    quiet = np.zeros(100)
+    assert regime(quiet, np.array([]), v) == "creep/stick"
+    assert regime(quiet, np.full(3, 11 * v), v) == "stick-slip"
+    assert regime(quiet, np.array([11 * v, 11 * v, 5 * v]), v) == "creep/stick"
+    assert regime(np.full(100, 3 * v), np.full(5, 20 * v), v) == "steady sliding"
+
+
+def _write_sweep(tmp_path, body):
+    base = tmp_path / "tiny.toml"
+    base.write_text("".join(f"{k} = {v!r}\n" for k, v in TINY.items()))
+    path = tmp_path / "sweep.toml"
+    path.write_text('base = "tiny.toml"\n' + body)
+    return path
+
+
+GRID = "[set]\nsamples = 120\n[grid]\npressure = [0.015, 0.02]\nv_s = [0.0015]\n"
+
+
+def test_sweep_runs_resumes_and_skips(tmp_path, scheduler):
+    path = _write_sweep(tmp_path, GRID)
+    out = tmp_path / "out"
+    summary = sweep(path, out, scheduler=scheduler)
+    assert list(summary["pressure"]) == [0.015, 0.02] and set(summary["status"]) == {"ran"}
+    for column in ("slips", "mean_interval", "mean_force_drop", "regime", "run"):
+        assert column in summary
+    assert set(summary["regime"]) <= {"stick-slip", "steady sliding", "creep/stick"}
+    pd.testing.assert_frame_equal(pd.read_csv(out / "sweep-summary.csv"), summary,
+                                  check_dtype=False)  # fmt: skip
+    assert (out / "sweep-regimes.png").stat().st_size > 0
+    again = sweep(path, out, scheduler=scheduler)
+    assert set(again["status"]) == {"skipped"}
+
+    # an interrupted point is resumed and ends as the uninterrupted run
+    out2 = tmp_path / "out2"
+    out2.mkdir()
+    killed = out2 / summary["run"][0]
+    _interrupt(Config(**TINY).replace(samples=120, pressure=0.015), killed)
+    assert checkpoint_path(killed).exists()
+    resumed = sweep(path, out2, scheduler=scheduler)
+    assert list(resumed["status"]) == ["resumed", "ran"]
+    with open_run(killed) as a, open_run(out / summary["run"][0]) as b:
+        np.testing.assert_array_equal(a.wall["vx"], b.wall["vx"])
+
+
+class _Stop(Exception):
+    pass
+
+
+def _interrupt(cfg, path):
+    def stop(frame, seen=[]):  # noqa: B006 (counts calls)
+        seen.append(frame.step)
+        if len(seen) == 70:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        simulate(cfg, path, progress=False, observers=(stop,))
+
+
+@pytest.mark.parametrize(
+    "body, words",
+    [
+        ("bogus = 1\n" + GRID, "unknown key 'bogus'"),
+        ("[grid]\npressure = 0.01\n", "[grid] 'pressure' must be a non-empty list"),
+        ("[grid]\npresure = [0.01]\n", "unknown key 'presure'"),
+        ("[grid]\npressure = [-1.0]\n", "'pressure'"),
+        ("[set]\npressure = 0.01\n[grid]\npressure = [0.02]\n", "'pressure' is both"),
+        ("[set]\nbogus = 1\n[grid]\nseed = [1]\n", "unknown key 'bogus'"),
+        ("", "[grid] is empty"),
+        ("[grid]\nseed = [1]\n[detection]\nv_rough = -1.0\n", "v_rough"),
+    ],
+)
+def test_sweep_file_errors(tmp_path, body, words):
+    with pytest.raises(StickslipError) as err:
+        load_sweep(_write_sweep(tmp_path, body))
+    message = str(err.value)
+    assert words in message and "sweep.toml" in message and "\n" not in message, message
+
+
+def test_sweep_points_and_base_errors(tmp_path):
+    path = _write_sweep(tmp_path, "[grid]\nseed = [1, 2, 3]\n")
+    points, configs, _, name = load_sweep(path)
+    assert [c.seed for c in configs] == [1, 2, 3] and name == "sweep"
+    assert configs[0].n_particles == 60 and points[2] == {"seed": 3}
+    path.write_text("[grid]\nseed = [1]\n")
+    with pytest.raises(StickslipError, match="'base'"):
+        load_sweep(path)
+
+
+def test_regime_map_figure(tmp_path):
+    summary = pd.DataFrame({"pressure": [0.01, 0.01, 0.02, 0.02], "v_s": [1e-3, 2e-3] * 2,
+                            "slips": [0, 4, 5, 1],
+                            "regime": ["creep/stick", "stick-slip", "stick-slip",
+                                       "steady sliding"]})  # fmt: skip
+    out = plot_regime_map(summary, ["pressure", "v_s"], tmp_path / "map.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

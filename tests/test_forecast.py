@@ -1,0 +1,125 @@
+"""Slip forecasting: planted precursors are found, noise is not, the time split is clean."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from stickslip.config import Config
+from stickslip.forecast import (
+    FEATURE_SETS,
+    SETS,
+    forecast_html,
+    forecast_run,
+    forecast_table,
+    split_leaks,
+    stick_labels,
+    time_split,
+)
+from stickslip.measures.pipeline import COLUMNS
+from stickslip.run import simulate
+
+SLIP = 4.0  # tau_c, duration of every synthetic slip
+
+
+def synthetic(n_cycles=60, ramp=True, seed=0):
+    """A measure table (one row per tau_c, noise everywhere) and its slip cycles; with
+    `ramp`, W2B0 rises linearly over the 3 tau_c before every onset."""
+    rng = np.random.default_rng(seed)
+    intervals = rng.uniform(15.0, 45.0, n_cycles)
+    onsets = 10.0 + np.cumsum(intervals)
+    cycles = pd.DataFrame({"onset_time": onsets, "prev_end_time": onsets - intervals + SLIP})
+    cycles.loc[0, "prev_end_time"] = np.nan  # no slip before the first one
+    time = np.arange(0.0, onsets[-1] + 20.0)
+    table = pd.DataFrame(rng.normal(size=(time.size, len(COLUMNS))), columns=COLUMNS)
+    table["time"] = time
+    if ramp:
+        to_onset = onsets[np.minimum(np.searchsorted(onsets, time, "right"), n_cycles - 1)] - time
+        table["W2B0"] += 5.0 * np.clip(4.0 - to_onset, 0.0, None)
+    return table, cycles
+
+
+@pytest.fixture(scope="module")
+def planted():
+    table, cycles = synthetic()
+    return forecast_table(table, cycles, horizons=(2,), importance=True)
+
+
+@pytest.fixture(scope="module")
+def noise():
+    table, cycles = synthetic(ramp=False, seed=1)
+    return forecast_table(table, cycles, horizons=(2,), importance=False)
+
+
+def test_planted_precursor_is_forecast_nearly_perfectly(planted):
+    assert planted["status"] == "ok"
+    for name in ("local", "all"):
+        assert planted["horizons"]["2"][name]["auc"] > 0.95
+        assert planted["horizons"]["2"][name]["beats_baselines"]
+    assert planted["horizons"]["2"]["global"]["auc"] < 0.8  # no precursor there
+    assert next(iter(planted["importance"]["2"]["local"])) == "W2B0"
+    leads = planted["lead_times"]["2"]["local"]
+    assert leads["n_warned"] >= 0.9 * leads["n_events"]
+
+
+def test_no_information_gives_auc_near_one_half(noise):
+    for name in FEATURE_SETS:
+        for model in ("logistic", "boosted"):
+            assert abs(noise["models"]["2"][name][model]["auc"] - 0.5) < 0.1
+        assert not noise["horizons"]["2"][name]["beats_baselines"] or (
+            noise["horizons"]["2"][name]["p_beats_baselines"] < 0.99
+        )
+
+
+def test_time_split_leaks_nothing():
+    table, cycles = synthetic(n_cycles=30)
+    labels = stick_labels(table, cycles)
+    split = time_split(labels, 0.6, min_gap=7.0)
+    assert split_leaks(labels, split, cycles, 7.0) == []
+    side = labels["cycle"].map(
+        {**dict.fromkeys(split.train, "train"), **dict.fromkeys(split.test, "test")}
+    )
+    train, test = labels[side == "train"], labels[side == "test"]
+    assert test["time"].min() - train["time"].max() >= 7.0
+    assert cycles["onset_time"].iloc[list(split.gap)].max() < test["time"].min()
+    assert not set(train["cycle"]) & set(test["cycle"])
+    assert len(split.gap) >= 1
+    # every stick row lies between the previous slip's end and its own onset
+    c = cycles.iloc[labels["cycle"]]
+    t = labels["time"].to_numpy()
+    assert np.all(t >= c["prev_end_time"].to_numpy()) and np.all(t < c["onset_time"].to_numpy())
+    bad = split.__class__(split.train, (), split.train[-1:] + split.test, 0.0, 0.0)
+    assert split_leaks(labels, bad, cycles, 7.0)
+
+
+def test_result_has_the_forecast_json_shape(planted):
+    data = json.loads(json.dumps(planted))
+    assert set(data["horizons"]["2"]) == set(SETS)
+    for entry in data["horizons"]["2"].values():
+        assert 0.0 <= entry["auc"] <= 1.0 and 0.0 <= entry["ap"] <= 1.0
+    assert set(data["models"]["2"]["local"]) >= {"logistic", "boosted"}
+    assert "<table>" in forecast_html(planted)
+
+
+def test_too_few_slips_is_a_clear_result():
+    table, cycles = synthetic(n_cycles=4)
+    result = forecast_table(table, cycles, horizons=(1, 2, 5))
+    assert result["status"] == "too_few_slips" and "more slips" in result["message"]
+    assert result["horizons"]["5"]["local"] == {"auc": None, "ap": None}
+    assert "more slips" in forecast_html(result)
+
+
+def test_forecast_run_end_to_end_on_a_tiny_run(tmp_path):
+    cfg = Config(n_particles=60, box_width=8.0, top_wall_particles=7, relax_ratio=1e-2,
+                 prepare_steps=2000, samples=3000, frame_every=100, checkpoint_every=500,
+                 threads=1)  # fmt: skip
+    path = simulate(cfg, tmp_path / "run.h5", progress=False)
+    result = forecast_run(path, tmp_path / "fc", stride=5)
+    data = json.loads((tmp_path / "fc" / "forecast.json").read_text())
+    assert set(data["horizons"]) == {"1", "2", "5"}
+    assert all({"auc", "ap"} <= set(e) for e in data["horizons"]["2"].values())
+    assert data["status"] in ("ok", "too_few_slips", "no_positives")
+    assert len(pd.read_csv(tmp_path / "fc" / "forecast_measures.csv")) == 600
+    assert result["replay_max_dx"] is not None
+    assert "<section" in forecast_html(result)
