@@ -121,5 +121,4 @@ def test_forecast_run_end_to_end_on_a_tiny_run(tmp_path):
     assert all({"auc", "ap"} <= set(e) for e in data["horizons"]["2"].values())
     assert data["status"] in ("ok", "too_few_slips", "no_positives")
     assert len(pd.read_csv(tmp_path / "fc" / "forecast_measures.csv")) == 600
-    assert result["replay_max_dx"] is not None
     assert "<section" in forecast_html(result)

@@ -35,14 +35,13 @@ def strided_measures(run_path, stride: int, *, progress: bool = False) -> pd.Dat
     """Every measure (COLUMNS) at production samples 0, stride, 2 stride, ...
 
     Row s is measured from the replayed frames s and s+1 (pair measures complete); the
-    `sample` column holds s, `replay_dx` (d) the replayed minus the stored wall x at s (0
-    when the replay reproduces the run). Samples whose s+1 is past the run's end are left
-    out.
+    `sample` column holds s (the replay checks every frame against the stored wall).
+    Samples whose s+1 is past the run's end are left out.
     """
     if int(stride) != stride or stride < 1:
         raise ValueError(f"stride must be a positive integer, got {stride}")
     with open_run(run_path) as run:
-        cell, n, wall_x = run.cell, run.n_samples, run.wall["x"]
+        cell, n = run.cell, run.n_samples
     samples = np.arange(0, max(n - 1, 0), int(stride))
     wanted = set(samples.tolist())
     replayer = Replayer(run_path)
@@ -55,9 +54,7 @@ def strided_measures(run_path, stride: int, *, progress: bool = False) -> pd.Dat
             bar.update(1)
     bar.close()
     table = pd.DataFrame(rows, columns=["sample", *COLUMNS], dtype=float)
-    table = table.astype({"sample": np.int64})
-    table["replay_dx"] = table["wall_x"].to_numpy() - wall_x[table["sample"].to_numpy()]
-    return table
+    return table.astype({"sample": np.int64})
 
 
 def _span_rows(cell, frames, first: int, wanted: set):
@@ -584,15 +581,10 @@ def forecast_run(run_path, out_dir, *, horizons=(1, 2, 5), stride: int = 5,
     else:
         result = _too_few(horizons, 0, 6)
     result.update(run=Path(run_path).name, stride=int(stride), sample_spacing=dt,
-                  n_slips=len(events), measures_csv=MEASURES_CSV,
-                  replay_max_dx=_max_abs(table.get("replay_dx")))  # fmt: skip
+                  n_slips=len(events), measures_csv=MEASURES_CSV)  # fmt: skip
     result["figures"] = _figures(result, out)
     (out / "forecast.json").write_text(json.dumps(_jsonable(result), indent=1) + "\n")
     return result
-
-
-def _max_abs(x) -> float | None:
-    return None if x is None or not len(x) else float(np.nanmax(np.abs(x)))
 
 
 def _jsonable(value):

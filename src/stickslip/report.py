@@ -9,6 +9,7 @@ slips, and a self-contained page that shows them. `report_main` is what
 from __future__ import annotations
 
 import html
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -71,8 +72,9 @@ def read_table(path) -> pd.DataFrame:
 
 def wall_events(wall) -> SlipEvents:
     """`detect_slips` on a run's wall series (a mapping with time, vx, x, y, spring_force)."""
-    return detect_slips(wall["time"], wall["vx"], x=wall["x"], y=wall["y"],
-                        spring_force=wall["spring_force"])  # fmt: skip
+    return detect_slips(
+        wall["time"], wall["vx"], x=wall["x"], y=wall["y"], spring_force=wall["spring_force"]
+    )
 
 
 def write_report(run_path, out_dir, *, table=None, events=None, animate=True) -> Path:
@@ -107,8 +109,22 @@ def write_report(run_path, out_dir, *, table=None, events=None, animate=True) ->
     stats.to_csv(out / "epoch.csv")
     rise.to_csv(out / "rise.csv")
     page = out / "index.html"
-    page.write_text(render_page(summary, figures, rise, stats), encoding="utf-8")
+    page.write_text(
+        render_page(summary, figures, rise, stats, forecast_section(out)), encoding="utf-8"
+    )
     return page
+
+
+def forecast_section(out: Path) -> str:
+    """The forecast's section if `stickslip forecast RUN -o <report>/forecast` was run."""
+    path = out / "forecast" / "forecast.json"
+    if not path.exists():
+        return ""
+    from .forecast import forecast_html
+
+    result = json.loads(path.read_text())
+    result["figures"] = {k: f"forecast/{v}" for k, v in result.get("figures", {}).items()}
+    return forecast_html(result)
 
 
 # ----------------------------------------------------------------------------- statistics
@@ -147,8 +163,20 @@ def event_stats(table: pd.DataFrame, onsets, previous):
 def ranking(stats) -> pd.DataFrame:
     """rise_summary of the paper's measures, group added, ranked by |log ratio|."""
     measures = [m for m in plots.GROUPS if m in stats.measures]
-    columns = ["rank", "group", "early_mean", "late_mean", "ratio", "ratio_sem", "shape",
-               "nonlinearity", "curvature_z", "slope", "curvature", "curvature_sem"]  # fmt: skip
+    columns = [
+        "rank",
+        "group",
+        "early_mean",
+        "late_mean",
+        "ratio",
+        "ratio_sem",
+        "shape",
+        "nonlinearity",
+        "curvature_z",
+        "slope",
+        "curvature",
+        "curvature_sem",
+    ]
     if stats.n_used < MIN_EVENTS or not measures:
         return pd.DataFrame(columns=columns, index=pd.Index([], name="measure"))
     rise = rise_summary(stats).loc[measures]
@@ -215,22 +243,42 @@ def wall_figures(out: Path, wall, events: SlipEvents, featured, table) -> list[F
     t = wall["time"]
     onsets = events.onsets
     stop = t[onsets[min(4, len(onsets) - 1)]] + 40.0 if len(onsets) else t[-1]
-    _save(out, plots.plot_wall(t, wall["x"], wall["y"], wall["vx"], onsets,
-                               t_range=(t[0], stop)), "fig02_wall")  # fmt: skip
-    figs = [Figure("fig02_wall", "Top wall (a) x, (b) y, (c) v<sub>x</sub> over the first "
-                   "slips; red dots: detected slip onsets t<sub>0</sub>.", "Fig. 2")]  # fmt: skip
+    _save(
+        out,
+        plots.plot_wall(t, wall["x"], wall["y"], wall["vx"], onsets, t_range=(t[0], stop)),
+        "fig02_wall",
+    )
+    figs = [
+        Figure(
+            "fig02_wall",
+            "Top wall (a) x, (b) y, (c) v<sub>x</sub> over the first "
+            "slips; red dots: detected slip onsets t<sub>0</sub>.",
+            "Fig. 2",
+        )
+    ]
     if featured is None:
         return figs
     t0 = float(table["time"].iloc[featured])
-    _save(out, plots.plot_wall(t, wall["x"], wall["y"], wall["vx"], t0=t0,
-                               t_range=(t0 - 20.0, t0 + 60.0)), "fig03_event_wall")  # fmt: skip
+    _save(
+        out,
+        plots.plot_wall(t, wall["x"], wall["y"], wall["vx"], t0=t0, t_range=(t0 - 20.0, t0 + 60.0)),
+        "fig03_event_wall",
+    )
     _save(out, event_panels(table, featured), "fig05_event")
     return figs + [
-        Figure("fig03_event_wall", "Wall (a) x, (b) y, (c) v<sub>x</sub> around the slip "
-               "shown in detail; red line: its onset t<sub>0</sub>.", "Fig. 3"),
-        Figure("fig05_event", "The same slip against Δt = t − t<sub>0</sub>: (a) wall "
-               "v<sub>x</sub> (inset: Δt &lt; 0), (b) W2B0, (c) RMN.", "Fig. 5"),
-    ]  # fmt: skip
+        Figure(
+            "fig03_event_wall",
+            "Wall (a) x, (b) y, (c) v<sub>x</sub> around the slip "
+            "shown in detail; red line: its onset t<sub>0</sub>.",
+            "Fig. 3",
+        ),
+        Figure(
+            "fig05_event",
+            "The same slip against Δt = t − t<sub>0</sub>: (a) wall "
+            "v<sub>x</sub> (inset: Δt &lt; 0), (b) W2B0, (c) RMN.",
+            "Fig. 5",
+        ),
+    ]
 
 
 def event_panels(table: pd.DataFrame, row: int) -> np.ndarray:
@@ -238,36 +286,89 @@ def event_panels(table: pd.DataFrame, row: int) -> np.ndarray:
     dt = table["time"].to_numpy() - table["time"].iloc[row]
     keep = (dt >= EVENT_SPAN[0]) & (dt <= EVENT_SPAN[1])
     measures = [m for m in ("wall_vx", "W2B0", "RMN") if m in table.columns]
-    _, axes = plots.plt.subplots(len(measures), 1, figsize=(6.0, 2.1 * len(measures)),
-                                 sharex=True, layout="constrained", squeeze=False)  # fmt: skip
+    _, axes = plots.plt.subplots(
+        len(measures),
+        1,
+        figsize=(6.0, 2.1 * len(measures)),
+        sharex=True,
+        layout="constrained",
+        squeeze=False,
+    )
     axes = axes.reshape(-1)
     for k, m in enumerate(measures):
-        plots.plot_event(dt[keep], table[m].to_numpy()[keep], ylabel=plots.label(m),
-                         inset=m == "wall_vx", ax=axes[k])  # fmt: skip
+        plots.plot_event(
+            dt[keep],
+            table[m].to_numpy()[keep],
+            ylabel=plots.label(m),
+            inset=m == "wall_vx",
+            ax=axes[k],
+        )
     plots.delta_t_label(axes[-1])
     return axes
 
 
 STAT_FIGURES = (
-    ("fig06_wall_mean", plots.WALL, 1, False, "Fig. 6",
-     "Mean wall (a) v<sub>x</sub> and (b) a<sub>x</sub> before slips."),
-    ("fig07_global", plots.GLOBAL, 2, False, "Fig. 7",
-     "Global measures before slips: (a) spring force f<sub>s</sub>, (b) wall y, "
-     "(c) F<sub>t</sub>/F<sub>n</sub>, (d) RMN, (e) TP0, (f) TP1."),
-    ("fig08_global_derivatives", plots.GLOBAL, 2, True, "Fig. 8",
-     "Time derivatives of the global measures of Fig. 7 (same order and colours)."),
-    ("fig09_local", plots.LOCAL, 2, False, "Fig. 9",
-     "Local, time-differential measures before slips: (a) W2B0, (b) W2B1, "
-     "(c) f<sub>plr</sub>, (d) f<sub>ptb</sub>, (e) r<sub>bc</sub>, (f) f<sub>bc</sub>, "
-     "(g) mean particle speed, (h) its standard deviation."),
-    ("figA1_contacts", ("Z",), 1, False, "Appendix, contact number",
-     "Contacts per particle Z before slips."),
-    ("figA2_stress", ("sxx", "sxy_abs", "syx_abs", "syy"), 2, False, "Appendix, stress",
-     "Cauchy stress before slips (tension positive): (a) σ<sub>xx</sub>, "
-     "(b) |σ<sub>xy</sub>|, (c) |σ<sub>yx</sub>|, (d) σ<sub>yy</sub>."),
-    ("figA3_energy", plots.LOCAL_APPENDIX, 1, False, "Appendix, energies",
-     "Ratio of kinetic to potential energy E<sub>k</sub>/E<sub>p</sub> before slips."),
-)  # fmt: skip
+    (
+        "fig06_wall_mean",
+        plots.WALL,
+        1,
+        False,
+        "Fig. 6",
+        "Mean wall (a) v<sub>x</sub> and (b) a<sub>x</sub> before slips.",
+    ),
+    (
+        "fig07_global",
+        plots.GLOBAL,
+        2,
+        False,
+        "Fig. 7",
+        "Global measures before slips: (a) spring force f<sub>s</sub>, (b) wall y, "
+        "(c) F<sub>t</sub>/F<sub>n</sub>, (d) RMN, (e) TP0, (f) TP1.",
+    ),
+    (
+        "fig08_global_derivatives",
+        plots.GLOBAL,
+        2,
+        True,
+        "Fig. 8",
+        "Time derivatives of the global measures of Fig. 7 (same order and colours).",
+    ),
+    (
+        "fig09_local",
+        plots.LOCAL,
+        2,
+        False,
+        "Fig. 9",
+        "Local, time-differential measures before slips: (a) W2B0, (b) W2B1, "
+        "(c) f<sub>plr</sub>, (d) f<sub>ptb</sub>, (e) r<sub>bc</sub>, (f) f<sub>bc</sub>, "
+        "(g) mean particle speed, (h) its standard deviation.",
+    ),
+    (
+        "figA1_contacts",
+        ("Z",),
+        1,
+        False,
+        "Appendix, contact number",
+        "Contacts per particle Z before slips.",
+    ),
+    (
+        "figA2_stress",
+        ("sxx", "sxy_abs", "syx_abs", "syy"),
+        2,
+        False,
+        "Appendix, stress",
+        "Cauchy stress before slips (tension positive): (a) σ<sub>xx</sub>, "
+        "(b) |σ<sub>xy</sub>|, (c) |σ<sub>yx</sub>|, (d) σ<sub>yy</sub>.",
+    ),
+    (
+        "figA3_energy",
+        plots.LOCAL_APPENDIX,
+        1,
+        False,
+        "Appendix, energies",
+        "Ratio of kinetic to potential energy E<sub>k</sub>/E<sub>p</sub> before slips.",
+    ),
+)
 
 
 def statistics_figures(out: Path, stats) -> list[Figure]:
@@ -279,8 +380,9 @@ def statistics_figures(out: Path, stats) -> list[Figure]:
         if not any(m in stats.measures for m in measures):
             continue
         source = deriv if derivative else stats
-        _save(out, plots.plot_epoch_grid(source, measures, ncols=ncols,
-                                         derivative=derivative), stem)  # fmt: skip
+        _save(
+            out, plots.plot_epoch_grid(source, measures, ncols=ncols, derivative=derivative), stem
+        )
         figs.append(Figure(stem, caption + note, paper))
     return figs
 
@@ -295,8 +397,9 @@ def sample_frames(run_path, run, *, by_sample: bool):
     return lambda a, b: list(replayer.frames(a, b))
 
 
-def frame_figures(out: Path, cell, frames, table: pd.DataFrame, row: int,
-                  animate: bool) -> list[Figure]:  # fmt: skip
+def frame_figures(
+    out: Path, cell, frames, table: pd.DataFrame, row: int, animate: bool
+) -> list[Figure]:
     """Fig. 4 (FN and DFN at t0 - 4 and t0), their persistence diagrams, the animation."""
     times = table["time"].to_numpy()
     t0 = float(times[row])
@@ -311,14 +414,20 @@ def frame_figures(out: Path, cell, frames, table: pd.DataFrame, row: int,
         plots.plot_persistence(*plots.frame_diagrams(cell, frame), ax=ax, title=title)
     _save(out, axes, "fig04_persistence")
     figs = [
-        Figure("fig04_networks", "Force network FN (top) and differential force network DFN "
-               "(bottom) at t<sub>0</sub> − 4 τ<sub>c</sub> and t<sub>0</sub>; wall disks "
-               "blue; edge width and colour grow with the force (each row one scale).",
-               "Fig. 4"),
-        Figure("fig04_persistence", "Persistence diagrams PD<sub>0</sub> (components) and "
-               "PD<sub>1</sub> (loops, death 0) of the force networks of Fig. 4.",
-               "Sec. 3.3"),
-    ]  # fmt: skip
+        Figure(
+            "fig04_networks",
+            "Force network FN (top) and differential force network DFN "
+            "(bottom) at t<sub>0</sub> − 4 τ<sub>c</sub> and t<sub>0</sub>; wall disks "
+            "blue; edge width and colour grow with the force (each row one scale).",
+            "Fig. 4",
+        ),
+        Figure(
+            "fig04_persistence",
+            "Persistence diagrams PD<sub>0</sub> (components) and "
+            "PD<sub>1</sub> (loops, death 0) of the force networks of Fig. 4.",
+            "Sec. 3.3",
+        ),
+    ]
     if animate:
         figs.append(animation(out, cell, frames, times, row))
     return figs
@@ -340,10 +449,15 @@ def animation(out: Path, cell, frames, times, row: int) -> Figure:
     span = frames(lo, hi + 1)
     pairs = [(span[k - lo], span[k - lo + 1]) for k in range(lo, hi, stride)]  # DFN: next
     plots.animate_slip(cell, pairs, out / "slip.gif", t0=t0)
-    return Figure("slip", f"Animation: FN (left) and DFN (right) from Δt = "
-                  f"{ANIMATION_SPAN[0]:+g} to {ANIMATION_SPAN[1]:+g} τ<sub>c</sub> around "
-                  "the slip shown in detail.", "Supplementary animations", ext="gif",
-                  has_pdf=False)  # fmt: skip
+    return Figure(
+        "slip",
+        f"Animation: FN (left) and DFN (right) from Δt = "
+        f"{ANIMATION_SPAN[0]:+g} to {ANIMATION_SPAN[1]:+g} τ<sub>c</sub> around "
+        "the slip shown in detail.",
+        "Supplementary animations",
+        ext="gif",
+        has_pdf=False,
+    )
 
 
 # ----------------------------------------------------------------------------- page
@@ -365,7 +479,9 @@ border-left:4px solid #e0b000}.muted{color:#666;font-size:.9em}
 """
 
 
-def render_page(summary: dict, figures: list[Figure], rise: pd.DataFrame, stats) -> str:
+def render_page(
+    summary: dict, figures: list[Figure], rise: pd.DataFrame, stats, forecast: str = ""
+) -> str:
     """The whole index.html as a string."""
     parts = [
         "<!DOCTYPE html>",
@@ -384,6 +500,7 @@ def render_page(summary: dict, figures: list[Figure], rise: pd.DataFrame, stats)
         _ranking_section(rise, stats),
         "<h2>Figures</h2>",
         *(_figure(f) for f in figures),
+        forecast,
         "</body></html>",
     ]
     return "\n".join(parts) + "\n"
@@ -419,9 +536,11 @@ def _headline(rise: pd.DataFrame) -> str:
         acc = int((sub["shape"] == "accelerating").sum())
         lin = int((sub["shape"] == "linear").sum())
         med = np.nanmedian(sub["ratio"].to_numpy(dtype=float))
-        out.append(f"<li><b>{group.capitalize()} measures</b>: {acc} of {len(sub)} "
-                   f"accelerate towards the onset, {lin} stay linear; median ratio "
-                   f"{med:.3g}.</li>")  # fmt: skip
+        out.append(
+            f"<li><b>{group.capitalize()} measures</b>: {acc} of {len(sub)} "
+            f"accelerate towards the onset, {lin} stay linear; median ratio "
+            f"{med:.3g}.</li>"
+        )
     return f"<ul>{''.join(out)}</ul>"
 
 
@@ -439,10 +558,12 @@ def _explain(early: str, late: str) -> str:
 
 
 def _ranking_table(rise: pd.DataFrame, early: str, late: str) -> str:
-    head = ("<tr><th>#</th><th class='l'>measure</th><th class='l'>group</th>"
-            f"<th>mean at {early}</th><th>mean at {late}</th><th>ratio</th>"
-            "<th class='l'>|log ratio|</th>"
-            "<th class='l'>shape</th><th>nonlinearity</th><th>curvature z</th></tr>")  # fmt: skip
+    head = (
+        "<tr><th>#</th><th class='l'>measure</th><th class='l'>group</th>"
+        f"<th>mean at {early}</th><th>mean at {late}</th><th>ratio</th>"
+        "<th class='l'>|log ratio|</th>"
+        "<th class='l'>shape</th><th>nonlinearity</th><th>curvature z</th></tr>"
+    )
     rows = [_ranking_row(m, r) for m, r in rise.iterrows()]
     return f"<table>{head}{''.join(rows)}</table>"
 
@@ -452,12 +573,17 @@ def _ranking_row(measure: str, r) -> str:
     score = abs(np.log(abs(ratio))) if np.isfinite(ratio) and ratio != 0 else 0.0
     bar = f'<span class="bar" style="width:{min(score, 5.0) * 40:.0f}px"></span>'
     cells = [
-        str(r["rank"]), f'<td class="l">{html.escape(measure)}</td>',
-        f'<td class="l">{r["group"]}</td>', _fmt(r["early_mean"]), _fmt(r["late_mean"]),
-        f"{_fmt(ratio)} ± {_fmt(r['ratio_sem'])}", f'<td class="l">{bar}</td>',
-        f'<td class="l {r["shape"]}">{r["shape"]}</td>', _fmt(r["nonlinearity"]),
+        str(r["rank"]),
+        f'<td class="l">{html.escape(measure)}</td>',
+        f'<td class="l">{r["group"]}</td>',
+        _fmt(r["early_mean"]),
+        _fmt(r["late_mean"]),
+        f"{_fmt(ratio)} ± {_fmt(r['ratio_sem'])}",
+        f'<td class="l">{bar}</td>',
+        f'<td class="l {r["shape"]}">{r["shape"]}</td>',
+        _fmt(r["nonlinearity"]),
         _fmt(r["curvature_z"]),
-    ]  # fmt: skip
+    ]
     tds = "".join(c if c.startswith("<td") else f"<td>{c}</td>" for c in cells)
     return f'<tr class="{r["group"]}">{tds}</tr>'
 
@@ -469,6 +595,8 @@ def _fmt(value) -> str:
 
 def _figure(fig: Figure) -> str:
     pdf = f' <a href="pdf/{fig.stem}.pdf">PDF</a>' if fig.has_pdf else ""
-    return (f'<figure id="{fig.stem}"><img src="{fig.src}" alt="{html.escape(fig.paper)}">'
-            f"<figcaption><b>{html.escape(fig.paper)}.</b> {fig.caption}{pdf}</figcaption>"
-            "</figure>")  # fmt: skip
+    return (
+        f'<figure id="{fig.stem}"><img src="{fig.src}" alt="{html.escape(fig.paper)}">'
+        f"<figcaption><b>{html.escape(fig.paper)}.</b> {fig.caption}{pdf}</figcaption>"
+        "</figure>"
+    )
