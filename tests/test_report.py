@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 import subprocess
 from html.parser import HTMLParser
@@ -256,3 +257,16 @@ def test_too_few_events_still_renders(run_file, tmp_path, n_slips):
         assert (page.parent / target).exists(), target
     assert (page.parent / "fig02_wall.png").stat().st_size > 5000
     assert pd.read_csv(page.parent / "events.csv").shape[0] == n_slips
+
+
+def test_forecast_section_is_embedded_when_present(run_file, tmp_path):
+    from stickslip.forecast import _too_few
+
+    path, table_path = run_file
+    out = tmp_path / "rep"
+    (out / "forecast").mkdir(parents=True)
+    result = _too_few((1.0, 2.0), 3, 6) | {"figures": {}}
+    (out / "forecast" / "forecast.json").write_text(json.dumps(result))
+    page = report_main(path, out, table_path=table_path)
+    text = page.read_text()
+    assert '<section id="forecast">' in text and "Forecasting slips" in text
