@@ -76,54 +76,24 @@ def pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, f
     return worst
 
 
-@njit(cache=True, nogil=True)
-def pair_forces_scatter(
-    pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, fn, ft, total
-):
-    """`pair_forces` on one thread, also summing (F_x, F_y, sum of F_t) per system
-    particle into total (n_sys, 3) in increasing pair order, as `particle_force` does."""
-    total[:] = 0.0
-    worst = 0.0
-    for k in range(pi.shape[0]):
-        delta, fx[k], fy[k], fn[k], ft[k], hist[k] = _pair(
-            k, pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par
-        )
-        worst = max(worst, delta)
-        i, j = pi[k], pj[k]
-        total[i, 0] += fx[k]
-        total[i, 1] += fy[k]
-        total[i, 2] += ft[k]
-        if j < n_sys:
-            total[j, 0] -= fx[k]
-            total[j, 1] -= fy[k]
-            total[j, 2] += ft[k]
-    return worst
-
-
 @njit(inline="always")
 def particle_force(q, start, tstart, tlist, fx, fy, ft):
-    """(F_x, F_y, sum of F_t) on particle q, summed over its pairs in increasing pair
-    order (the order of `pair_forces_scatter`, so both give the same bits).
+    """(F_x, F_y, sum of F_t) on particle q, summed over its pairs in a fixed order.
 
     The torque on q is -R_q times the returned sum of F_t.
     """
     sx = 0.0
     sy = 0.0
     st = 0.0
-    a, a_end = start[q], start[q + 1]  # pairs (q, j), increasing k
-    m, m_end = tstart[q], tstart[q + 1]  # pairs (i, q), increasing k
-    while a < a_end or m < m_end:
-        if m == m_end or (a < a_end and a < tlist[m]):
-            sx += fx[a]
-            sy += fy[a]
-            st += ft[a]
-            a += 1
-        else:
-            k = tlist[m]
-            sx -= fx[k]
-            sy -= fy[k]
-            st += ft[k]
-            m += 1
+    for k in range(start[q], start[q + 1]):
+        sx += fx[k]
+        sy += fy[k]
+        st += ft[k]
+    for m in range(tstart[q], tstart[q + 1]):
+        k = tlist[m]
+        sx -= fx[k]
+        sy -= fy[k]
+        st += ft[k]
     return sx, sy, st
 
 

@@ -23,7 +23,6 @@ from stickslip.dem.contact import (
     LX,
     body_force,
     pair_forces,
-    pair_forces_scatter,
     particle_force,
 )
 from stickslip.dem.integrate import correct, correct_serial, predict, predict_serial
@@ -84,15 +83,6 @@ def gather_accelerations(start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv
 
 
 @njit(cache=True, nogil=True)
-def to_accelerations(total, radius, inv_mass, inv_inertia):
-    """(F_x, F_y, sum of F_t) per particle, in place, to (F_x/m, F_y/m, torque/I)."""
-    for i in range(total.shape[0]):
-        total[i, 0] *= inv_mass[i]
-        total[i, 1] *= inv_mass[i]
-        total[i, 2] = total[i, 2] * (-radius[i] * inv_inertia[i])
-
-
-@njit(cache=True, nogil=True)
 def check_state(g, gw, limits):
     """(particle, status) of the first non-finite or escaped particle; (-1, OK) if fine."""
     top = gw[0, 0, 1] + limits[Y_MARGIN] if gw.shape[1] > 0 else np.inf
@@ -140,51 +130,29 @@ class Arrays(NamedTuple):
 
 
 @njit(cache=True, nogil=True)
-def _forces(a, hist, serial):
+def _forces(a, hist):
     """Pair forces (updating `hist`), then the accelerations of every particle into a.acc
-    and of the top wall into a.acc_w. Returns the largest overlap. `serial`: one pass
-    over the pairs that also sums per particle (one thread); else pairs, then a parallel
-    gather. Both sum in the same order and give the same bits."""
+    and of the top wall into a.acc_w. Returns the largest overlap."""
     n_sys = a.g.shape[1]
-    if serial:
-        deepest = pair_forces_scatter(
-            a.pos,
-            a.vel,
-            a.omg,
-            a.radius,
-            a.mass,
-            n_sys,
-            a.pi,
-            a.pj,
-            hist,
-            a.par,
-            a.fx,
-            a.fy,
-            a.fn,
-            a.ft,
-            a.acc,
-        )
-        to_accelerations(a.acc, a.radius, a.inv_mass, a.inv_inertia)
-    else:
-        deepest = pair_forces(
-            a.pos,
-            a.vel,
-            a.omg,
-            a.radius,
-            a.mass,
-            n_sys,
-            a.pi,
-            a.pj,
-            hist,
-            a.par,
-            a.fx,
-            a.fy,
-            a.fn,
-            a.ft,
-        )
-        gather_accelerations(
-            a.start, a.tstart, a.tlist, a.fx, a.fy, a.ft, a.radius, a.inv_mass, a.inv_inertia, a.acc
-        )
+    deepest = pair_forces(
+        a.pos,
+        a.vel,
+        a.omg,
+        a.radius,
+        a.mass,
+        n_sys,
+        a.pi,
+        a.pj,
+        hist,
+        a.par,
+        a.fx,
+        a.fy,
+        a.fn,
+        a.ft,
+    )
+    gather_accelerations(
+        a.start, a.tstart, a.tlist, a.fx, a.fy, a.ft, a.radius, a.inv_mass, a.inv_inertia, a.acc
+    )
     if a.top_off.shape[0] > 0:
         first_top = a.pos.shape[0] - a.top_off.shape[0]
         wx, wy = body_force(first_top, a.pos.shape[0], a.tstart, a.tlist, a.fx, a.fy)
@@ -212,11 +180,11 @@ def _predict(a, gear):
 
 
 @njit(cache=True, nogil=True)
-def advance(n_steps, mid_step, gear, serial, a):
+def advance(n_steps, mid_step, gear, a):
     """Advance up to n_steps steps. Returns (status, steps_done, particle).
 
-    mid_step: the prediction of the first step was already made (after a rebuild);
-    serial: one thread (see _forces). a.step and a.clock are updated in place.
+    mid_step: the prediction of the first step was already made (after a rebuild).
+    a.step and a.clock are updated in place.
     """
     half_skin2 = (0.5 * a.limits[SKIN]) ** 2
     dt = a.par[DT]
@@ -225,7 +193,7 @@ def advance(n_steps, mid_step, gear, serial, a):
         if not mid_step and _predict(a, gear) > half_skin2:
             return REBUILD, done, -1
         mid_step = False
-        if _forces(a, a.hist, serial) > a.limits[MAX_OVERLAP]:
+        if _forces(a, a.hist) > a.limits[MAX_OVERLAP]:
             return OVERLAP, done, _deepest(a.pos, a.radius, a.pi, a.pj, a.par[LX])
         correct_serial(a.gw, a.acc_w, dt, gear)
         correct(a.g, a.acc, dt, gear)
@@ -239,7 +207,7 @@ def advance(n_steps, mid_step, gear, serial, a):
 def set_accelerations(a):
     """Store dt^2/2 a of the current state in g[2] and gw[2] (histories untouched)."""
     h = 0.5 * a.par[DT] ** 2
-    _forces(a, a.hist.copy(), False)
+    _forces(a, a.hist.copy())
     a.g[2] = h * a.acc
     a.gw[2] = h * a.acc_w
 

@@ -175,11 +175,11 @@ class System:
 
     def advance(self, n_steps: int) -> None:
         """Integrate n_steps time steps; raises InstabilityError on a blow-up."""
-        serial = _set_threads(self.cfg.threads, self.n_sys) == 1
+        _set_threads(self.cfg.threads, self.n_sys)
         gear = self.cfg.integrator == "gear"
         mid, left = False, int(n_steps)
         while left > 0:
-            status, done, bad = step.advance(left, mid, gear, serial, self._arrays())
+            status, done, bad = step.advance(left, mid, gear, self._arrays())
             left -= done
             mid = status == step.REBUILD
             if mid:
