@@ -441,3 +441,11 @@ def test_rise_curvature_sem_from_per_event_fits():
     assert row["curvature_sem"] == pytest.approx(
         per_event.std(ddof=1) / np.sqrt(per_event.size), rel=0.3
     )
+
+
+def test_series_that_starts_in_a_slip_and_never_ends():
+    t = np.arange(200) * 0.2
+    vx = np.full(200, 5e-3)  # above v_rough throughout
+    events = detect_slips(t, vx)
+    assert len(events) == 0
+    assert events.leading_slip_end == -1

@@ -200,6 +200,8 @@ def _end_condition(v: np.ndarray, v_rough: float, window: int) -> np.ndarray:
 def _next_true(mask: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """For each i in idx, the first k > i with mask[k]; -1 where there is none."""
     true_at = np.flatnonzero(mask)
+    if true_at.size == 0:
+        return np.full(len(idx), -1, np.int64)
     pos = np.searchsorted(true_at, idx, side="right")
     found = pos < true_at.size
     return np.where(found, true_at[np.minimum(pos, true_at.size - 1)], -1).astype(np.int64)
