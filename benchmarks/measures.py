@@ -159,6 +159,22 @@ def main() -> None:
     for workers in (1, 2):
         run = lambda w=workers: measure_table_parallel(cell, frames, workers=w)  # noqa: E731
         _emit(f"pipeline_processes_{workers}", _ms(run, 1, nf))
+    cell, frames = engine_frames(60)
+    _emit("pipeline_engine_frames", _ms(lambda: measure_table(cell, frames), 1, len(frames)))
+
+
+def engine_frames(n: int):
+    """n consecutive samples (10 steps apart) of the sheared paper cell, from the engine
+    (the state cached by benchmarks/engine.py): real, slowly changing force networks."""
+    from engine import sheared_paper_cell
+
+    system = sheared_paper_cell(50000)
+    system.cfg = system.cfg.replace(threads=1)
+    frames = []
+    for _ in range(n):
+        system.advance(10)
+        frames.append(system.frame())
+    return system.cell, frames
 
 
 def _emit(case: str, ms: float) -> None:
