@@ -116,7 +116,6 @@ class Simulation:
                 f"{ckpt}: was made with a different config; resume it with "
                 "the same config, or start again with --force"
             )
-        self.cfg = saved if self.cfg.samples == saved.samples else self.cfg
         self.system = System.from_config(self.cfg)
         self.system.restore(arrays)
         self.at = Progress(**meta["progress"])
@@ -252,8 +251,3 @@ def simulate(
     else:
         sim.start(force=force)
     return sim.run()
-
-
-def steps_total(cfg: Config) -> int:
-    """Steps of the shearing and production phases (relaxation excluded)."""
-    return cfg.prepare_steps + cfg.discard_steps + cfg.samples * cfg.sample_every

@@ -314,7 +314,7 @@ class System:
 PARALLEL_FROM = 2000  # threads = 0 (auto) uses every core from this many system disks on
 
 
-def _set_threads(threads: int, n_sys: int) -> int:
+def _set_threads(threads: int, n_sys: int) -> None:
     """Thread count of the kernels: `threads`, or for 0 every core for large cells and one
     for small ones (where waking threads three times a step costs more than it saves)."""
     cores = numba.config.NUMBA_NUM_THREADS
@@ -322,7 +322,6 @@ def _set_threads(threads: int, n_sys: int) -> int:
     if _THREADS.get("set") != want:  # numba.get_num_threads() itself costs tens of us
         numba.set_num_threads(want)
         _THREADS["set"] = want
-    return want
 
 
 _THREADS: dict[str, int] = {}
