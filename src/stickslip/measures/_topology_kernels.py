@@ -713,41 +713,58 @@ def w2_squared_kernel(ab, ad, bb, bd, one_dim, half, max_rounds):
         pj = np.concatenate((pj, out_j[:new]))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _antidiagonal(up_left, up, left, out, a, b, da, db, count):
+    """One anti-diagonal of the alignment DP: out[q] from the two diagonals before it.
+
+    Cells of an anti-diagonal are independent, so this loop vectorises (SIMD); every cell
+    does the same arithmetic, in the same order, as the row-by-row recurrence.
+    """
+    for q in range(count):
+        t = a[q] - b[q]
+        best = up_left[q] + t * t
+        alt = up[q] + da[q]
+        best = alt if alt < best else best
+        alt = left[q] + db[q]
+        best = alt if alt < best else best
+        out[q] = best
+
+
+@njit(cache=True, error_model="numpy")
 def w2_squared_1d_kernel(a, b):
     """Exact W2^2 between diagrams whose deaths are all 0, births a (n,) and b (m,).
 
     Costs: |a_i - b_j|^2 for a pair, (x/2)^2 to the diagonal. For sorted a1 <= a2 and
     b1 <= b2, (a1-b1)^2 + (a2-b2)^2 - (a1-b2)^2 - (a2-b1)^2 = -2 (a2-a1)(b2-b1) <= 0, so an
     optimal matching can be uncrossed: it is monotone on the points it matches, i.e. an
-    alignment of the two sorted sequences. Dynamic programming over alignments, O(n m)
-    time, O(m) memory.
+    alignment of the two sorted sequences. Dynamic programming over alignments,
+    R[i][j] = min(R[i-1][j-1] + (a_i - b_j)^2, R[i-1][j] + a_i^2/4, R[i][j-1] + b_j^2/4),
+    swept by anti-diagonals k = i + j (three kept, each indexed by i): O(n m) time,
+    O(n + m) memory.
     """
     a = np.sort(a)
     b = np.sort(b)
-    m = len(b)
-    db = 0.25 * b * b
-    row = np.empty(m + 1)
-    row[0] = 0.0
-    for j in range(m):
-        row[j + 1] = row[j] + db[j]
-    for i in range(len(a)):
-        ai = a[i]
-        da = 0.25 * ai * ai
-        diag = row[0]
-        row[0] = diag + da
-        left = row[0]
-        for j in range(m):
-            up = row[j + 1]
-            t = ai - b[j]
-            best = diag + t * t
-            alt = up + da
-            if alt < best:
-                best = alt
-            alt = left + db[j]
-            if alt < best:
-                best = alt
-            row[j + 1] = best
-            diag = up
-            left = best
-    return row[m]
+    n, m = len(a), len(b)
+    da = 0.25 * a * a
+    rev = b[::-1].copy()  # on anti-diagonal k, b_j = b[k - i - 1] = rev[m - k + i]
+    drev = 0.25 * rev * rev
+    diag = np.empty((3, n + 1))
+    diag[1, 0] = 0.0  # k = 0
+    first_col = 0.0  # R[k][0]
+    first_row = 0.0  # R[0][k]
+    older, old, new = 0, 1, 2
+    for k in range(1, n + m + 1):
+        lo, hi = max(1, k - m), min(n, k - 1)
+        if hi >= lo:
+            s = m - k + lo
+            _antidiagonal(diag[older, lo - 1 :], diag[old, lo - 1 :], diag[old, lo:],
+                          diag[new, lo:], a[lo - 1 :], rev[s:], da[lo - 1 :], drev[s:],
+                          hi - lo + 1)  # fmt: skip
+        if k <= m:
+            first_row += drev[m - k]
+            diag[new, 0] = first_row
+        if k <= n:
+            first_col += da[k - 1]
+            diag[new, k] = first_col
+        older, old, new = old, new, older
+    return diag[old, n]
