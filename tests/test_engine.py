@@ -80,7 +80,7 @@ def test_elastic_collision_duration_is_tau_c():
     assert duration == pytest.approx(1.0, rel=2e-3)
 
 
-def oblique(vt, spin=0.0, mu=0.5):
+def oblique(vt, spin=0.0, mu=0.5, **cfg):
     """A small disk hitting a fixed (bottom-wall) disk from above, tangential speed vt."""
     return pair_system(
         [[5.0, 6.01], [5.0, 5.0]],
@@ -89,6 +89,7 @@ def oblique(vt, spin=0.0, mu=0.5):
         kinds=(SYSTEM, BOTTOM),
         mu_wall=mu,
         dt=1e-3,
+        **cfg,
     )
 
 
@@ -137,6 +138,21 @@ def test_torque_matches_tangential_impulse():
     impulse = record(s, 2500)[:, 1].sum() * s.cfg.dt
     inertia = 0.5 * 1.0 * 0.5**2
     assert inertia * s.omega[0] == pytest.approx(-0.5 * impulse, rel=2e-3)
+
+
+def test_free_wall_disk_spins_with_the_torque_impulse():
+    """wall_rotation = "free": the wall disk keeps its place but spins, I dw_j = -R_j int F_t
+    dt, like the system disk's (the torque on both is -R F_t); "locked" keeps it at 0."""
+    locked, free = oblique(0.2), oblique(0.2, wall_rotation="free")
+    impulse = record(free, 2500)[:, 1].sum() * free.cfg.dt
+    record(locked, 2500)
+    inertia = 0.5 * 1.0 * 0.5**2
+    assert locked.omega[1] == 0.0
+    assert inertia * free.omega[1] == pytest.approx(-0.5 * impulse, rel=2e-3)
+    assert inertia * free.omega[0] == pytest.approx(-0.5 * impulse, rel=2e-3)
+    assert np.array_equal(free.positions[1], locked.positions[1])
+    # the spinning wall disk takes up part of the slip: the free disk rolls less
+    assert abs(free.omega[0]) < abs(locked.omega[0])
 
 
 def gas(n=300, seed=3, **cfg):

@@ -29,6 +29,7 @@ GROUPS = {
         "box_width",
         "top_wall_particles",
         "top_wall_mass",
+        "wall_rotation",
         "seed",
     ),
     "contact": (
@@ -67,6 +68,7 @@ class Config:
     box_width: float = 50.0  # Lx, periodic, units d
     top_wall_particles: int = 45  # small disks in the top wall, evenly spaced over Lx
     top_wall_mass: float = 0.0  # units m; 0 means the sum of its particles' masses
+    wall_rotation: str = "locked"  # "locked": wall disks never spin; "free": each spins
     seed: int = 1
     # contact
     k_n: float = math.pi**2 / 2  # units m / tau_c^2
@@ -231,6 +233,7 @@ def _checks(cfg: Config):
         (f"gives a spacing of {spacing:.3g} d; it must lie in [1, 1.5]"),
     )
     yield "top_wall_mass", cfg.top_wall_mass >= 0, "must be >= 0 (0: sum of its particles)"
+    yield "wall_rotation", cfg.wall_rotation in ("locked", "free"), "must be 'locked' or 'free'"
     yield (
         "n_particles",
         estimated_height(cfg) >= 4 * cfg.large_diameter,

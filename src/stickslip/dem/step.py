@@ -3,7 +3,8 @@
 One step: predict particles and top wall, place the wall's particles on the wall; stop
 for a neighbour-list rebuild if anything moved more than skin/2 since the last one; pair
 forces at the prediction; top-wall force = contacts + spring - pressure; gather and
-correct. Three parallel loops a step. The caller (dem.system.System.advance) does
+correct (free-rotating wall disks, if any, get their spins integrated the same way).
+Three parallel loops a step. The caller (dem.system.System.advance) does
 
     while steps remain:
         status = advance(...)          # runs until done, rebuild needed, or blow-up
@@ -83,6 +84,17 @@ def gather_accelerations(start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv
 
 
 @njit(cache=True, nogil=True)
+def wall_spin_accelerations(n_sys, tstart, tlist, ft, radius, inv_inertia, acc_s):
+    """acc_s[w] = torque / I of wall disk n_sys + w (every one is pj of its pairs)."""
+    for w in range(acc_s.shape[0]):
+        q = n_sys + w
+        st = 0.0
+        for m in range(tstart[q], tstart[q + 1]):
+            st += ft[tlist[m]]
+        acc_s[w, 0] = st * (-radius[q] * inv_inertia[w])
+
+
+@njit(cache=True, nogil=True)
 def check_state(g, gw, limits):
     """(particle, status) of the first non-finite or escaped particle; (-1, OK) if fine."""
     top = gw[0, 0, 1] + limits[Y_MARGIN] if gw.shape[1] > 0 else np.inf
@@ -126,6 +138,9 @@ class Arrays(NamedTuple):
     ft: np.ndarray
     acc: np.ndarray  # (n_sys, 3) work array
     acc_w: np.ndarray  # (1 or 0, 2) work array
+    gs: np.ndarray  # (5, n_wall or 0, 1) spins of free-rotating wall disks
+    acc_s: np.ndarray  # (n_wall or 0, 1) work array
+    inv_inertia_wall: np.ndarray  # (n_wall or 0,)
     step: np.ndarray  # (1,) int64 step counter
 
 
@@ -153,6 +168,10 @@ def _forces(a, hist):
     gather_accelerations(
         a.start, a.tstart, a.tlist, a.fx, a.fy, a.ft, a.radius, a.inv_mass, a.inv_inertia, a.acc
     )
+    if a.gs.shape[1] > 0:
+        wall_spin_accelerations(
+            n_sys, a.tstart, a.tlist, a.ft, a.radius, a.inv_inertia_wall, a.acc_s
+        )
     if a.top_off.shape[0] > 0:
         first_top = a.pos.shape[0] - a.top_off.shape[0]
         wx, wy = body_force(first_top, a.pos.shape[0], a.tstart, a.tlist, a.fx, a.fy)
@@ -176,6 +195,11 @@ def _predict(a, gear):
         place_wall(a.gw, a.pos, a.vel, first_top, a.top_off, lx, dt)
         gw, ref = a.gw, a.ref_wall
         worst = max(worst, (gw[0, 0, 0] - ref[0]) ** 2 + (gw[0, 0, 1] - ref[1]) ** 2)
+    if a.gs.shape[1] > 0:
+        predict_serial(a.gs, gear)
+        n_sys = a.g.shape[1]
+        for w in range(a.gs.shape[1]):
+            a.omg[n_sys + w] = a.gs[1, w, 0] / dt
     return worst
 
 
@@ -196,6 +220,7 @@ def advance(n_steps, mid_step, gear, a):
         if _forces(a, a.hist) > a.limits[MAX_OVERLAP]:
             return OVERLAP, done, _deepest(a.pos, a.radius, a.pi, a.pj, a.par[LX])
         correct_serial(a.gw, a.acc_w, dt, gear)
+        correct_serial(a.gs, a.acc_s, dt, gear)
         correct(a.g, a.acc, dt, gear)
         a.step[0] += 1
         done += 1
@@ -210,6 +235,7 @@ def set_accelerations(a):
     _forces(a, a.hist.copy())
     a.g[2] = h * a.acc
     a.gw[2] = h * a.acc_w
+    a.gs[2] = h * a.acc_s
 
 
 @njit(cache=True, nogil=True)

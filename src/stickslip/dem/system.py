@@ -18,7 +18,7 @@ from stickslip.dem import neighbors, step
 from stickslip.dem.contact import N_PARAMS
 from stickslip.dem.packing import build_cell
 from stickslip.dem.space import min_image
-from stickslip.errors import InstabilityError
+from stickslip.errors import InstabilityError, StickslipError
 from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 
 # arrays that make a complete restart state; fn, ft and pos (the last force evaluation)
@@ -26,6 +26,7 @@ from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 STATE_ARRAYS = (
     "g",
     "gw",
+    "gs",
     "pi",
     "pj",
     "hist",
@@ -131,6 +132,12 @@ class System:
         r = self.cell.radii[:ns]
         self.inv_mass = 1.0 / m
         self.inv_inertia = 1.0 / (0.5 * m * r**2)
+        n_spin = len(positions) - ns if cfg.wall_rotation == "free" else 0
+        self.gs = np.zeros((5, n_spin, 1))
+        self.gs[1, :, 0] = dt * omega[ns : ns + n_spin]
+        self.acc_s = np.zeros((n_spin, 1))
+        wall_m, wall_r = self.cell.masses[ns : ns + n_spin], self.cell.radii[ns : ns + n_spin]
+        self.inv_inertia_wall = 1.0 / (0.5 * wall_m * wall_r**2)
         wall_mass = cfg.top_wall_mass or float(self.cell.masses[ft:].sum())
         self.par = contact_parameters(cfg)
         self.drive = np.array([cfg.pressure * cfg.box_width, cfg.k_s, 0.0, wall_mass or 1.0])
@@ -233,12 +240,13 @@ class System:
 
     @property
     def omega(self) -> np.ndarray:
-        """(n,) angular velocities (wall particles: 0)."""
+        """(n,) angular velocities (wall particles: 0 unless wall_rotation = "free")."""
         return self._kinematics()[2]
 
     def _kinematics(self):
+        cfg = self.cfg
         return _kinematics(
-            self.g, self.gw, self.pos, self.top_off, self.first_top, self.cfg.dt, self.cfg.box_width
+            self.g, self.gw, self.gs, self.pos, self.top_off, self.first_top, cfg.dt, cfg.box_width
         )
 
     @property
@@ -294,6 +302,8 @@ class System:
 
     def restore(self, arrays: dict[str, np.ndarray]) -> None:
         for name in STATE_ARRAYS:
+            if name not in arrays:
+                raise StickslipError(f"restart state lacks '{name}' (an older stickslip's)")
             if name == "pos":
                 self.pos[:] = arrays[name]
             else:
@@ -328,7 +338,7 @@ _THREADS: dict[str, int] = {}
 
 
 @njit(cache=True, nogil=True)
-def _kinematics(g, gw, pos, top_off, first_top, dt, lx):
+def _kinematics(g, gw, gs, pos, top_off, first_top, dt, lx):
     """Positions (x wrapped into [0, lx)), velocities and angular velocities of all
     particles from the integrator state; fixed particles keep their place in pos."""
     n, n_sys = pos.shape[0], g.shape[1]
@@ -339,6 +349,8 @@ def _kinematics(g, gw, pos, top_off, first_top, dt, lx):
         velocities[i, 0] = g[1, i, 0] / dt
         velocities[i, 1] = g[1, i, 1] / dt
         omega[i] = g[1, i, 2] / dt
+    for w in range(gs.shape[1]):
+        omega[n_sys + w] = gs[1, w, 0] / dt
     for w in range(top_off.shape[0]):
         positions[first_top + w, 0] = gw[0, 0, 0] + top_off[w]
         positions[first_top + w, 1] = gw[0, 0, 1]
