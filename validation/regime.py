@@ -8,6 +8,9 @@ tau_c recording the wall every 10 steps, and prints one JSON line: slips by the 
 rule (Sec. 3.1) over the last 80 % of the run, their rate, median peak v_x, mean force
 drop, v_f, and how many were large (peak v_x > 1e-2). The wall series is saved as
 validation/out/NAME.npy (time, x, y, vx, spring force) for plots.
+
+The pseudo-override prep=frictionless relaxes the bed with mu = mu_wall = 0 first (a
+denser bed), then with the friction of the config, before shearing.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from stickslip.config import apply_overrides, load_preset
-from stickslip.dem.system import System
+from stickslip.dem.system import System, contact_parameters
 from stickslip.events import detect_slips
 
 OUT = Path(__file__).parent / "out"
@@ -62,17 +65,33 @@ def statistics(rows: np.ndarray) -> dict:
             "y_jump_large": float(big["y_jump"].abs().mean()) if len(big) else None}  # fmt: skip
 
 
+def prepared(cfg, prep: str) -> System:
+    """A relaxed bed: relaxed as configured, or first without friction."""
+    if prep == "frictionless":
+        system = System.from_config(cfg.replace(mu=0.0, mu_wall=0.0))
+        relax(system, cfg.relax_ratio)
+        system.cfg = cfg
+        system.par[:] = contact_parameters(cfg)
+    elif prep == "standard":
+        system = System.from_config(cfg)
+    else:
+        raise SystemExit(f"prep={prep!r}: expected 'standard' or 'frictionless'")
+    relax(system, cfg.relax_ratio)
+    return system
+
+
 def main() -> None:
-    name, tau, overrides = sys.argv[1], float(sys.argv[2]), sys.argv[3:]
+    name, tau, args = sys.argv[1], float(sys.argv[2]), sys.argv[3:]
+    prep = next((a.split("=", 1)[1] for a in args if a.startswith("prep=")), "standard")
+    overrides = [a for a in args if not a.startswith("prep=")]
     cfg = apply_overrides(load_preset("paper"), ["threads=1", *overrides])
     start = time.perf_counter()
-    system = System.from_config(cfg)
-    relax(system, cfg.relax_ratio)
+    system = prepared(cfg, prep)
     relax_steps = system.step_count
     rows = shear(system, tau)
     OUT.mkdir(exist_ok=True)
     np.save(OUT / f"{name}.npy", rows)
-    print(json.dumps({"name": name, "overrides": overrides, "relax_steps": relax_steps,
+    print(json.dumps({"name": name, "overrides": args, "relax_steps": relax_steps,
                       **statistics(rows), "wall_s": round(time.perf_counter() - start)}),
           flush=True)  # fmt: skip
 

@@ -60,8 +60,7 @@ def _pair(k, pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par):
     return reach - r, f_n * nx - f_t * ny, f_n * ny + f_t * nx, f_n, f_t, xi
 
 
-@njit(parallel=True, cache=True, nogil=True)
-def pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, fn, ft):
+def _pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, fn, ft):
     """Forces of every listed pair; updates the histories xi. Returns the largest overlap.
 
     pos, vel: (n, 2); omg, radius, mass: (n,); pi, pj, hist: (P,); par: parameter vector;
@@ -74,6 +73,11 @@ def pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, f
         )
         worst = max(worst, delta)
     return worst
+
+
+# one thread runs the serial build: a parallel region costs about a microsecond even then
+pair_forces = njit(parallel=True, cache=True, nogil=True)(_pair_forces)
+pair_forces_serial = njit(cache=True, nogil=True)(_pair_forces)
 
 
 @njit(inline="always")

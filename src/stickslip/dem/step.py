@@ -4,7 +4,9 @@ One step: predict particles and top wall, place the wall's particles on the wall
 for a neighbour-list rebuild if anything moved more than skin/2 since the last one; pair
 forces at the prediction; top-wall force = contacts + spring - pressure; gather and
 correct (free-rotating wall disks, if any, get their spins integrated the same way).
-Three parallel loops a step. The caller (dem.system.System.advance) does
+Five parallel loops a step with several threads; with one, their serial builds run (a
+parallel region costs about a microsecond even on one thread). The caller
+(dem.system.System.advance) does
 
     while steps remain:
         status = advance(...)          # runs until done, rebuild needed, or blow-up
@@ -24,6 +26,7 @@ from stickslip.dem.contact import (
     LX,
     body_force,
     pair_forces,
+    pair_forces_serial,
     particle_force,
 )
 from stickslip.dem.integrate import correct, correct_serial, predict, predict_serial
@@ -50,8 +53,7 @@ def place_wall(gw, pos, vel, first_top, top_off, lx, dt):
         vel[q, 1] = gw[1, 0, 1] / dt
 
 
-@njit(parallel=True, cache=True, nogil=True)
-def place_particles(g, pos, vel, omg, ref_pos, lx, dt):
+def _place_particles(g, pos, vel, omg, ref_pos, lx, dt):
     """Wrap x into [0, lx) in g, copy the prediction to pos/vel/omg; the largest squared
     displacement since the last rebuild."""
 
@@ -73,14 +75,20 @@ def place_particles(g, pos, vel, omg, ref_pos, lx, dt):
     return worst
 
 
-@njit(parallel=True, cache=True, nogil=True)
-def gather_accelerations(start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia, acc):
+def _gather_accelerations(start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia, acc):
     """acc[i] = (F_x/m, F_y/m, torque/I) of every system particle."""
     for i in prange(acc.shape[0]):
         sx, sy, st = particle_force(i, start, tstart, tlist, fx, fy, ft)
         acc[i, 0] = sx * inv_mass[i]
         acc[i, 1] = sy * inv_mass[i]
         acc[i, 2] = st * (-radius[i] * inv_inertia[i])
+
+
+# parallel builds for several threads, serial ones for one (see dem.contact)
+place_particles = njit(parallel=True, cache=True, nogil=True)(_place_particles)
+place_particles_serial = njit(cache=True, nogil=True)(_place_particles)
+gather_accelerations = njit(parallel=True, cache=True, nogil=True)(_gather_accelerations)
+gather_accelerations_serial = njit(cache=True, nogil=True)(_gather_accelerations)
 
 
 @njit(cache=True, nogil=True)
@@ -145,29 +153,19 @@ class Arrays(NamedTuple):
 
 
 @njit(cache=True, nogil=True)
-def _forces(a, hist):
+def _forces(a, hist, parallel):
     """Pair forces (updating `hist`), then the accelerations of every particle into a.acc
     and of the top wall into a.acc_w. Returns the largest overlap."""
     n_sys = a.g.shape[1]
-    deepest = pair_forces(
-        a.pos,
-        a.vel,
-        a.omg,
-        a.radius,
-        a.mass,
-        n_sys,
-        a.pi,
-        a.pj,
-        hist,
-        a.par,
-        a.fx,
-        a.fy,
-        a.fn,
-        a.ft,
-    )
-    gather_accelerations(
-        a.start, a.tstart, a.tlist, a.fx, a.fy, a.ft, a.radius, a.inv_mass, a.inv_inertia, a.acc
-    )
+    args = (a.pos, a.vel, a.omg, a.radius, a.mass, n_sys, a.pi, a.pj, hist, a.par,
+            a.fx, a.fy, a.fn, a.ft)  # fmt: skip
+    deepest = pair_forces(*args) if parallel else pair_forces_serial(*args)
+    args = (a.start, a.tstart, a.tlist, a.fx, a.fy, a.ft, a.radius, a.inv_mass, a.inv_inertia,
+            a.acc)  # fmt: skip
+    if parallel:
+        gather_accelerations(*args)
+    else:
+        gather_accelerations_serial(*args)
     if a.gs.shape[1] > 0:
         wall_spin_accelerations(
             n_sys, a.tstart, a.tlist, a.ft, a.radius, a.inv_inertia_wall, a.acc_s
@@ -182,11 +180,15 @@ def _forces(a, hist):
 
 
 @njit(cache=True, nogil=True)
-def _predict(a, gear):
+def _predict(a, gear, parallel):
     """Predict particles and wall; the largest squared displacement since the rebuild."""
     dt, lx = a.par[DT], a.par[LX]
-    predict(a.g, gear)
-    worst = place_particles(a.g, a.pos, a.vel, a.omg, a.ref_pos, lx, dt)
+    if parallel:
+        predict(a.g, gear)
+        worst = place_particles(a.g, a.pos, a.vel, a.omg, a.ref_pos, lx, dt)
+    else:
+        predict_serial(a.g, gear)
+        worst = place_particles_serial(a.g, a.pos, a.vel, a.omg, a.ref_pos, lx, dt)
     a.clock[TIME] += dt
     a.clock[ANCHOR] += a.drive[V_S] * dt
     if a.top_off.shape[0] > 0:
@@ -204,24 +206,28 @@ def _predict(a, gear):
 
 
 @njit(cache=True, nogil=True)
-def advance(n_steps, mid_step, gear, a):
+def advance(n_steps, mid_step, gear, parallel, a):
     """Advance up to n_steps steps. Returns (status, steps_done, particle).
 
-    mid_step: the prediction of the first step was already made (after a rebuild).
+    mid_step: the prediction of the first step was already made (after a rebuild);
+    parallel: run the parallel builds of the particle loops (else the serial ones).
     a.step and a.clock are updated in place.
     """
     half_skin2 = (0.5 * a.limits[SKIN]) ** 2
     dt = a.par[DT]
     done = 0
     while done < n_steps:
-        if not mid_step and _predict(a, gear) > half_skin2:
+        if not mid_step and _predict(a, gear, parallel) > half_skin2:
             return REBUILD, done, -1
         mid_step = False
-        if _forces(a, a.hist) > a.limits[MAX_OVERLAP]:
+        if _forces(a, a.hist, parallel) > a.limits[MAX_OVERLAP]:
             return OVERLAP, done, _deepest(a.pos, a.radius, a.pi, a.pj, a.par[LX])
         correct_serial(a.gw, a.acc_w, dt, gear)
         correct_serial(a.gs, a.acc_s, dt, gear)
-        correct(a.g, a.acc, dt, gear)
+        if parallel:
+            correct(a.g, a.acc, dt, gear)
+        else:
+            correct_serial(a.g, a.acc, dt, gear)
         a.step[0] += 1
         done += 1
     bad, status = check_state(a.g, a.gw, a.limits)
@@ -232,7 +238,7 @@ def advance(n_steps, mid_step, gear, a):
 def set_accelerations(a):
     """Store dt^2/2 a of the current state in g[2] and gw[2] (histories untouched)."""
     h = 0.5 * a.par[DT] ** 2
-    _forces(a, a.hist.copy())
+    _forces(a, a.hist.copy(), False)
     a.g[2] = h * a.acc
     a.gw[2] = h * a.acc_w
     a.gs[2] = h * a.acc_s

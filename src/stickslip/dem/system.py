@@ -182,11 +182,11 @@ class System:
 
     def advance(self, n_steps: int) -> None:
         """Integrate n_steps time steps; raises InstabilityError on a blow-up."""
-        _set_threads(self.cfg.threads, self.n_sys)
+        parallel = _set_threads(self.cfg.threads, self.n_sys) > 1
         gear = self.cfg.integrator == "gear"
         mid, left = False, int(n_steps)
         while left > 0:
-            status, done, bad = step.advance(left, mid, gear, self._arrays())
+            status, done, bad = step.advance(left, mid, gear, parallel, self._arrays())
             left -= done
             mid = status == step.REBUILD
             if mid:
@@ -324,14 +324,15 @@ class System:
 PARALLEL_FROM = 2000  # threads = 0 (auto) uses every core from this many system disks on
 
 
-def _set_threads(threads: int, n_sys: int) -> None:
-    """Thread count of the kernels: `threads`, or for 0 every core for large cells and one
-    for small ones (where waking threads three times a step costs more than it saves)."""
+def _set_threads(threads: int, n_sys: int) -> int:
+    """Thread count of the kernels (returned): `threads`, or for 0 every core for large
+    cells and one for small ones (where waking threads costs more than it saves)."""
     cores = numba.config.NUMBA_NUM_THREADS
     want = min(threads, cores) if threads else (cores if n_sys >= PARALLEL_FROM else 1)
     if _THREADS.get("set") != want:  # numba.get_num_threads() itself costs tens of us
         numba.set_num_threads(want)
         _THREADS["set"] = want
+    return want
 
 
 _THREADS: dict[str, int] = {}
