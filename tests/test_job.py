@@ -19,7 +19,8 @@ def test_main_job_writes_report_and_reuses_finished_stages(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert f"report: {out / 'report' / 'index.html'}" in printed
     assert "slips:" in printed
-    for name in ("run.h5", "events.csv", "measures.parquet", "report/index.html"):
+    for name in ("run.h5", "events.csv", "measures.parquet", "report/index.html",
+                 "report/forecast/forecast.json"):  # fmt: skip
         assert (out / name).exists(), name
     stamp = (out / "run.h5").stat().st_mtime_ns
     assert main(["run", "-o", str(out), "-q", *TINY]) == 0  # second run: nothing redone
@@ -38,7 +39,7 @@ def test_main_job_refuses_a_folder_of_another_config(tmp_path, capsys):
 def test_demo_preset_sticks_and_slips(tmp_path):
     """The demo cell: quiet sticks below v*_f broken by at least 20 slips an order of
     magnitude above it (the paper's rule also counts the smaller crossings)."""
-    result = run_job(load_preset("demo"), tmp_path / "demo", progress=False)
+    result = run_job(load_preset("demo"), tmp_path / "demo", progress=False, forecast=False)
     with open_run(tmp_path / "demo" / "run.h5") as run:
         events = detect_slips(run.wall["time"], run.wall["vx"])
     assert len(events) >= 20

@@ -4,12 +4,14 @@
 
 Works in DIR (default ./stickslip-demo): DIR/run.h5 (the trajectory), DIR/events.csv,
 DIR/measures.parquet (every measure in the window before each slip, by exact replay),
+DIR/report/forecast/ (slip forecasts from the precursors, stickslip.forecast) and
 DIR/report/index.html. Running it again resumes a killed simulation and reuses every
 finished stage.
 """
 
 from __future__ import annotations
 
+import json
 import shutil
 import tomllib
 from dataclasses import dataclass
@@ -26,6 +28,7 @@ from stickslip.run import checkpoint_path, is_complete, simulate
 from stickslip.store import open_run
 
 WINDOW = 100  # samples before each onset (20 tau_c at the paper's sampling)
+FORECAST_STRIDE = 10  # samples between the forecast's measured rows (2 tau_c)
 
 
 @dataclass(frozen=True)
@@ -33,9 +36,11 @@ class JobResult:
     report: Path
     events: SlipEvents
     duration: float  # production time, tau_c
+    forecast: dict | None = None  # stickslip.forecast result, if it ran
 
 
-def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True) -> JobResult:
+def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
+            forecast: bool = True) -> JobResult:  # fmt: skip
     """Run every stage that is not done yet; returns where the report is."""
     out = Path(out_dir)
     if force and out.exists():
@@ -46,13 +51,14 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True)
     events = run_events(run_path)
     events.table.to_csv(out / "events.csv", index=False)
     table = _measures(run_path, out / "measures.parquet", events, progress)
+    result = _forecast(run_path, out / "report" / "forecast", progress) if forecast else None
     from stickslip.report import write_report
 
     report = write_report(run_path, out / "report", table=table, events=events)
     with open_run(run_path) as run:
         t = run.wall["time"]
         duration = float(t[-1] - t[0]) if len(t) else 0.0
-    return JobResult(report, events, duration)
+    return JobResult(report, events, duration, result)
 
 
 def _simulate(cfg: Config, run_path: Path, progress: bool) -> None:
@@ -82,6 +88,16 @@ def _measures(run_path: Path, path: Path, events: SlipEvents, progress: bool) ->
     return table
 
 
+def _forecast(run_path: Path, out: Path, progress: bool) -> dict:
+    """The forecast of the run's slips, cached beside the report (redone if the run is newer)."""
+    from stickslip.forecast import forecast_run
+
+    done = out / "forecast.json"
+    if done.exists() and done.stat().st_mtime >= run_path.stat().st_mtime:
+        return json.loads(done.read_text())
+    return forecast_run(run_path, out, stride=FORECAST_STRIDE, progress=progress)
+
+
 def headline(result: JobResult) -> str:
     """A few lines with the numbers a physicist looks at first."""
     t = result.events.table
@@ -93,7 +109,19 @@ def headline(result: JobResult) -> str:
         drop, peak = np.nanmean(t["force_drop"]), np.nanmedian(t["peak_vx"])
         lines.append(f"mean force drop {drop:.3g}, median peak v_x {peak:.3g}, "
                      f"v_f {result.events.v_fine:.3g}")  # fmt: skip
+    lines += _forecast_lines(result.forecast)
     return "\n".join(lines)
+
+
+def _forecast_lines(forecast: dict | None) -> list[str]:
+    """One line per horizon: test AUC of all measures against the spring-force baseline."""
+    out = []
+    for h, sets in (forecast or {}).get("horizons", {}).items():
+        auc = {k: (sets.get(k) or {}).get("auc") for k in ("all", "local", "spring_force")}
+        if all(isinstance(v, float) for v in auc.values()):
+            out.append(f"forecast H = {h} tau_c: test AUC all {auc['all']:.2f}, local "
+                       f"{auc['local']:.2f}, spring force {auc['spring_force']:.2f}")  # fmt: skip
+    return out
 
 
 def report_run(run_path, out_dir=None, *, progress: bool = True) -> Path:
