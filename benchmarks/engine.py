@@ -1,10 +1,13 @@
 """Throughput of the DEM engine on the paper's cell in its sheared state.
 
-    python benchmarks/engine.py [--steps 20000] [--threads 1 2]
+    python benchmarks/engine.py [--steps 20000] [--threads 1 2] [--engine lammps]
 
 Prints one JSON line per case. The sheared state (relaxed, then sheared for --shear
 steps) is cached in benchmarks/.cache/ so repeated runs time the same configuration; the
-N = 10000 cell (Lx = 200) is four side-by-side copies of the N = 2500 one.
+N = 10000 cell (Lx = 200) is four side-by-side copies of the N = 2500 one. With
+--engine lammps every case is also timed in LAMMPS (one MPI rank, in this process),
+started from the same positions, velocities and spins (its contact histories start at
+zero; the spring is attached there with zero stretch).
 """
 
 from __future__ import annotations
@@ -82,8 +85,9 @@ def tiled(system: System, copies: int) -> System:
     return out
 
 
-def time_case(name: str, system: System, steps: int, threads: int) -> dict:
-    system.cfg = system.cfg.replace(threads=threads)
+def time_case(name: str, system, steps: int, threads: int, engine: str = "stickslip") -> dict:
+    if engine == "stickslip":
+        system.cfg = system.cfg.replace(threads=threads)
     system.advance(200)  # warm up (compilation, caches)
     start = time.perf_counter()
     system.advance(steps)
@@ -91,13 +95,26 @@ def time_case(name: str, system: System, steps: int, threads: int) -> dict:
     n = system.n_sys
     return {
         "case": name,
+        "engine": engine,
         "n": n,
         "threads": threads,
         "steps": steps,
         "steps_per_s": round(steps / elapsed, 1),
         "ns_per_particle_step": round(elapsed / steps / n * 1e9, 2),
-        "pairs": len(system.pi),
+        "pairs": len(system.pi) if engine == "stickslip" else None,
     }
+
+
+def in_lammps(system: System):
+    """The same cell and state in LAMMPS, sheared at v_s."""
+    from stickslip.backends.lammps import LammpsSystem
+
+    cell = system.cell
+    out = LammpsSystem(system.cfg, system.positions, cell.radii, cell.kind,
+                       velocities=system.velocities, omega=system.omega)  # fmt: skip
+    out.attach_spring()
+    out.drive_speed = system.cfg.v_s
+    return out
 
 
 def main() -> None:
@@ -107,12 +124,19 @@ def main() -> None:
     ap.add_argument(
         "--threads", type=int, nargs="+", default=sorted({1, numba.config.NUMBA_NUM_THREADS})
     )
+    ap.add_argument("--engine", choices=("stickslip", "lammps"), default="stickslip",
+                    help="lammps: time LAMMPS on the same states as well")  # fmt: skip
     args = ap.parse_args()
     paper = sheared_paper_cell(args.shear)
     big = tiled(paper, 4)
     big.advance(2000)  # let the copies' seams settle
+    cases = (("paper-sheared", paper), ("n10000-sheared", big))
+    if args.engine == "lammps":
+        for name, system in cases:
+            result = time_case(name, in_lammps(system), args.steps, 1, "lammps")
+            print(json.dumps(result), flush=True)
     for threads in args.threads:
-        for name, system in (("paper-sheared", paper), ("n10000-sheared", big)):
+        for name, system in cases:
             print(json.dumps(time_case(name, system, args.steps, threads)), flush=True)
 
 

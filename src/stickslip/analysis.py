@@ -4,7 +4,9 @@ A run stores its wall series at every sample but (for long runs) few frames. The
 superposed-epoch analysis of the paper needs every measure at every sample of the
 `window` samples before each slip onset; `measure_windows` recomputes exactly those
 frames from the run's snapshots (see stickslip.replay) and measures them, so the cost
-grows with the number of slips, not with the length of the run.
+grows with the number of slips, not with the length of the run. A run that stored every
+sample's frame and cannot be replayed (made by another engine, such as a LAMMPS run, or
+imported) is measured from its stored frames.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
+from stickslip.dem import engine_fingerprint
 from stickslip.events import SlipDetection, SlipEvents, detect_slips
 from stickslip.measures.pipeline import COLUMNS, MeasureAccumulator
 from stickslip.replay import Replayer
@@ -54,12 +57,31 @@ def windows(onsets, window: int, n_samples: int) -> list[tuple[int, int]]:
     return [(a, b) for a, b in merged]
 
 
+def _frame_source(path):
+    """frames(a, b) -> the frames of samples a..b-1: exact replay, or the stored frames of
+    a run that stored every sample and cannot be replayed."""
+    with open_run(path) as run:
+        every_sample = run.frame_every == 1 and run.n_frames == run.n_samples
+        replayable = len(run.snapshot_samples) > 0 and run.versions.get("engine") in (
+            None,
+            engine_fingerprint(),
+        )
+    if replayable or not every_sample:
+        return Replayer(path).frames
+
+    def stored(a: int, b: int):
+        with open_run(path) as run:
+            yield from run.frames(a, b)
+
+    return stored
+
+
 def measure_windows(path, onsets, window: int = 100, *, progress: bool = False,
                     triangles: bool = True) -> pd.DataFrame:  # fmt: skip
     """Measure table of a run (a row per sample): wall columns everywhere, every network
     measure in the `window` samples before each onset and at the onset (NaN elsewhere)."""
     table = wall_table(path)
-    replayer = Replayer(path)
+    frames = _frame_source(path)
     with open_run(path) as run:
         cell = run.cell
     spans = windows(onsets, window, len(table))
@@ -67,7 +89,7 @@ def measure_windows(path, onsets, window: int = 100, *, progress: bool = False,
                disable=not progress, mininterval=1.0)  # fmt: skip
     for a, b in spans:
         acc = MeasureAccumulator(cell, triangles=triangles)
-        for frame in replayer.frames(a, b):
+        for frame in frames(a, b):
             acc.add(frame)
             bar.update(1)
         rows = acc.table()

@@ -17,6 +17,7 @@ EPILOG = """examples:
   stickslip simulate demo -o run.h5             simulate the demo cell
   stickslip simulate paper -o paper.h5 --set samples=50000
   stickslip simulate my.toml -o run.h5 --resume continue a killed run
+  mpirun -np 4 stickslip simulate paper -o paper.h5 --engine lammps
   stickslip info run.h5                         what a run file holds
   stickslip measures run.h5 -o run.parquet      every measure of the paper, per sample
 """
@@ -33,8 +34,10 @@ def cmd_simulate(args) -> int:
     from stickslip.run import simulate
 
     cfg = _config(args)
-    path = simulate(cfg, args.output, resume=args.resume, force=args.force, progress=not args.quiet)
-    print(f"wrote {path}")
+    path = simulate(cfg, args.output, resume=args.resume, force=args.force,
+                    progress=not args.quiet, engine=args.engine)  # fmt: skip
+    if path is not None:  # None on the MPI ranks of a LAMMPS run that do not write
+        print(f"wrote {path}")
     return 0
 
 
@@ -219,6 +222,13 @@ def parser() -> argparse.ArgumentParser:
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--resume", action="store_true", help="continue from the checkpoint")
     mode.add_argument("--force", action="store_true", help="replace an existing run file")
+    p.add_argument(
+        "--engine",
+        choices=("stickslip", "lammps"),
+        default="stickslip",
+        help="stickslip (default) or lammps (needs the lammps extra; runs under mpirun; "
+        "stores every sample's frame; cannot be resumed)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_simulate)
 

@@ -15,6 +15,11 @@ which `stickslip.replay` recomputes any frame that was not stored. `resume` cont
 from the checkpoint; the finished file then holds exactly the samples of an
 uninterrupted run (the engine is deterministic and advance(a + b) == advance(a);
 advance(b) bit for bit).
+
+engine="lammps" runs the same protocol on stickslip.backends.lammps.LammpsSystem: every
+sample is a frame (frame_every = 1; there are no snapshots to replay from), integration
+is velocity Verlet, nothing but the run file is saved, and such a run cannot be resumed.
+Under mpirun every rank runs the protocol; only rank 0 writes the file.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from stickslip.frame import Frame
 from stickslip.store import RunFileError, RunWriter, open_run
 
 PHASES = ("relax", "prepare", "discard", "production")
+ENGINES = ("stickslip", "lammps")
 RELAX_CHECK = 100  # steps between E_k/E_p checks while relaxing
 
 
@@ -60,6 +66,7 @@ class Simulation:
     """One run of the protocol writing one trajectory file.
 
     observers: callables receiving every stored Frame (for in-situ analysis).
+    engine: "stickslip" (stickslip.dem) or "lammps" (stickslip.backends.lammps).
     """
 
     def __init__(
@@ -69,8 +76,14 @@ class Simulation:
         *,
         observers: tuple[Callable[[Frame], None], ...] = (),
         progress: bool = True,
+        engine: str = "stickslip",
     ):
+        if engine not in ENGINES:
+            raise StickslipError(f"unknown engine {engine!r} (choose from {', '.join(ENGINES)})")
+        if engine == "lammps":
+            cfg = cfg.replace(frame_every=1, integrator="verlet")
         self.cfg = cfg
+        self.engine = engine
         self.path = Path(path)
         self.observers = observers
         self.show_progress = progress
@@ -88,7 +101,10 @@ class Simulation:
                 "--force to replace it)"
             )
         ckpt.unlink(missing_ok=True)
-        self.system = System.from_config(self.cfg)
+        self.system = _new_system(self.cfg, self.engine)
+        if not getattr(self.system, "is_root", True):  # an MPI rank other than 0
+            self.writer, self.observers, self.show_progress = _NullWriter(), (), False
+            return
         self.writer = RunWriter.create(
             self.path,
             self.system.cell,
@@ -97,10 +113,16 @@ class Simulation:
             self.cfg.seed,
             frame_every=self.cfg.frame_every,
             overwrite=force,
+            engine=getattr(self.system, "version", None),
         )
 
     def resume(self) -> None:
         """Continue from the checkpoint; a run with no checkpoint yet starts again."""
+        if self.engine == "lammps" or _made_by_lammps(self.path):
+            raise StickslipError(
+                f"{self.path}: a run made with --engine lammps cannot be resumed; "
+                "start it again with --force"
+            )
         ckpt = checkpoint_path(self.path)
         if not ckpt.exists():
             if not self.path.exists():
@@ -124,8 +146,9 @@ class Simulation:
         )
 
     # ---- running ------------------------------------------------------------------------
-    def run(self) -> Path:
-        """Run every remaining phase; the file is closed (and complete) on return."""
+    def run(self) -> Path | None:
+        """Run every remaining phase; the file is closed (and complete) on return. Returns
+        its path (None on MPI ranks that do not write)."""
         try:
             while self.at.phase < len(PHASES):
                 getattr(self, "_" + self.at.name)()
@@ -133,6 +156,8 @@ class Simulation:
         finally:
             if self.writer is not None:
                 self.writer.close()
+        if isinstance(self.writer, _NullWriter):
+            return None
         checkpoint_path(self.path).unlink(missing_ok=True)
         return self.path
 
@@ -202,7 +227,11 @@ class Simulation:
         self.checkpoint()
 
     def checkpoint(self) -> None:
-        """Flush the file, then save the restart state (atomic replace)."""
+        """Flush the file, then save the restart state (atomic replace); a LAMMPS run
+        only flushes the file."""
+        if self.engine == "lammps":
+            self.writer.flush()
+            return
         state = self.system.state()
         if self.at.name == "production":
             self.writer.append_snapshot(self.at.samples, state)
@@ -224,6 +253,35 @@ class Simulation:
         )
 
 
+def _new_system(cfg: Config, engine: str):
+    if engine == "lammps":
+        from stickslip.backends.lammps import LammpsSystem
+
+        return LammpsSystem.from_config(cfg)
+    return System.from_config(cfg)
+
+
+class _NullWriter:
+    """What MPI ranks other than 0 write to: nothing (rank 0 writes the file)."""
+
+    frame_every = 1
+
+    def is_frame_sample(self, sample: int) -> bool:
+        return True
+
+    def append_sample(self, *args) -> None:
+        pass
+
+    append_frame = mark_phase = flush = close = append_sample
+
+
+def _made_by_lammps(path: Path) -> bool:
+    if not path.is_file():
+        return False
+    with open_run(path) as run:
+        return str(run.versions.get("engine", "")).startswith("lammps")
+
+
 def _physics(cfg: Config) -> dict:
     """Config values that must match for a resume (everything but the run's length)."""
     return {k: v for k, v in cfg.to_dict().items() if k not in ("samples", "threads")}
@@ -243,9 +301,11 @@ def simulate(
     force: bool = False,
     progress: bool = True,
     observers=(),
-) -> Path:
-    """Run the whole protocol of cfg into the trajectory file `path`; returns the path."""
-    sim = Simulation(cfg, path, observers=observers, progress=progress)
+    engine: str = "stickslip",
+) -> Path | None:
+    """Run the whole protocol of cfg into the trajectory file `path`; returns the path
+    (None on the MPI ranks of a LAMMPS run that do not write)."""
+    sim = Simulation(cfg, path, observers=observers, progress=progress, engine=engine)
     if resume:
         sim.resume()
     else:

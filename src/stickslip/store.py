@@ -140,7 +140,7 @@ def _python_value(value):
     return value
 
 
-def _versions() -> dict[str, str]:
+def _versions(engine: str | None = None) -> dict[str, str]:
     versions = {"stickslip": __version__, "python": platform.python_version()}
     for dist in ("numpy", "numba", "h5py"):
         try:
@@ -150,11 +150,11 @@ def _versions() -> dict[str, str]:
     versions["hdf5"] = h5py.version.hdf5_version
     from stickslip.dem import engine_fingerprint
 
-    versions["engine"] = engine_fingerprint()
+    versions["engine"] = engine or engine_fingerprint()
     return versions
 
 
-def _write_header(h5, cell: Cell, config_toml, config_flat, seed, frame_every) -> None:
+def _write_header(h5, cell: Cell, config_toml, config_flat, seed, frame_every, engine) -> None:
     h5.attrs["format"] = FORMAT
     h5.attrs["format_version"] = FORMAT_VERSION
     par = h5.create_group("parameters")
@@ -166,7 +166,7 @@ def _write_header(h5, cell: Cell, config_toml, config_flat, seed, frame_every) -
     for key, value in config_flat.items():
         cfg.attrs[key] = _attr_value(value)
     ver = par.create_group("versions")
-    for key, value in _versions().items():
+    for key, value in _versions(engine).items():
         ver.attrs[key] = value
     par.create_dataset("phases", (0,), PHASE_DTYPE, maxshape=(None,), chunks=(64,))
     _write_cell(h5.create_group("cell"), cell)
@@ -353,6 +353,7 @@ class RunWriter:
         frame_every: int = 1,
         compression: str = "light",
         overwrite: bool = False,
+        engine: str | None = None,
         **options,
     ) -> RunWriter:
         """Create a new run file (refuses an existing one unless ``overwrite``).
@@ -360,7 +361,8 @@ class RunWriter:
         ``compression``: ``light`` (default: lossless scale-offset packing of integer and
         flag columns, floats raw), ``gzip`` (gzip-4 + shuffle on all columns), ``lzf``
         (lzf + shuffle on all), ``none``. ``config_flat`` maps dotted keys to scalars or
-        lists.
+        lists. ``engine`` is recorded as the ``engine`` version (default: this build of
+        stickslip.dem, whose runs replay exactly).
         """
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {COMPRESSIONS}, not {compression!r}")
@@ -372,7 +374,7 @@ class RunWriter:
         except OSError as exc:
             raise RunFileError(f"{path}: cannot create ({_reason(exc)})") from exc
         try:
-            _write_header(h5, cell, config_toml, config_flat, seed, frame_every)
+            _write_header(h5, cell, config_toml, config_flat, seed, frame_every, engine)
             _create_series(h5, len(cell.radii), compression)
             return cls(h5, **options)
         except BaseException:

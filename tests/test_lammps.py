@@ -1,0 +1,163 @@
+"""The LAMMPS backend: the same contact law, the same drive, a run file the analysis reads."""
+
+import sys
+
+import numpy as np
+import pytest
+
+from stickslip.backends import lammps as backend
+from stickslip.config import load
+from stickslip.dem.contact import DT, pair_forces
+from stickslip.dem.system import System
+from stickslip.errors import StickslipError
+from stickslip.frame import TOP
+from stickslip.run import simulate
+from stickslip.store import open_run
+
+needs_lammps = pytest.mark.skipif(
+    not backend.available(), reason="LAMMPS not installed (pip install 'stickslip[lammps]')"
+)
+
+
+@pytest.fixture(scope="module")
+def bed():
+    """The demo cell compressed by our engine, with random velocities and spins."""
+    cfg = load("demo").replace(threads=1)
+    system = System.from_config(cfg)
+    system.advance(6000)
+    rng = np.random.default_rng(7)
+    n = system.n_sys
+    velocities, omega = system.velocities, system.omega
+    velocities[:n] = rng.normal(0.0, 0.02, (n, 2))
+    omega[:n] = rng.normal(0.0, 0.05, n)
+    return cfg, system.positions, system.cell.radii, system.cell.kind, velocities, omega
+
+
+def both_engines(cfg, positions, radii, kind, velocities, omega):
+    args = (cfg, positions, radii, kind)
+    return (System(*args, velocities=velocities, omega=omega),
+            backend.LammpsSystem(*args, velocities=velocities, omega=omega))  # fmt: skip
+
+
+def zero_history_law(system: System) -> dict:
+    """Our contact law (dem.contact) on the system's state with zero histories and no
+    history increment: {(i, j): (fn, ft)} of the touching pairs."""
+    par = system.par.copy()
+    par[DT] = 0.0
+    p = len(system.pi)
+    fx, fy, fn, ft = (np.zeros(p) for _ in range(4))
+    pair_forces(system.pos, system.vel, system.omg, system.radius, system.mass, system.n_sys,
+                system.pi, system.pj, np.zeros(p), par, fx, fy, fn, ft)  # fmt: skip
+    return dict(zip(zip(system.pi.tolist(), system.pj.tolist(), strict=True),
+                    zip(fn, ft, strict=True), strict=True))  # fmt: skip
+
+
+@needs_lammps
+@pytest.mark.parametrize("damping", ["kondic", "exact"])
+def test_contact_forces_at_step_0_equal_ours(bed, damping):
+    cfg, *state = bed
+    # a heavy top wall: LAMMPS's dashpot uses m_i M / (m_i + M) for it, ours m_i
+    ours, theirs = both_engines(cfg.replace(damping=damping, top_wall_mass=1e12), *state)
+    a, b = ours.frame().contacts, theirs.frame().contacts
+    np.testing.assert_array_equal(a.i, b.i)
+    np.testing.assert_array_equal(a.j, b.j)
+    assert b.is_wall.sum() > 5 and len(b) > 200
+    np.testing.assert_allclose(b.fn, a.fn, rtol=1e-10, atol=1e-14)
+    # tangential: LAMMPS's step 0 adds nothing to the (zero) history, ours adds v_t dt,
+    # so compare with our law at zero history; where the dashpot alone exceeds mu F_n,
+    # LAMMPS sets F_t = 0 for a zero history, our law puts F_t on the Coulomb limit
+    law = zero_history_law(ours)
+    fn0, ft0 = np.array([law[k] for k in zip(b.i.tolist(), b.j.tolist(), strict=True)]).T
+    mu = np.where(b.is_wall, cfg.mu_wall, cfg.mu)
+    at_limit = np.abs(ft0) == mu * fn0
+    assert 10 < at_limit.sum() < len(b) - 10
+    np.testing.assert_allclose(b.ft[~at_limit], ft0[~at_limit], rtol=1e-10, atol=1e-14)
+    assert np.all(np.abs(b.ft[at_limit]) <= 1e-12 * np.maximum(b.fn[at_limit], 1e-300))
+
+
+@needs_lammps
+def test_stored_contacts_are_the_forces_lammps_applied(bed):
+    cfg, *state = bed
+    system = backend.LammpsSystem(cfg, *state)
+    system.attach_spring()
+    system.drive_speed = 0.05  # stretch the spring within the test
+    system.advance(40)
+    system.advance(60)
+    frame = system.frame()
+    c, pos = frame.contacts, frame.positions
+    d = pos[c.i] - pos[c.j]
+    d[:, 0] -= cfg.box_width * np.round(d[:, 0] / cfg.box_width)
+    n = d / np.hypot(d[:, 0], d[:, 1])[:, None]
+    on_i = c.fn[:, None] * n + c.ft[:, None] * np.column_stack([-n[:, 1], n[:, 0]])
+    total = np.zeros_like(pos)
+    np.add.at(total, c.i, on_i)
+    np.add.at(total, c.j, -on_i)
+    applied = system._gather("f", 3)[:, :2]
+    scale = np.abs(applied[: system.n_sys]).max()
+    np.testing.assert_allclose(total[: system.n_sys], applied[: system.n_sys], atol=1e-12 * scale)
+    wall, top = frame.wall, system.cell.kind == TOP
+    assert wall.anchor - wall.x > 1e-3  # the spring pulls
+    force_x = total[top, 0].sum() + cfg.k_s * (wall.anchor - wall.x)
+    force_y = total[top, 1].sum() - cfg.pressure * cfg.box_width
+    mass = system.cell.masses[top].sum()
+    np.testing.assert_allclose([wall.ax, wall.ay], np.array([force_x, force_y]) / mass, rtol=1e-9)
+
+
+@needs_lammps
+def test_sampling_changes_the_trajectory_at_round_off_only(bed):
+    cfg, *state = bed
+    a, b = (backend.LammpsSystem(cfg, *state) for _ in range(2))
+    a.advance(90)
+    for _ in range(3):
+        b.advance(30)
+        b.frame()
+        b.energies()
+    fa, fb = a.frame(), b.frame()
+    # pair granular's single() (behind compute pair/local) re-applies the Coulomb rescale to
+    # the history of sliding contacts: a round-off change, nothing more
+    np.testing.assert_allclose(fb.positions, fa.positions, rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(fa.contacts.j, fb.contacts.j)
+    np.testing.assert_allclose(fb.contacts.ft, fa.contacts.ft, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(fb.wall.spring_force, fa.wall.spring_force, rtol=1e-12)
+
+
+@needs_lammps
+def test_demo_run_file_reads_like_ours(tmp_path):
+    from stickslip.analysis import measure_windows, run_events
+    from stickslip.measures.pipeline import measure_table
+
+    short = dict(prepare_steps=3000, discard_steps=500, samples=400)  # relax as the preset
+    cfg = load("demo").replace(threads=1, **short)
+    path = simulate(cfg, tmp_path / "run.h5", progress=False, engine="lammps")
+    with open_run(path) as run:
+        assert run.versions["engine"].startswith("lammps 20")
+        assert run.frame_every == 1 and run.n_frames == run.n_samples == 400
+        assert [p["name"] for p in run.phases] == ["relax", "prepare", "discard", "production"]
+        wall, steps = run.wall, run.wall["step"]
+        assert np.all(np.diff(steps) == 10)
+        travel = cfg.v_s * cfg.dt * (steps[-1] - steps[0])
+        np.testing.assert_allclose(wall["anchor"][-1] - wall["anchor"][0], travel, rtol=1e-9)
+        assert np.ptp(wall["x"]) > 1e-3 and np.ptp(wall["y"]) > 1e-4  # the wall moves
+        assert wall["spring_force"][-1] > wall["spring_force"][0] + 0.5 * cfg.k_s * travel
+        frame = run.frame(-1)
+        assert len(frame.contacts) > 300 and frame.contacts.is_wall.any()
+        full = measure_table(run.cell, run.frames())
+    assert len(run_events(path).table.columns) > 0
+    table = measure_windows(path, onsets=[300], window=20)
+    rows = list(range(280, 301))
+    assert table.dropna(subset=["Z"]).index.tolist() == rows
+    np.testing.assert_array_equal(table.loc[rows].to_numpy(), full.loc[rows].to_numpy())
+    for engine in ("lammps", "stickslip"):
+        with pytest.raises(StickslipError, match="cannot be resumed"):
+            simulate(cfg, path, resume=True, progress=False, engine=engine)
+
+
+def test_missing_lammps_says_how_to_install(monkeypatch):
+    backend.load_lammps.cache_clear()
+    monkeypatch.setitem(sys.modules, "lammps", None)  # import lammps raises ImportError
+    try:
+        with pytest.raises(StickslipError, match=r"pip install 'stickslip\[lammps\]'"):
+            backend.load_lammps()
+        assert not backend.available()
+    finally:
+        backend.load_lammps.cache_clear()
