@@ -196,13 +196,20 @@ class Simulation:
                 self._advance(cfg.sample_every, bar)
                 writer.append_sample(system.step_count, system.time, system.wall)
                 if writer.is_frame_sample(self.at.samples):
-                    frame = system.frame()
-                    writer.append_frame(frame)
-                    self.at.frames += 1
-                    for observe in self.observers:
-                        observe(frame)
+                    self._store_frame()
                 self.at.samples += 1
                 self._checkpoint_if_due(cfg.sample_every)
+
+    def _store_frame(self) -> None:
+        """The current frame into the file (in place, unless observers need a Frame)."""
+        if self.observers or not isinstance(self.system, System):
+            frame = self.system.frame()
+            self.writer.append_frame(frame)
+            for observe in self.observers:
+                observe(frame)
+        else:
+            self.writer.append_frame_from(self.system)
+        self.at.frames += 1
 
     def _advance(self, n: int, bar) -> None:
         self.system.advance(n)

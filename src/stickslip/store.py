@@ -282,13 +282,28 @@ class _Block:
         self.n_contacts[k] = len(frame.contacts)
         self.nf += 1
 
-    def _add_contacts(self, contacts: Contacts) -> None:
-        m, start = len(contacts), self.nc
-        if start + m > len(self.contacts["i"]):
-            size = max(2 * len(self.contacts["i"]), start + m)
+    def add_frame_from(self, system, sample: int) -> None:
+        """Let `system` (a stickslip.dem.system.System) write its frame in place."""
+        k = self.nf
+        self._reserve(self.nc + system.max_contacts)
+        m = system.frame_into(self.position[k], self.velocity[k], self.omega[k],
+                              self.contacts, self.nc)  # fmt: skip
+        self.step[k], self.time[k], self.sample[k] = system.step_count, system.time, sample
+        self.n_contacts[k] = m
+        self.nc += m
+        self.nf += 1
+
+    def _reserve(self, size: int) -> None:
+        """Room for `size` contacts in the contact buffers."""
+        if size > len(self.contacts["i"]):
+            size = max(2 * len(self.contacts["i"]), size)
             for name, old in self.contacts.items():
                 self.contacts[name] = np.empty(size, old.dtype)
-                self.contacts[name][:start] = old[:start]
+                self.contacts[name][: self.nc] = old[: self.nc]
+
+    def _add_contacts(self, contacts: Contacts) -> None:
+        m, start = len(contacts), self.nc
+        self._reserve(start + m)
         for name, buf in self.contacts.items():
             buf[start : start + m] = getattr(contacts, name)
         self.nc = start + m
@@ -421,6 +436,16 @@ class RunWriter:
         if frame.positions.shape != (self._n, 2):
             raise ValueError(f"positions must have shape ({self._n}, 2)")
         self._block.add_frame(frame, self.n_samples - 1)
+        self.n_frames += 1
+        self._after_append()
+
+    def append_frame_from(self, system) -> None:
+        """append_frame(system.frame()) without building the Frame: the engine's System
+        writes positions, velocities and contacts straight into the write buffer."""
+        if system.step_count != self._last_step:
+            raise ValueError(f"frame at step {system.step_count} has no sample: call "
+                             f"append_sample first (last step {self._last_step})")  # fmt: skip
+        self._block.add_frame_from(system, self.n_samples - 1)
         self.n_frames += 1
         self._after_append()
 

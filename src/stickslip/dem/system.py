@@ -254,23 +254,34 @@ class System:
         if not self.gw.shape[1]:
             return Wall(*([math.nan] * 6), 0.0, 0.0)
         dt = self.cfg.dt
-        x, y = self.gw[0, 0]
-        spring = self.drive[step.K_S] * (self.clock[step.ANCHOR] - x)
-        return Wall(
-            float(x),
-            float(y),
-            *(self.gw[1, 0] / dt),
-            *(self.gw[2, 0] * 2 / dt**2),
-            float(spring),
-            float(self.clock[step.ANCHOR]),
-        )
+        (x, y), (vx, vy), (ax, ay) = self.gw[:3, 0].tolist()
+        anchor = float(self.clock[step.ANCHOR])
+        spring = float(self.drive[step.K_S]) * (anchor - x)
+        return Wall(x, y, vx / dt, vy / dt, ax * 2 / dt**2, ay * 2 / dt**2, spring, anchor)
 
     def contacts(self) -> Contacts:
         """Touching pairs and their forces as evaluated in the last step."""
-        i, j, fn, ft = _touching(
-            self.pos, self.cell.radii, self.pi, self.pj, self.fn, self.ft, self.cfg.box_width
-        )
-        return Contacts(i, j, fn, ft, j >= self.n_sys)
+        i, j, fn, ft, wall = _touching(self.pos, self.cell.radii, self.pi, self.pj, self.fn,
+                                       self.ft, self.cfg.box_width, self.n_sys)  # fmt: skip
+        return Contacts(i, j, fn, ft, wall.view(np.bool_))
+
+    @property
+    def max_contacts(self) -> int:
+        """An upper bound of len(self.contacts()): the listed pairs."""
+        return len(self.pi)
+
+    def frame_into(self, positions, velocities, omega, contacts, start: int) -> int:
+        """Write frame() into preallocated arrays, with no temporaries: positions (n, 2),
+        velocities (n, 2) and omega (n,) (float32 allowed), and the contact columns
+        i, j, fn, ft, is_wall of the mapping `contacts` from index `start` on (room for
+        max_contacts needed). Returns the number of contacts written."""
+        cfg = self.cfg
+        _kinematics_into(self.g, self.gw, self.gs, self.pos, self.top_off, self.first_top,
+                         cfg.dt, cfg.box_width, positions, velocities, omega)  # fmt: skip
+        c = contacts
+        return _touching_into(self.pos, self.cell.radii, self.pi, self.pj, self.fn, self.ft,
+                              cfg.box_width, self.n_sys, c["i"], c["j"], c["fn"], c["ft"],
+                              c["is_wall"], start)  # fmt: skip
 
     def frame(self) -> Frame:
         """The current sample: kinematics after the last step, contacts as evaluated in it."""
@@ -342,8 +353,22 @@ _THREADS: dict[str, int] = {}
 def _kinematics(g, gw, gs, pos, top_off, first_top, dt, lx):
     """Positions (x wrapped into [0, lx)), velocities and angular velocities of all
     particles from the integrator state; fixed particles keep their place in pos."""
+    n = pos.shape[0]
+    positions, velocities, omega = np.empty((n, 2)), np.empty((n, 2)), np.empty(n)
+    _kinematics_into(g, gw, gs, pos, top_off, first_top, dt, lx, positions, velocities, omega)
+    return positions, velocities, omega
+
+
+@njit(cache=True, nogil=True)
+def _kinematics_into(g, gw, gs, pos, top_off, first_top, dt, lx, positions, velocities, omega):
+    """_kinematics written into given arrays (velocities and omega may be float32)."""
     n, n_sys = pos.shape[0], g.shape[1]
-    positions, velocities, omega = pos.copy(), np.zeros((n, 2)), np.zeros(n)
+    for q in range(n):
+        positions[q, 0] = pos[q, 0]
+        positions[q, 1] = pos[q, 1]
+        velocities[q, 0] = 0.0
+        velocities[q, 1] = 0.0
+        omega[q] = 0.0
     for i in range(n_sys):
         positions[i, 0] = g[0, i, 0]
         positions[i, 1] = g[0, i, 1]
@@ -362,26 +387,31 @@ def _kinematics(g, gw, gs, pos, top_off, first_top, dt, lx):
         if x < 0.0 or x >= lx:
             x -= lx * math.floor(x / lx)
             positions[q, 0] = 0.0 if x >= lx else x
-    return positions, velocities, omega
 
 
 @njit(cache=True, nogil=True)
-def _touching(pos, radius, pi, pj, fn, ft, lx):
-    """The listed pairs that overlap, with their forces (one pass, no temporaries)."""
-    keep = np.empty(pi.shape[0], np.int64)
-    m = 0
+def _touching(pos, radius, pi, pj, fn, ft, lx, n_sys):
+    """The listed pairs that overlap: (i, j, F_n, F_t, j is a wall disk)."""
+    p = pi.shape[0]
+    i, j, f_n, f_t = np.empty(p, np.int32), np.empty(p, np.int32), np.empty(p), np.empty(p)
+    wall = np.empty(p, np.uint8)
+    m = _touching_into(pos, radius, pi, pj, fn, ft, lx, n_sys, i, j, f_n, f_t, wall, 0)
+    return i[:m].copy(), j[:m].copy(), f_n[:m].copy(), f_t[:m].copy(), wall[:m].copy()
+
+
+@njit(cache=True, nogil=True)
+def _touching_into(pos, radius, pi, pj, fn, ft, lx, n_sys, i, j, f_n, f_t, wall, start):
+    """Write the overlapping pairs from index `start` on (room for every listed pair is
+    needed); returns how many."""
+    m = start
     for k in range(pi.shape[0]):
-        dx = min_image(pos[pi[k], 0] - pos[pj[k], 0], lx)
-        dy = pos[pi[k], 1] - pos[pj[k], 1]
-        if dx * dx + dy * dy < (radius[pi[k]] + radius[pj[k]]) ** 2:
-            keep[m] = k
+        a, b = pi[k], pj[k]
+        dx = min_image(pos[a, 0] - pos[b, 0], lx)
+        dy = pos[a, 1] - pos[b, 1]
+        if dx * dx + dy * dy < (radius[a] + radius[b]) ** 2:
+            i[m], j[m], f_n[m], f_t[m], wall[m] = a, b, fn[k], ft[k], b >= n_sys
             m += 1
-    i, j = np.empty(m, np.int32), np.empty(m, np.int32)
-    f_n, f_t = np.empty(m), np.empty(m)
-    for c in range(m):
-        k = keep[c]
-        i[c], j[c], f_n[c], f_t[c] = pi[k], pj[k], fn[k], ft[k]
-    return i, j, f_n, f_t
+    return m - start
 
 
 @njit(cache=True, nogil=True)
