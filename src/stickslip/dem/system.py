@@ -359,34 +359,37 @@ def _kinematics(g, gw, gs, pos, top_off, first_top, dt, lx):
     return positions, velocities, omega
 
 
+@njit(inline="always")
+def _in_box(x, lx):
+    """x folded into [0, lx) (exactly 0 where rounding would give lx)."""
+    if x < 0.0 or x >= lx:
+        x -= lx * math.floor(x / lx)
+        return 0.0 if x >= lx else x
+    return x
+
+
 @njit(cache=True, nogil=True)
 def _kinematics_into(g, gw, gs, pos, top_off, first_top, dt, lx, positions, velocities, omega):
     """_kinematics written into given arrays (velocities and omega may be float32)."""
     n, n_sys = pos.shape[0], g.shape[1]
-    for q in range(n):
-        positions[q, 0] = pos[q, 0]
-        positions[q, 1] = pos[q, 1]
-        velocities[q, 0] = 0.0
-        velocities[q, 1] = 0.0
-        omega[q] = 0.0
     for i in range(n_sys):
-        positions[i, 0] = g[0, i, 0]
+        positions[i, 0] = _in_box(g[0, i, 0], lx)
         positions[i, 1] = g[0, i, 1]
         velocities[i, 0] = g[1, i, 0] / dt
         velocities[i, 1] = g[1, i, 1] / dt
         omega[i] = g[1, i, 2] / dt
-    for w in range(gs.shape[1]):
-        omega[n_sys + w] = gs[1, w, 0] / dt
+    for q in range(n_sys, n):  # wall disks: fixed ones keep their place in pos
+        positions[q, 0] = _in_box(pos[q, 0], lx)
+        positions[q, 1] = pos[q, 1]
+        velocities[q, 0] = 0.0
+        velocities[q, 1] = 0.0
+        omega[q] = gs[1, q - n_sys, 0] / dt if q - n_sys < gs.shape[1] else 0.0
     for w in range(top_off.shape[0]):
-        positions[first_top + w, 0] = gw[0, 0, 0] + top_off[w]
-        positions[first_top + w, 1] = gw[0, 0, 1]
-        velocities[first_top + w, 0] = gw[1, 0, 0] / dt
-        velocities[first_top + w, 1] = gw[1, 0, 1] / dt
-    for q in range(n):
-        x = positions[q, 0]
-        if x < 0.0 or x >= lx:
-            x -= lx * math.floor(x / lx)
-            positions[q, 0] = 0.0 if x >= lx else x
+        q = first_top + w
+        positions[q, 0] = _in_box(gw[0, 0, 0] + top_off[w], lx)
+        positions[q, 1] = gw[0, 0, 1]
+        velocities[q, 0] = gw[1, 0, 0] / dt
+        velocities[q, 1] = gw[1, 0, 1] / dt
 
 
 @njit(cache=True, nogil=True)
@@ -404,13 +407,12 @@ def _touching_into(pos, radius, pi, pj, fn, ft, lx, n_sys, i, j, f_n, f_t, wall,
     """Write the overlapping pairs from index `start` on (room for every listed pair is
     needed); returns how many."""
     m = start
-    for k in range(pi.shape[0]):
+    for k in range(pi.shape[0]):  # branch-free: every pair is written, the touching kept
         a, b = pi[k], pj[k]
         dx = min_image(pos[a, 0] - pos[b, 0], lx)
         dy = pos[a, 1] - pos[b, 1]
-        if dx * dx + dy * dy < (radius[a] + radius[b]) ** 2:
-            i[m], j[m], f_n[m], f_t[m], wall[m] = a, b, fn[k], ft[k], b >= n_sys
-            m += 1
+        i[m], j[m], f_n[m], f_t[m], wall[m] = a, b, fn[k], ft[k], b >= n_sys
+        m += dx * dx + dy * dy < (radius[a] + radius[b]) ** 2
     return m - start
 
 
