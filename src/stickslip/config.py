@@ -65,8 +65,8 @@ class Config:
     n_particles: int = 2500  # system particles N
     large_fraction: float = 0.25  # number fraction of large disks
     large_diameter: float = 1.25  # units d
-    box_width: float = 50.0  # Lx, periodic, units d
-    top_wall_particles: int = 45  # small disks in the top wall, evenly spaced over Lx
+    box_width: float = 35.0  # Lx, periodic, units d (ours; see docs/physics.md)
+    top_wall_particles: int = 32  # small disks in the top wall, evenly spaced over Lx
     top_wall_mass: float = 0.0  # units m; 0 means the sum of its particles' masses
     wall_rotation: str = "locked"  # "locked": wall disks never spin; "free": each spins
     seed: int = 1
