@@ -4,7 +4,7 @@
 
 Prints one JSON line per case. The sheared state (relaxed, then sheared for --shear
 steps) is cached in benchmarks/.cache/ so repeated runs time the same configuration; the
-N = 10000 cell (Lx = 200) is four side-by-side copies of the N = 2500 one. With
+N = 10000 cell (4 Lx) is four side-by-side copies of the N = 2500 one. With
 --engine lammps every case is also timed in LAMMPS (one MPI rank, in this process),
 started from the same positions, velocities and spins (its contact histories start at
 zero; the spring is attached there with zero stretch).
@@ -30,7 +30,7 @@ CACHE = Path(__file__).parent / ".cache"
 def sheared_paper_cell(shear_steps: int) -> System:
     """The paper cell relaxed (E_k/E_p < 1e-5) and sheared; cached between runs."""
     cfg = Config(threads=0)
-    path = CACHE / f"paper-sheared-{shear_steps}.npz"
+    path = CACHE / f"paper-sheared-{shear_steps}-lx{cfg.box_width:g}-n{cfg.n_particles}.npz"
     system = System.from_config(cfg)
     if path.exists():
         system.restore(dict(np.load(path)))
