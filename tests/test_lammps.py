@@ -10,6 +10,7 @@ from stickslip.config import load
 from stickslip.dem.contact import DT, pair_forces
 from stickslip.dem.system import System
 from stickslip.errors import StickslipError
+from stickslip.forecast import strided_measures
 from stickslip.frame import TOP
 from stickslip.run import simulate
 from stickslip.store import open_run
@@ -147,9 +148,13 @@ def test_demo_run_file_reads_like_ours(tmp_path):
     rows = list(range(280, 301))
     assert table.dropna(subset=["Z"]).index.tolist() == rows
     np.testing.assert_array_equal(table.loc[rows].to_numpy(), full.loc[rows].to_numpy())
-    for engine in ("lammps", "stickslip"):
-        with pytest.raises(StickslipError, match="cannot be resumed"):
+    strided = strided_measures(path, 50)  # the forecast's table, from the stored frames
+    np.testing.assert_array_equal(strided["W2B0"], full.loc[strided["sample"], "W2B0"])
+    for engine, says in (("lammps", "cannot resume a run"), ("stickslip", "cannot be resumed")):
+        with pytest.raises(StickslipError, match=says):
             simulate(cfg, path, resume=True, progress=False, engine=engine)
+    with pytest.raises(StickslipError, match="wall_rotation"):
+        backend.LammpsSystem.from_config(cfg.replace(wall_rotation="free"))
 
 
 def test_missing_lammps_says_how_to_install(monkeypatch):

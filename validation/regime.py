@@ -15,6 +15,7 @@ denser bed), then with the friction of the config, before shearing.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
@@ -72,6 +73,7 @@ def prepared(cfg, prep: str) -> System:
         relax(system, cfg.relax_ratio)
         system.cfg = cfg
         system.par[:] = contact_parameters(cfg)
+        system.cell = dataclasses.replace(system.cell, mu=cfg.mu, mu_wall=cfg.mu_wall)
     elif prep == "standard":
         system = System.from_config(cfg)
     else:

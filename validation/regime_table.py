@@ -30,13 +30,12 @@ def row(name: str) -> str:
     span = t[-1] - t[k]
     big = table[table["peak_vx"] > 1e-2]
     n = len(table)
+    drop_all = f"{table['force_drop'].mean():.3f}" if n else "-"
+    drop_big = f"{big['force_drop'].mean():.3f}" if len(big) else "-"
     cells = [name, f"{span:,.0f}", str(n), f"{n / span * 1e4:.1f}", str(len(big)),
-             f"{np.median(table['peak_vx']):.1e}" if n else "-",
-             f"{table['force_drop'].mean():.3f} / " if n else "- / ",
-             f"{big['force_drop'].mean():.3f}" if len(big) else "-",
+             f"{np.median(table['peak_vx']):.1e}" if n else "-", f"{drop_all} / {drop_big}",
              f"{events.v_fine:.1e}", f"{(table['y_jump'] > 0).mean():.0%}" if n else "-",
              f"{first:,.0f}"]  # fmt: skip
-    cells[5:7] = [cells[5], cells[6] + cells.pop(7)]
     return "| " + " | ".join(cells) + " |"
 
 

@@ -15,10 +15,9 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from stickslip.dem import engine_fingerprint
 from stickslip.events import SlipDetection, SlipEvents, detect_slips
 from stickslip.measures.pipeline import COLUMNS, MeasureAccumulator
-from stickslip.replay import Replayer
+from stickslip.replay import frame_source
 from stickslip.store import open_run
 
 WALL_COLUMNS = {"time": "time", "wall_x": "x", "wall_y": "y", "wall_vx": "vx",
@@ -57,31 +56,12 @@ def windows(onsets, window: int, n_samples: int) -> list[tuple[int, int]]:
     return [(a, b) for a, b in merged]
 
 
-def _frame_source(path):
-    """frames(a, b) -> the frames of samples a..b-1: exact replay, or the stored frames of
-    a run that stored every sample and cannot be replayed."""
-    with open_run(path) as run:
-        every_sample = run.frame_every == 1 and run.n_frames == run.n_samples
-        replayable = len(run.snapshot_samples) > 0 and run.versions.get("engine") in (
-            None,
-            engine_fingerprint(),
-        )
-    if replayable or not every_sample:
-        return Replayer(path).frames
-
-    def stored(a: int, b: int):
-        with open_run(path) as run:
-            yield from run.frames(a, b)
-
-    return stored
-
-
 def measure_windows(path, onsets, window: int = 100, *, progress: bool = False,
                     triangles: bool = True) -> pd.DataFrame:  # fmt: skip
     """Measure table of a run (a row per sample): wall columns everywhere, every network
     measure in the `window` samples before each onset and at the onset (NaN elsewhere)."""
     table = wall_table(path)
-    frames = _frame_source(path)
+    frames = frame_source(path)
     with open_run(path) as run:
         cell = run.cell
     spans = windows(onsets, window, len(table))

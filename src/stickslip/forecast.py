@@ -25,7 +25,7 @@ from stickslip.analysis import run_events, windows
 from stickslip.events import SlipEvents
 from stickslip.measures.networks import system_contacts
 from stickslip.measures.pipeline import COLUMNS, frame_diagrams, frame_measures, pair_measures
-from stickslip.replay import Replayer
+from stickslip.replay import frame_source
 from stickslip.store import open_run
 
 # ----------------------------------------------------------------------------- measuring
@@ -44,12 +44,12 @@ def strided_measures(run_path, stride: int, *, progress: bool = False) -> pd.Dat
         cell, n = run.cell, run.n_samples
     samples = np.arange(0, max(n - 1, 0), int(stride))
     wanted = set(samples.tolist())
-    replayer = Replayer(run_path)
+    frames = frame_source(run_path)
     bar = tqdm(total=samples.size, desc="  forecast measures", unit="sample",
                disable=not progress, mininterval=1.0)  # fmt: skip
     rows = []
     for a, b in windows(samples, 0, n):
-        for sample, row in _span_rows(cell, replayer.frames(a, b), a, wanted):
+        for sample, row in _span_rows(cell, frames(a, b), a, wanted):
             rows.append([sample, *(row.get(c, np.nan) for c in COLUMNS)])
             bar.update(1)
     bar.close()
@@ -583,7 +583,9 @@ def forecast_run(run_path, out_dir, *, horizons=(1, 2, 5), stride: int = 5,
     result.update(run=Path(run_path).name, stride=int(stride), sample_spacing=dt,
                   n_slips=len(events), measures_csv=MEASURES_CSV)  # fmt: skip
     result["figures"] = _figures(result, out)
-    (out / "forecast.json").write_text(json.dumps(_jsonable(result), indent=1) + "\n")
+    tmp = out / "forecast.json.tmp"  # whole or absent, even if killed while writing
+    tmp.write_text(json.dumps(_jsonable(result), indent=1) + "\n")
+    tmp.replace(out / "forecast.json")
     return result
 
 

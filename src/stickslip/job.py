@@ -94,7 +94,9 @@ def _forecast(run_path: Path, out: Path, progress: bool) -> dict:
 
     done = out / "forecast.json"
     if done.exists() and done.stat().st_mtime >= run_path.stat().st_mtime:
-        return json.loads(done.read_text())
+        result = json.loads(done.read_text())
+        if result.get("stride") == FORECAST_STRIDE:
+            return result
     return forecast_run(run_path, out, stride=FORECAST_STRIDE, progress=progress)
 
 

@@ -10,7 +10,7 @@ measured in full detail wherever it matters (e.g. before every slip).
 from __future__ import annotations
 
 import tomllib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 
@@ -73,8 +73,24 @@ class Replayer:
             state = run.snapshot(k)
         if self._system is None:
             self._system = System.from_config(self.cfg)
-        self._system.restore(state)
+        self._system.restore(state, source=f"{self.path}: snapshot {k}")
         self._at = int(self.snapshot_samples[k])
+
+
+def frame_source(path) -> Callable[[int, int], Iterator[Frame]]:
+    """frames(a, b) -> the frames of production samples a..b-1 of the run file `path`:
+    the stored ones if the run stored every sample's frame (a LAMMPS or imported run
+    must have), else recomputed exactly by replay."""
+    with open_run(path) as run:
+        every_sample = run.frame_every == 1 and run.n_frames == run.n_samples
+    if not every_sample:
+        return Replayer(path).frames
+
+    def stored(a: int, b: int) -> Iterator[Frame]:
+        with open_run(path) as run:
+            yield from run.frames(a, b)
+
+    return stored
 
 
 def replay(path, start: int, stop: int) -> Iterator[Frame]:

@@ -18,7 +18,7 @@ import pandas as pd
 
 from . import plots
 from .events import SlipEvents, detect_slips, epoch_average, epoch_derivative, rise_summary
-from .replay import Replayer
+from .replay import frame_source
 from .store import open_run
 
 WINDOW = 20.0  # tau_c before each onset (Sec. 4.2: Delta t = -20 .. 0)
@@ -391,10 +391,10 @@ def sample_frames(run_path, run, *, by_sample: bool):
     """frames(a, b): the frames of table rows a..b-1. Rows are stored frames, or (for a
     table with a row per sample) samples, recomputed exactly by replay when the run did
     not store every sample's frame."""
-    if not by_sample or (run.frame_every == 1 and run.n_frames == run.n_samples):
+    if not by_sample:
         return lambda a, b: [run.frame(k) for k in range(a, b)]
-    replayer = Replayer(run_path)
-    return lambda a, b: list(replayer.frames(a, b))
+    frames = frame_source(run_path)
+    return lambda a, b: list(frames(a, b))
 
 
 def frame_figures(

@@ -118,11 +118,12 @@ class Simulation:
 
     def resume(self) -> None:
         """Continue from the checkpoint; a run with no checkpoint yet starts again."""
-        if self.engine == "lammps" or _made_by_lammps(self.path):
-            raise StickslipError(
-                f"{self.path}: a run made with --engine lammps cannot be resumed; "
-                "start it again with --force"
-            )
+        if self.engine == "lammps":
+            raise StickslipError(f"{self.path}: --engine lammps cannot resume a run (it "
+                                 "writes no checkpoint); start it again with --force")  # fmt: skip
+        if _made_by_lammps(self.path):
+            raise StickslipError(f"{self.path}: a run made with --engine lammps cannot be "
+                                 "resumed; start it again with --force")  # fmt: skip
         ckpt = checkpoint_path(self.path)
         if not ckpt.exists():
             if not self.path.exists():
@@ -139,7 +140,7 @@ class Simulation:
                 "the same config, or start again with --force"
             )
         self.system = System.from_config(self.cfg)
-        self.system.restore(arrays)
+        self.system.restore(arrays, source=str(ckpt))
         self.at = Progress(**meta["progress"])
         self.writer = RunWriter.reopen(
             self.path, self.at.samples, self.at.frames, n_phases=self.at.phase

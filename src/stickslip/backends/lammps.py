@@ -147,6 +147,9 @@ class LammpsSystem:
         kind = np.asarray(kind, np.int8)
         if np.any(np.diff(kind) < 0) or not np.any(kind == TOP):
             raise ValueError("particles must be ordered system, bottom, top, with a top wall")
+        if cfg.wall_rotation != "locked":
+            raise StickslipError(f"wall_rotation = {cfg.wall_rotation!r} is not supported "
+                                 "by --engine lammps (its wall disks never spin)")  # fmt: skip
         self.cfg = cfg
         radii = np.asarray(radii, float)
         masses = (2 * radii) ** 2 if masses is None else np.asarray(masses, float)
@@ -328,7 +331,8 @@ class LammpsSystem:
 
     def frame(self) -> Frame | None:
         """The current sample on rank 0 (None on the others): kinematics after the last
-        step; contact forces as pair granular evaluates them at this state."""
+        step; contact forces as LAMMPS applied them in that step (captured after its force
+        computation, see the module docstring)."""
         positions, velocities, omega = self._kinematics()
         rows = self.world.gather(self._local_rows())
         if rows is None:

@@ -311,10 +311,11 @@ class System:
         """Copies of every array needed to continue bit for bit (see restore)."""
         return {name: getattr(self, name).copy() for name in STATE_ARRAYS}
 
-    def restore(self, arrays: dict[str, np.ndarray]) -> None:
+    def restore(self, arrays: dict[str, np.ndarray], source: str = "restart state") -> None:
+        """Continue from a state() taken earlier; `source` names it in errors."""
         for name in STATE_ARRAYS:
             if name not in arrays:
-                raise StickslipError(f"restart state lacks '{name}' (an older stickslip's)")
+                raise StickslipError(f"{source}: lacks '{name}' (written by an older stickslip)")
             if name == "pos":
                 self.pos[:] = arrays[name]
             else:
