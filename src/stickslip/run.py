@@ -102,19 +102,36 @@ class Simulation:
             )
         ckpt.unlink(missing_ok=True)
         self.system = _new_system(self.cfg, self.engine)
-        if not getattr(self.system, "is_root", True):  # an MPI rank other than 0
+        failure = None
+        if getattr(self.system, "is_root", True):
+            try:
+                self.writer = RunWriter.create(
+                    self.path,
+                    self.system.cell,
+                    self.cfg.to_toml(),
+                    self.cfg.to_dict(),
+                    self.cfg.seed,
+                    frame_every=self.cfg.frame_every,
+                    overwrite=force,
+                    engine=getattr(self.system, "version", None),
+                )
+            except StickslipError as exc:
+                failure = exc
+        else:  # an MPI rank other than 0 writes nothing
             self.writer, self.observers, self.show_progress = _NullWriter(), (), False
-            return
-        self.writer = RunWriter.create(
-            self.path,
-            self.system.cell,
-            self.cfg.to_toml(),
-            self.cfg.to_dict(),
-            self.cfg.seed,
-            frame_every=self.cfg.frame_every,
-            overwrite=force,
-            engine=getattr(self.system, "version", None),
-        )
+        self._all_ranks_stop_on(failure)
+
+    def _all_ranks_stop_on(self, failure: StickslipError | None) -> None:
+        """Raise `failure` on rank 0 and a matching error on every other MPI rank (which
+        would otherwise wait for rank 0 in the next collective)."""
+        world = getattr(self.system, "world", None)
+        failed = failure is not None
+        if world is not None and world.size > 1:
+            failed = bool(world.sum([float(failed)])[0])
+        if failure is not None:
+            raise failure
+        if failed:
+            raise StickslipError(f"{self.path}: rank 0 could not create the run file")
 
     def resume(self) -> None:
         """Continue from the checkpoint; a run with no checkpoint yet starts again."""
