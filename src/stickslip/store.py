@@ -445,6 +445,8 @@ class RunWriter:
         if system.step_count != self._last_step:
             raise ValueError(f"frame at step {system.step_count} has no sample: call "
                              f"append_sample first (last step {self._last_step})")  # fmt: skip
+        if len(system.cell.radii) != self._n:  # the kernel writes without bounds checks
+            raise ValueError(f"{len(system.cell.radii)} particles, the file has {self._n}")
         self._block.add_frame_from(system, self.n_samples - 1)
         self.n_frames += 1
         self._after_append()
