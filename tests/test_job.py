@@ -43,7 +43,9 @@ def test_demo_preset_sticks_and_slips(tmp_path):
     with open_run(tmp_path / "demo" / "run.h5") as run:
         events = detect_slips(run.wall["time"], run.wall["vx"])
     assert len(events) >= 20
-    assert (events.table["peak_vx"] > 2e-3).all()
-    assert (events.table["peak_vx"] > 1e-2).sum() >= 20  # an order of magnitude above v*_f
+    ended = events.table[events.table["ended"]]  # a slip cut by the run's end has no peak
+    assert len(ended) >= len(events) - 1
+    assert (ended["peak_vx"] > 2e-3).all()
+    assert (ended["peak_vx"] > 1e-2).sum() >= 20  # an order of magnitude above v*_f
     assert events.v_fine < 1e-3
     assert result.report.exists()
