@@ -12,6 +12,7 @@ from stickslip.dem.system import System
 from stickslip.errors import StickslipError
 from stickslip.forecast import strided_measures
 from stickslip.frame import TOP
+from stickslip.info import describe
 from stickslip.run import simulate
 from stickslip.store import open_run
 
@@ -148,6 +149,7 @@ def test_demo_run_file_reads_like_ours(tmp_path):
     rows = list(range(280, 301))
     assert table.dropna(subset=["Z"]).index.tolist() == rows
     np.testing.assert_array_equal(table.loc[rows].to_numpy(), full.loc[rows].to_numpy())
+    assert "engine     lammps" in describe(path)
     strided = strided_measures(path, 50)  # the forecast's table, from the stored frames
     np.testing.assert_array_equal(strided["W2B0"], full.loc[strided["sample"], "W2B0"])
     for engine, says in (("lammps", "cannot resume a run"), ("stickslip", "cannot be resumed")):

@@ -63,6 +63,12 @@ def test_protocol_records_phases_and_samples(tmp_path):
             spring, 0.012337005501361697 * (run.wall["anchor"] - run.wall["x"]), rtol=1e-12
         )
     assert not checkpoint_path(path).exists()
+    from stickslip.dem import engine_fingerprint
+    from stickslip.info import describe
+
+    summary = describe(path)
+    assert f"engine     stickslip.dem build {engine_fingerprint()}" in summary
+    assert "samples    120 (every 10 steps)" in summary
 
 
 def all_datasets(path):

@@ -18,6 +18,7 @@ def describe(path) -> str:
         lines = [
             f"{path}  ({path.stat().st_size / 2**20:.1f} MiB, stickslip "
             f"{run.versions.get('stickslip', '?')}, created {run.created})",
+            f"engine     {_engine(run.versions.get('engine'))}",
             f"cell       N = {cell.n_system} system disks + {len(cell.radii) - cell.n_system} "
             f"wall disks, Lx = {cell.box_width:g} d, mu = {cell.mu:g} / {cell.mu_wall:g} (wall)",
             f"drive      p = {cfg.get('pressure')}, k_s = {cfg.get('k_s'):.4g}, "
@@ -40,3 +41,12 @@ def describe(path) -> str:
                 f"{wall['spring_force'][-1]:.4g} at the end"
             )
     return "\n".join(lines)
+
+
+def _engine(version) -> str:
+    """Who computed the run: LAMMPS (version), or this package's engine (build hash)."""
+    if version is None:
+        return "unknown"
+    if str(version).startswith("lammps"):
+        return f"{version} (stickslip simulate --engine lammps; frames stored, no replay)"
+    return f"stickslip.dem build {version}"
