@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stickslip.backends import made_by_lammps
 from stickslip.store import open_run
 
 
@@ -47,6 +48,6 @@ def _engine(version) -> str:
     """Who computed the run: LAMMPS (version), or this package's engine (build hash)."""
     if version is None:
         return "unknown"
-    if str(version).startswith("lammps"):
+    if made_by_lammps(version):
         return f"{version} (stickslip simulate --engine lammps; frames stored, no replay)"
     return f"stickslip.dem build {version}"

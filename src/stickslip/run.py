@@ -31,6 +31,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from stickslip.backends import made_by_lammps
 from stickslip.checkpoint import load_checkpoint, save_checkpoint
 from stickslip.config import Config, from_dict
 from stickslip.dem.system import System
@@ -304,7 +305,7 @@ def _made_by_lammps(path: Path) -> bool:
     if not path.is_file():
         return False
     with open_run(path) as run:
-        return str(run.versions.get("engine", "")).startswith("lammps")
+        return made_by_lammps(run.versions.get("engine"))
 
 
 def _physics(cfg: Config) -> dict:

@@ -428,11 +428,7 @@ class RunWriter:
 
     def append_frame(self, frame: Frame) -> None:
         """Record a frame; its sample (same step) must have just been appended."""
-        if frame.step != self._last_step:
-            raise ValueError(
-                f"frame at step {frame.step} has no sample: call append_sample first "
-                f"(last sample step {self._last_step})"
-            )
+        self._check_frame_step(frame.step)
         if frame.positions.shape != (self._n, 2):
             raise ValueError(f"positions must have shape ({self._n}, 2)")
         self._block.add_frame(frame, self.n_samples - 1)
@@ -442,14 +438,17 @@ class RunWriter:
     def append_frame_from(self, system) -> None:
         """append_frame(system.frame()) without building the Frame: the engine's System
         writes positions, velocities and contacts straight into the write buffer."""
-        if system.step_count != self._last_step:
-            raise ValueError(f"frame at step {system.step_count} has no sample: call "
-                             f"append_sample first (last step {self._last_step})")  # fmt: skip
+        self._check_frame_step(system.step_count)
         if len(system.cell.radii) != self._n:  # the kernel writes without bounds checks
             raise ValueError(f"{len(system.cell.radii)} particles, the file has {self._n}")
         self._block.add_frame_from(system, self.n_samples - 1)
         self.n_frames += 1
         self._after_append()
+
+    def _check_frame_step(self, step: int) -> None:
+        if step != self._last_step:
+            raise ValueError(f"frame at step {step} has no sample: call append_sample first "
+                             f"(last sample step {self._last_step})")  # fmt: skip
 
     def mark_phase(self, name: str, first_step: int, last_step: int) -> None:
         """Record a finished phase; a row with the same name is replaced (for resume)."""

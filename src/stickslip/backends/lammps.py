@@ -27,10 +27,10 @@ from functools import cache
 
 import numpy as np
 
+from stickslip.backends import LAMMPS_ENGINE
 from stickslip.config import Config
 from stickslip.dem.contact import G0
-from stickslip.dem.packing import build_cell
-from stickslip.dem.system import contact_parameters
+from stickslip.dem.system import contact_parameters, fresh_cell
 from stickslip.errors import InstabilityError, StickslipError
 from stickslip.frame import TOP, Cell, Contacts, Frame, Wall
 
@@ -174,10 +174,7 @@ class LammpsSystem:
     @classmethod
     def from_config(cls, cfg: Config) -> LammpsSystem:
         """A fresh cell, the same as System.from_config(cfg) builds (stickslip.dem.packing)."""
-        positions, radii, kind = build_cell(cfg.n_particles, cfg.large_fraction,
-                                            cfg.large_diameter, cfg.box_width,
-                                            cfg.top_wall_particles, cfg.seed)  # fmt: skip
-        return cls(cfg, positions, radii, kind)
+        return cls(cfg, *fresh_cell(cfg))
 
     # ---- construction -------------------------------------------------------------------
     def _open(self) -> None:
@@ -186,7 +183,7 @@ class LammpsSystem:
         self._lmp = lammps.lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
         rank, size = (self._lmp.extract_setting(k) for k in ("world_rank", "world_size"))
         self.world = World(mpi, rank, size)
-        self.version = f"lammps {self._lmp.version()}"
+        self.version = f"{LAMMPS_ENGINE} {self._lmp.version()}"
 
     def _box(self, positions) -> None:
         """2D, periodic in x, shrink-wrapped in y; the contact law; neighbour lists

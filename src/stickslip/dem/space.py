@@ -19,5 +19,8 @@ def min_image(dx, lx):
 
 @njit(inline="always")
 def wrap(x, lx):
-    """x folded into [0, lx)."""
-    return x - lx * math.floor(x / lx)
+    """x folded into [0, lx): unchanged inside, exactly 0 where rounding would give lx."""
+    if 0.0 <= x < lx:
+        return x
+    x -= lx * math.floor(x / lx)
+    return 0.0 if x >= lx else x

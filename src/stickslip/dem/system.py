@@ -17,7 +17,7 @@ from stickslip.config import Config, collision_time
 from stickslip.dem import neighbors, step
 from stickslip.dem.contact import N_PARAMS
 from stickslip.dem.packing import build_cell
-from stickslip.dem.space import min_image
+from stickslip.dem.space import min_image, wrap
 from stickslip.errors import InstabilityError, StickslipError
 from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 
@@ -101,15 +101,7 @@ class System:
     @classmethod
     def from_config(cls, cfg: Config) -> System:
         """A fresh cell: random bidisperse placement from cfg.seed (see dem.packing)."""
-        positions, radii, kind = build_cell(
-            cfg.n_particles,
-            cfg.large_fraction,
-            cfg.large_diameter,
-            cfg.box_width,
-            cfg.top_wall_particles,
-            cfg.seed,
-        )
-        return cls(cfg, positions, radii, kind)
+        return cls(cfg, *fresh_cell(cfg))
 
     # ---- construction -------------------------------------------------------------------
     def _init_integrator(self, positions, velocities, omega):
@@ -333,6 +325,12 @@ class System:
         self.omg[:] = self.omega
 
 
+def fresh_cell(cfg: Config):
+    """(positions, radii, kind) of the fresh cell of cfg (dem.packing.build_cell)."""
+    return build_cell(cfg.n_particles, cfg.large_fraction, cfg.large_diameter,
+                      cfg.box_width, cfg.top_wall_particles, cfg.seed)  # fmt: skip
+
+
 PARALLEL_FROM = 2000  # threads = 0 (auto) uses every core from this many system disks on
 
 
@@ -360,37 +358,23 @@ def _kinematics(g, gw, gs, pos, top_off, first_top, dt, lx):
     return positions, velocities, omega
 
 
-@njit(inline="always")
-def _in_box(x, lx):
-    """x folded into [0, lx) (exactly 0 where rounding would give lx)."""
-    if x < 0.0 or x >= lx:
-        x -= lx * math.floor(x / lx)
-        return 0.0 if x >= lx else x
-    return x
-
-
 @njit(cache=True, nogil=True)
 def _kinematics_into(g, gw, gs, pos, top_off, first_top, dt, lx, positions, velocities, omega):
     """_kinematics written into given arrays (velocities and omega may be float32)."""
     n, n_sys = pos.shape[0], g.shape[1]
     for i in range(n_sys):
-        positions[i, 0] = _in_box(g[0, i, 0], lx)
+        positions[i, 0] = wrap(g[0, i, 0], lx)
         positions[i, 1] = g[0, i, 1]
         velocities[i, 0] = g[1, i, 0] / dt
         velocities[i, 1] = g[1, i, 1] / dt
         omega[i] = g[1, i, 2] / dt
     for q in range(n_sys, n):  # wall disks: fixed ones keep their place in pos
-        positions[q, 0] = _in_box(pos[q, 0], lx)
+        positions[q, 0] = wrap(pos[q, 0], lx)
         positions[q, 1] = pos[q, 1]
         velocities[q, 0] = 0.0
         velocities[q, 1] = 0.0
         omega[q] = gs[1, q - n_sys, 0] / dt if q - n_sys < gs.shape[1] else 0.0
-    for w in range(top_off.shape[0]):
-        q = first_top + w
-        positions[q, 0] = _in_box(gw[0, 0, 0] + top_off[w], lx)
-        positions[q, 1] = gw[0, 0, 1]
-        velocities[q, 0] = gw[1, 0, 0] / dt
-        velocities[q, 1] = gw[1, 0, 1] / dt
+    step.place_wall(gw, positions, velocities, first_top, top_off, lx, dt)
 
 
 @njit(cache=True, nogil=True)
