@@ -60,6 +60,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=2000)
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
+    production(10, args.threads, 1)  # compiles what a first run of the kernels would
     engine = bare(args.samples * 10, args.threads)
     print(json.dumps(engine), flush=True)
     for frame_every in (1, 10):

@@ -42,6 +42,7 @@ from stickslip.store import RunFileError, RunWriter, open_run
 PHASES = ("relax", "prepare", "discard", "production")
 ENGINES = ("stickslip", "lammps")
 RELAX_CHECK = 100  # steps between E_k/E_p checks while relaxing
+RECORD_CHUNK = 256  # production samples per compiled call (and progress update) at most
 
 
 @dataclasses.dataclass
@@ -208,27 +209,35 @@ class Simulation:
                 self._checkpoint_if_due(n)
 
     def _production(self) -> None:
-        cfg, system, writer = self.cfg, self.system, self.writer
-        system.drive_speed = cfg.v_s
+        cfg = self.cfg
+        self.system.drive_speed = cfg.v_s
+        in_place = isinstance(self.system, System) and not self.observers
         with self._bar(cfg.samples * cfg.sample_every) as bar:
             while self.at.samples < cfg.samples:
-                self._advance(cfg.sample_every, bar)
-                writer.append_sample(system.step_count, system.time, system.wall)
-                if writer.is_frame_sample(self.at.samples):
-                    self._store_frame()
-                self.at.samples += 1
-                self._checkpoint_if_due(cfg.sample_every)
+                n = min(RECORD_CHUNK, cfg.samples - self.at.samples,
+                        cfg.checkpoint_every - self.at.samples % cfg.checkpoint_every)  # fmt: skip
+                frames = self.writer.n_frames
+                if in_place:  # compiled: the engine writes into the file's buffer
+                    self.writer.record_from(self.system, n, cfg.sample_every)
+                else:
+                    for sample in range(self.at.samples, self.at.samples + n):
+                        self._sample(sample)
+                self.at.frames += self.writer.n_frames - frames
+                self.at.samples += n
+                self.at.phase_steps += n * cfg.sample_every
+                bar.update(n * cfg.sample_every)
+                self._checkpoint_if_due(n * cfg.sample_every)
 
-    def _store_frame(self) -> None:
-        """The current frame into the file (in place, unless observers need a Frame)."""
-        if self.observers or not isinstance(self.system, System):
-            frame = self.system.frame()
-            self.writer.append_frame(frame)
+    def _sample(self, sample: int) -> None:
+        """One production sample the generic way (any engine; observers get every Frame)."""
+        system, writer = self.system, self.writer
+        system.advance(self.cfg.sample_every)
+        writer.append_sample(system.step_count, system.time, system.wall)
+        if writer.is_frame_sample(sample):
+            frame = system.frame()
+            writer.append_frame(frame)
             for observe in self.observers:
                 observe(frame)
-        else:
-            self.writer.append_frame_from(self.system)
-        self.at.frames += 1
 
     def _advance(self, n: int, bar) -> None:
         self.system.advance(n)
@@ -291,6 +300,7 @@ class _NullWriter:
     """What MPI ranks other than 0 write to: nothing (rank 0 writes the file)."""
 
     frame_every = 1
+    n_frames = 0
 
     def is_frame_sample(self, sample: int) -> bool:
         return True

@@ -36,6 +36,7 @@ import numpy as np
 
 from stickslip import __version__
 from stickslip.checkpoint import atomic_replace
+from stickslip.dem import record
 from stickslip.errors import StickslipError
 from stickslip.frame import Cell, Contacts, Frame, Wall
 
@@ -248,10 +249,12 @@ def _counts(ds: Mapping[str, h5py.Dataset]) -> tuple[int, int]:
 
 
 class _Block:
-    """In-memory buffer of up to ``n_frames`` frames and ``n_samples`` wall samples."""
+    """In-memory buffer of up to ``n_frames`` frames and ``n_samples`` wall samples, in
+    the arrays that the engine's production kernel writes into (dem.record.Buffers)."""
 
     def __init__(self, n: int, n_frames: int, n_samples: int):
-        self.wall = np.empty(n_samples, WALL_DTYPE)
+        self.wall_step = np.empty(n_samples, np.int64)
+        self.wall = np.empty((len(WALL_COLUMNS) - 1, n_samples))  # rows: time, x, ...
         self.step = np.empty(n_frames, np.int64)
         self.time = np.empty(n_frames, np.float64)
         self.sample = np.empty(n_frames, np.int64)
@@ -260,53 +263,58 @@ class _Block:
         self.omega = np.empty((n_frames, n), np.float32)
         self.n_contacts = np.empty(n_frames, np.int64)
         self.contacts = {c: np.empty(3 * n * n_frames, d) for c, d in CONTACT_DTYPES.items()}
-        self.ns = self.nf = self.nc = 0
+        self.fill = np.zeros(3, np.int64)  # wall rows, frames, contacts held
+
+    @property
+    def ns(self) -> int:
+        return int(self.fill[record.ROWS])
+
+    @property
+    def nf(self) -> int:
+        return int(self.fill[record.FRAMES])
+
+    @property
+    def nc(self) -> int:
+        return int(self.fill[record.CONTACTS])
 
     def full(self) -> bool:
-        return self.nf == len(self.step) or self.ns == len(self.wall)
+        return self.nf == len(self.step) or self.ns == len(self.wall_step)
 
     def clear(self) -> None:
-        self.ns = self.nf = self.nc = 0
+        self.fill[:] = 0
+
+    def buffers(self) -> record.Buffers:
+        c = self.contacts
+        return record.Buffers(self.wall_step, self.wall, self.step, self.time, self.sample,
+                              self.position, self.velocity, self.omega, self.n_contacts,
+                              c["i"], c["j"], c["fn"], c["ft"], c["is_wall"])  # fmt: skip
 
     def add_sample(self, step: int, time_: float, wall: Wall) -> None:
-        self.wall[self.ns] = (step, time_, *(getattr(wall, f) for f in WALL_FIELDS))
-        self.ns += 1
+        k = self.ns
+        self.wall_step[k] = step
+        self.wall[:, k] = (time_, *(getattr(wall, f) for f in WALL_FIELDS))
+        self.fill[record.ROWS] += 1
 
     def add_frame(self, frame: Frame, sample: int) -> None:
-        k = self.nf
+        k, m, start = self.nf, len(frame.contacts), self.nc
         self.step[k], self.time[k], self.sample[k] = frame.step, frame.time, sample
         self.position[k] = frame.positions
         self.velocity[k] = frame.velocities
         self.omega[k] = frame.omega
-        self._add_contacts(frame.contacts)
-        self.n_contacts[k] = len(frame.contacts)
-        self.nf += 1
-
-    def add_frame_from(self, system, sample: int) -> None:
-        """Let `system` (a stickslip.dem.system.System) write its frame in place."""
-        k = self.nf
-        self._reserve(self.nc + system.max_contacts)
-        m = system.frame_into(self.position[k], self.velocity[k], self.omega[k],
-                              self.contacts, self.nc)  # fmt: skip
-        self.step[k], self.time[k], self.sample[k] = system.step_count, system.time, sample
+        self.reserve(start + m)
+        for name, buf in self.contacts.items():
+            buf[start : start + m] = getattr(frame.contacts, name)
         self.n_contacts[k] = m
-        self.nc += m
-        self.nf += 1
+        self.fill[record.FRAMES] += 1
+        self.fill[record.CONTACTS] += m
 
-    def _reserve(self, size: int) -> None:
+    def reserve(self, size: int) -> None:
         """Room for `size` contacts in the contact buffers."""
         if size > len(self.contacts["i"]):
             size = max(2 * len(self.contacts["i"]), size)
             for name, old in self.contacts.items():
                 self.contacts[name] = np.empty(size, old.dtype)
                 self.contacts[name][: self.nc] = old[: self.nc]
-
-    def _add_contacts(self, contacts: Contacts) -> None:
-        m, start = len(contacts), self.nc
-        self._reserve(start + m)
-        for name, buf in self.contacts.items():
-            buf[start : start + m] = getattr(contacts, name)
-        self.nc = start + m
 
 
 def _append(ds: h5py.Dataset, start: int, data: np.ndarray) -> None:
@@ -435,14 +443,28 @@ class RunWriter:
         self.n_frames += 1
         self._after_append()
 
-    def append_frame_from(self, system) -> None:
-        """append_frame(system.frame()) without building the Frame: the engine's System
-        writes positions, velocities and contacts straight into the write buffer."""
-        self._check_frame_step(system.step_count)
+    def record_from(self, system, n_samples: int, sample_every: int) -> None:
+        """Advance `system` (a stickslip.dem.system.System) by n_samples samples of
+        sample_every steps, recording each as append_sample and append_frame would: the
+        engine writes the wall rows and frames straight into the write buffer."""
         if len(system.cell.radii) != self._n:  # the kernel writes without bounds checks
             raise ValueError(f"{len(system.cell.radii)} particles, the file has {self._n}")
-        self._block.add_frame_from(system, self.n_samples - 1)
-        self.n_frames += 1
+        at = np.array([0, 0, self.n_samples], np.int64)  # see dem.record
+        while at[record.DONE] < n_samples:
+            block = self._block
+            rows, frames = block.ns, block.nf
+            try:
+                full = system.record(n_samples, sample_every, self.frame_every,
+                                     block.buffers(), block.fill, at)  # fmt: skip
+            finally:
+                self.n_samples += block.ns - rows
+                self.n_frames += block.nf - frames
+                if block.ns > rows:
+                    self._last_step = int(block.wall_step[block.ns - 1])
+            if full and block.ns == 0:  # an empty block lacks room for one frame's contacts
+                block.reserve(system.max_contacts)
+            elif full:
+                self._dispatch()
         self._after_append()
 
     def _check_frame_step(self, step: int) -> None:
@@ -540,8 +562,9 @@ class RunWriter:
     def _write_block(self, block: _Block) -> None:
         ds = self._ds
         if block.ns:
-            for name in WALL_COLUMNS:
-                _append(ds[f"wall/{name}"], self._file_samples, block.wall[name][: block.ns])
+            _append(ds["wall/step"], self._file_samples, block.wall_step[: block.ns])
+            for row, name in enumerate(WALL_COLUMNS[1:]):
+                _append(ds[f"wall/{name}"], self._file_samples, block.wall[row, : block.ns])
             self._file_samples += block.ns
         if block.nf:
             self._write_frames(block)

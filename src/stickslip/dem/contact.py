@@ -26,10 +26,8 @@ N_PARAMS = 9
 
 @njit(inline="always")
 def _pair(k, pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par):
-    """Physics of pair k: (overlap, F_x on i, F_y on i, F_n, F_t, new history xi).
-
-    A pair not touching has overlap <= 0, zero forces and xi = 0.
-    """
+    """Physics of pair k: (touching, overlap, F_x on i, F_y on i, F_n, F_t, new history
+    xi). A pair not touching has overlap 0, zero forces and xi = 0."""
     kn, kt, g0, g1 = par[K_N], par[K_T], par[G0], par[G1]
     i = pi[k]
     j = pj[k]
@@ -38,7 +36,7 @@ def _pair(k, pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par):
     reach = radius[i] + radius[j]
     r2 = dx * dx + dy * dy
     if r2 >= reach * reach:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     r = math.sqrt(r2)
     inv_r = 1.0 / r
     nx = dx * inv_r
@@ -57,18 +55,18 @@ def _pair(k, pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par):
     if abs(f_t) > limit:
         f_t = math.copysign(limit, f_t)
         xi = -f_t / kt if kt > 0 else 0.0
-    return reach - r, f_n * nx - f_t * ny, f_n * ny + f_t * nx, f_n, f_t, xi
+    return True, reach - r, f_n * nx - f_t * ny, f_n * ny + f_t * nx, f_n, f_t, xi
 
 
-def _pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, fn, ft):
+def _pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, fn, ft, touch):
     """Forces of every listed pair; updates the histories xi. Returns the largest overlap.
 
     pos, vel: (n, 2); omg, radius, mass: (n,); pi, pj, hist: (P,); par: parameter vector;
-    outputs fx, fy (force on i), fn, ft: (P,).
+    outputs fx, fy (force on i), fn, ft: (P,), touch (P,) uint8: 1 if the pair overlaps.
     """
     worst = 0.0
     for k in prange(pi.shape[0]):
-        delta, fx[k], fy[k], fn[k], ft[k], hist[k] = _pair(
+        touch[k], delta, fx[k], fy[k], fn[k], ft[k], hist[k] = _pair(
             k, pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par
         )
         worst = max(worst, delta)

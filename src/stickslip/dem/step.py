@@ -106,6 +106,8 @@ def wall_spin_accelerations(n_sys, tstart, tlist, ft, radius, inv_inertia, acc_s
 def check_state(g, gw, limits):
     """(particle, status) of the first non-finite or escaped particle; (-1, OK) if fine."""
     top = gw[0, 0, 1] + limits[Y_MARGIN] if gw.shape[1] > 0 else np.inf
+    if _all_fine(g, limits[Y_LOW], top):
+        return -1, OK
     for i in range(g.shape[1]):
         for d in range(3):
             if not math.isfinite(g[0, i, d]) or not math.isfinite(g[1, i, d]):
@@ -113,6 +115,21 @@ def check_state(g, gw, limits):
         if g[0, i, 1] < limits[Y_LOW] or g[0, i, 1] > top:
             return i, ESCAPED
     return -1, OK
+
+
+@njit(cache=True, nogil=True)
+def _all_fine(g, y_low, y_high):
+    """True if positions and velocities are finite and every y lies in [y_low, y_high]
+    (a fast vectorised test; check_state finds the culprit)."""
+    x, v = g[0].reshape(-1), g[1].reshape(-1)
+    fine = 0
+    for k in range(x.shape[0]):
+        fine += (abs(x[k]) < math.inf) & (abs(v[k]) < math.inf)
+    lowest, highest = math.inf, -math.inf
+    for i in range(g.shape[1]):
+        lowest = min(lowest, g[0, i, 1])
+        highest = max(highest, g[0, i, 1])
+    return fine == x.shape[0] and lowest >= y_low and highest <= y_high
 
 
 class Arrays(NamedTuple):
@@ -144,6 +161,7 @@ class Arrays(NamedTuple):
     fy: np.ndarray
     fn: np.ndarray
     ft: np.ndarray
+    touch: np.ndarray  # (P,) uint8: the pair overlapped in the last force evaluation
     acc: np.ndarray  # (n_sys, 3) work array
     acc_w: np.ndarray  # (1 or 0, 2) work array
     gs: np.ndarray  # (5, n_wall or 0, 1) spins of free-rotating wall disks
@@ -158,7 +176,7 @@ def _forces(a, hist, parallel):
     and of the top wall into a.acc_w. Returns the largest overlap."""
     n_sys = a.g.shape[1]
     args = (a.pos, a.vel, a.omg, a.radius, a.mass, n_sys, a.pi, a.pj, hist, a.par,
-            a.fx, a.fy, a.fn, a.ft)  # fmt: skip
+            a.fx, a.fy, a.fn, a.ft, a.touch)  # fmt: skip
     deepest = pair_forces(*args) if parallel else pair_forces_serial(*args)
     args = (a.start, a.tstart, a.tlist, a.fx, a.fy, a.ft, a.radius, a.inv_mass, a.inv_inertia,
             a.acc)  # fmt: skip

@@ -14,15 +14,14 @@ import numpy as np
 from numba import njit
 
 from stickslip.config import Config, collision_time
-from stickslip.dem import neighbors, step
+from stickslip.dem import neighbors, record, step
 from stickslip.dem.contact import N_PARAMS
 from stickslip.dem.packing import build_cell
-from stickslip.dem.space import min_image, wrap
 from stickslip.errors import InstabilityError, StickslipError
 from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 
-# arrays that make a complete restart state; fn, ft and pos (the last force evaluation)
-# make frame() after a restore equal to frame() before the checkpoint
+# arrays that make a complete restart state; fn, ft, touch and pos (the last force
+# evaluation) make frame() after a restore equal to frame() before the checkpoint
 STATE_ARRAYS = (
     "g",
     "gw",
@@ -37,6 +36,7 @@ STATE_ARRAYS = (
     "drive",
     "fn",
     "ft",
+    "touch",
     "pos",
 )
 
@@ -165,6 +165,7 @@ class System:
         self.tstart, self.tlist = neighbors.transpose_pairs(pj, len(self.pos))
         self.fx, self.fy = np.zeros(len(pi)), np.zeros(len(pi))
         self.fn, self.ft = np.zeros(len(pi)), np.zeros(len(pi))
+        self.touch = np.zeros(len(pi), np.uint8)
         self.ref_pos = self.pos[: self.n_sys].copy()
         self.ref_wall = self.gw[0, 0].copy() if self.gw.shape[1] else np.zeros(2)
 
@@ -174,17 +175,42 @@ class System:
 
     def advance(self, n_steps: int) -> None:
         """Integrate n_steps time steps; raises InstabilityError on a blow-up."""
-        parallel = _set_threads(self.cfg.threads, self.n_sys) > 1
-        gear = self.cfg.integrator == "gear"
+        parallel, gear = self._mode()
         mid, left = False, int(n_steps)
         while left > 0:
             status, done, bad = step.advance(left, mid, gear, parallel, self._arrays())
             left -= done
-            mid = status == step.REBUILD
-            if mid:
-                self.rebuild()
-            elif status != step.OK:
-                raise InstabilityError(self._blowup_message(status, bad))
+            mid = self._handle(status, bad)
+
+    def record(self, n_samples: int, sample_every: int, frame_every: int,
+               out: record.Buffers, fill: np.ndarray, at: np.ndarray) -> bool:  # fmt: skip
+        """Advance n_samples samples of sample_every steps, writing every sample's wall
+        row and every frame_every-th sample's frame (see frame()) into `out` at `fill`
+        (dem.record). Returns False when done, True when `out` is full first: call again
+        with room and the same `at`, which counts the samples done."""
+        parallel, gear = self._mode()
+        mid = False
+        while True:
+            status, bad = record.produce(n_samples, sample_every, frame_every, mid, gear,
+                                         parallel, self._arrays(), out, fill, at)  # fmt: skip
+            if status == record.FULL:
+                return True
+            mid = self._handle(status, bad)
+            if not mid:
+                return False
+
+    def _mode(self) -> tuple[bool, bool]:
+        """(parallel, gear): which builds of the kernels and which integrator run."""
+        return _set_threads(self.cfg.threads, self.n_sys) > 1, self.cfg.integrator == "gear"
+
+    def _handle(self, status: int, bad: int) -> bool:
+        """Act on a step-loop status: rebuild (returns True: resume mid-step) or raise."""
+        if status == step.REBUILD:
+            self.rebuild()
+            return True
+        if status != step.OK:
+            raise InstabilityError(self._blowup_message(status, bad))
+        return False
 
     def _arrays(self) -> step.Arrays:
         return step.Arrays(*(getattr(self, name) for name in step.Arrays._fields))
@@ -236,44 +262,29 @@ class System:
         return self._kinematics()[2]
 
     def _kinematics(self):
-        cfg = self.cfg
-        return _kinematics(
-            self.g, self.gw, self.gs, self.pos, self.top_off, self.first_top, cfg.dt, cfg.box_width
-        )
+        n = len(self.pos)
+        positions, velocities, omega = np.empty((n, 2)), np.empty((n, 2)), np.empty(n)
+        record.kinematics_into(self.g, self.gw, self.gs, self.pos, self.top_off, self.cfg.dt,
+                               self.cfg.box_width, positions, velocities, omega)  # fmt: skip
+        return positions, velocities, omega
 
     @property
     def wall(self) -> Wall:
-        if not self.gw.shape[1]:
-            return Wall(*([math.nan] * 6), 0.0, 0.0)
-        dt = self.cfg.dt
-        (x, y), (vx, vy), (ax, ay) = self.gw[:3, 0].tolist()
-        anchor = float(self.clock[step.ANCHOR])
-        spring = float(self.drive[step.K_S]) * (anchor - x)
-        return Wall(x, y, vx / dt, vy / dt, ax * 2 / dt**2, ay * 2 / dt**2, spring, anchor)
+        return Wall(*record.wall_state(self.gw, self.clock, self.drive, self.cfg.dt))
 
     def contacts(self) -> Contacts:
         """Touching pairs and their forces as evaluated in the last step."""
-        i, j, fn, ft, wall = _touching(self.pos, self.cell.radii, self.pi, self.pj, self.fn,
-                                       self.ft, self.cfg.box_width, self.n_sys)  # fmt: skip
-        return Contacts(i, j, fn, ft, wall.view(np.bool_))
+        p = len(self.pi)
+        i, j, fn, ft = np.empty(p, np.int32), np.empty(p, np.int32), np.empty(p), np.empty(p)
+        wall = np.empty(p, np.uint8)
+        m = record.touching_into(self._arrays(), i, j, fn, ft, wall, 0)
+        return Contacts(i[:m].copy(), j[:m].copy(), fn[:m].copy(), ft[:m].copy(),
+                        wall[:m].view(np.bool_).copy())  # fmt: skip
 
     @property
     def max_contacts(self) -> int:
         """An upper bound of len(self.contacts()): the listed pairs."""
         return len(self.pi)
-
-    def frame_into(self, positions, velocities, omega, contacts, start: int) -> int:
-        """Write frame() into preallocated arrays, with no temporaries: positions (n, 2),
-        velocities (n, 2) and omega (n,) (float32 allowed), and the contact columns
-        i, j, fn, ft, is_wall of the mapping `contacts` from index `start` on (room for
-        max_contacts needed). Returns the number of contacts written."""
-        cfg = self.cfg
-        _kinematics_into(self.g, self.gw, self.gs, self.pos, self.top_off, self.first_top,
-                         cfg.dt, cfg.box_width, positions, velocities, omega)  # fmt: skip
-        c = contacts
-        return _touching_into(self.pos, self.cell.radii, self.pi, self.pj, self.fn, self.ft,
-                              cfg.box_width, self.n_sys, c["i"], c["j"], c["fn"], c["ft"],
-                              c["is_wall"], start)  # fmt: skip
 
     def frame(self) -> Frame:
         """The current sample: kinematics after the last step, contacts as evaluated in it."""
@@ -346,59 +357,6 @@ def _set_threads(threads: int, n_sys: int) -> int:
 
 
 _THREADS: dict[str, int] = {}
-
-
-@njit(cache=True, nogil=True)
-def _kinematics(g, gw, gs, pos, top_off, first_top, dt, lx):
-    """Positions (x wrapped into [0, lx)), velocities and angular velocities of all
-    particles from the integrator state; fixed particles keep their place in pos."""
-    n = pos.shape[0]
-    positions, velocities, omega = np.empty((n, 2)), np.empty((n, 2)), np.empty(n)
-    _kinematics_into(g, gw, gs, pos, top_off, first_top, dt, lx, positions, velocities, omega)
-    return positions, velocities, omega
-
-
-@njit(cache=True, nogil=True)
-def _kinematics_into(g, gw, gs, pos, top_off, first_top, dt, lx, positions, velocities, omega):
-    """_kinematics written into given arrays (velocities and omega may be float32)."""
-    n, n_sys = pos.shape[0], g.shape[1]
-    for i in range(n_sys):
-        positions[i, 0] = wrap(g[0, i, 0], lx)
-        positions[i, 1] = g[0, i, 1]
-        velocities[i, 0] = g[1, i, 0] / dt
-        velocities[i, 1] = g[1, i, 1] / dt
-        omega[i] = g[1, i, 2] / dt
-    for q in range(n_sys, n):  # wall disks: fixed ones keep their place in pos
-        positions[q, 0] = wrap(pos[q, 0], lx)
-        positions[q, 1] = pos[q, 1]
-        velocities[q, 0] = 0.0
-        velocities[q, 1] = 0.0
-        omega[q] = gs[1, q - n_sys, 0] / dt if q - n_sys < gs.shape[1] else 0.0
-    step.place_wall(gw, positions, velocities, first_top, top_off, lx, dt)
-
-
-@njit(cache=True, nogil=True)
-def _touching(pos, radius, pi, pj, fn, ft, lx, n_sys):
-    """The listed pairs that overlap: (i, j, F_n, F_t, j is a wall disk)."""
-    p = pi.shape[0]
-    i, j, f_n, f_t = np.empty(p, np.int32), np.empty(p, np.int32), np.empty(p), np.empty(p)
-    wall = np.empty(p, np.uint8)
-    m = _touching_into(pos, radius, pi, pj, fn, ft, lx, n_sys, i, j, f_n, f_t, wall, 0)
-    return i[:m].copy(), j[:m].copy(), f_n[:m].copy(), f_t[:m].copy(), wall[:m].copy()
-
-
-@njit(cache=True, nogil=True)
-def _touching_into(pos, radius, pi, pj, fn, ft, lx, n_sys, i, j, f_n, f_t, wall, start):
-    """Write the overlapping pairs from index `start` on (room for every listed pair is
-    needed); returns how many."""
-    m = start
-    for k in range(pi.shape[0]):  # branch-free: every pair is written, the touching kept
-        a, b = pi[k], pj[k]
-        dx = min_image(pos[a, 0] - pos[b, 0], lx)
-        dy = pos[a, 1] - pos[b, 1]
-        i[m], j[m], f_n[m], f_t[m], wall[m] = a, b, fn[k], ft[k], b >= n_sys
-        m += dx * dx + dy * dy < (radius[a] + radius[b]) ** 2
-    return m - start
 
 
 @njit(cache=True, nogil=True)
