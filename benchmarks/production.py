@@ -1,17 +1,20 @@
 """Cost of sampling and writing in production, against the bare engine.
 
-    python benchmarks/production.py [--samples 2000] [--threads 1]
+    python benchmarks/production.py [--samples 4000] [--threads 1] [--repeats 3]
 
 Runs the production phase of the paper cell (sheared state from benchmarks/engine.py's
 cache) through the real protocol code (stickslip.run.Simulation), sampling every 10
-steps and storing every frame with its contacts, then the same number of steps with no
-sampling. Prints one JSON line per case and the overhead.
+steps and storing every frame (then every 10th) with its contacts, and the same number
+of steps of the bare engine with no sampling. Each repeat times the three cases back to
+back, so every overhead is against a bare run made moments before. Prints one JSON line
+per case and repeat, then the median overheads.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -37,10 +40,12 @@ def production(samples: int, threads: int, frame_every: int) -> dict:
         elapsed = time.perf_counter() - start
         size = (Path(tmp) / "run.h5").stat().st_size
     steps = samples * cfg.sample_every
+    frames = max(1, samples // frame_every)
     return {"case": f"production-frame_every-{frame_every}", "n": base.n_sys,
             "threads": threads, "steps": steps, "steps_per_s": round(steps / elapsed, 1),
             "main_thread_steps_per_s": round(steps / main_cpu, 1),
-            "bytes_per_frame": round(size / max(1, samples // frame_every))}  # fmt: skip
+            "writer_cpu_us_per_frame": round(1e6 * sim.writer.io_cpu_s / frames, 1),
+            "bytes_per_frame": round(size / frames)}  # fmt: skip
 
 
 def bare(steps: int, threads: int) -> dict:
@@ -57,18 +62,25 @@ def bare(steps: int, threads: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--samples", type=int, default=2000)
+    ap.add_argument("--samples", type=int, default=4000)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     production(10, args.threads, 1)  # compiles what a first run of the kernels would
-    engine = bare(args.samples * 10, args.threads)
-    print(json.dumps(engine), flush=True)
-    for frame_every in (1, 10):
-        row = production(args.samples, args.threads, frame_every)
-        row["overhead"] = round(engine["steps_per_s"] / row["steps_per_s"] - 1, 4)
-        main = engine["main_thread_steps_per_s"] / row["main_thread_steps_per_s"] - 1
-        row["main_thread_overhead"] = round(main, 4)
-        print(json.dumps(row), flush=True)
+    overheads: dict[str, list[float]] = {}
+    for _ in range(args.repeats):
+        engine = bare(args.samples * 10, args.threads)
+        print(json.dumps(engine), flush=True)
+        for frame_every in (1, 10):
+            row = production(args.samples, args.threads, frame_every)
+            row["overhead"] = round(engine["steps_per_s"] / row["steps_per_s"] - 1, 4)
+            main = engine["main_thread_steps_per_s"] / row["main_thread_steps_per_s"] - 1
+            row["main_thread_overhead"] = round(main, 4)
+            print(json.dumps(row), flush=True)
+            for key in ("overhead", "main_thread_overhead"):
+                overheads.setdefault(f"{row['case']}.{key}", []).append(row[key])
+    median = {key: statistics.median(values) for key, values in overheads.items()}
+    print(json.dumps({"case": "median", "repeats": args.repeats} | median), flush=True)
 
 
 if __name__ == "__main__":

@@ -86,26 +86,39 @@ def all_datasets(path):
 KILLER = """
 import os, sys
 from stickslip.config import Config
+from stickslip.dem.system import System
 from stickslip.run import simulate
 cfg = Config(**{cfg!r})
-seen = []
-def die(frame):
-    seen.append(frame)
-    if len(seen) == {kill_at}:
+calls = []
+def die(*args):
+    calls.append(args)
+    if len(calls) == {kill_at}:
         os._exit(9)  # like kill -9: no cleanup, no flush
-simulate(cfg, sys.argv[1], progress=False, observers=(die,))
+if {compiled!r}:  # die in the compiled production, right after a call's samples
+    record = System.record
+    def record_then_die(self, *args):
+        full = record(self, *args)
+        die()
+        return full
+    System.record = record_then_die
+    simulate(cfg, sys.argv[1], progress=False)
+else:  # die in the per-sample production that observers get
+    simulate(cfg, sys.argv[1], progress=False, observers=(die,))
 """
 
 
-@pytest.mark.parametrize("kill_at", [5, 57])
-def test_resume_after_kill_equals_uninterrupted_run(tmp_path, kill_at):
+@pytest.mark.parametrize("kill_at,compiled", [(5, False), (57, False), (4, True)])
+def test_resume_after_kill_equals_uninterrupted_run(tmp_path, kill_at, compiled):
     cfg = tiny()
     whole = simulate(cfg, tmp_path / "whole.h5", progress=False)
     killed = tmp_path / "killed.h5"
-    script = textwrap.dedent(KILLER.format(cfg=TINY, kill_at=kill_at))
+    script = textwrap.dedent(KILLER.format(cfg=TINY, kill_at=kill_at, compiled=compiled))
     proc = subprocess.run([sys.executable, "-c", script, str(killed)], capture_output=True)
     assert proc.returncode == 9, proc.stderr.decode()
     assert checkpoint_path(killed).exists()
+    if compiled:  # killed after 80 samples: the file holds those of the checkpoint at 60
+        with open_run(killed) as run:
+            assert run.n_samples == 60
     simulate(cfg, killed, resume=True, progress=False)
     a, b = all_datasets(whole), all_datasets(killed)
     assert a.keys() == b.keys()

@@ -86,11 +86,15 @@ class RunFileError(StickslipError, ValueError):
 def _filters(dtype, compression: str) -> dict:
     """HDF5 filter keywords for a dataset of ``dtype`` under a compression policy.
 
-    ``light`` packs integer and flag columns with the lossless scale-offset filter (each
-    chunk stored with just the bits its value range needs); float columns stay raw: their
-    mantissas are near-random and shrink by < 20 % at 10-30x the write cost.
+    ``light`` packs integer columns (steps, offsets, particle indices) with the lossless
+    scale-offset filter (each chunk stored with just the bits its value range needs);
+    float columns stay raw (their mantissas are near-random and shrink by < 20 % at
+    10-30x the write cost), and so do one-byte flags (packing is_wall saved 2 % of the
+    file for a sixth of the writer's time).
     """
-    if compression == "none" or (compression == "light" and np.dtype(dtype).kind == "f"):
+    dtype = np.dtype(dtype)
+    raw = dtype.kind == "f" or dtype.itemsize == 1
+    if compression == "none" or (compression == "light" and raw):
         return {}
     if compression == "light":
         return {"scaleoffset": 0}

@@ -35,7 +35,7 @@ def _pair(k, pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par):
     dy = pos[i, 1] - pos[j, 1]
     reach = radius[i] + radius[j]
     r2 = dx * dx + dy * dy
-    if r2 >= reach * reach:
+    if not r2 < reach * reach:  # a NaN distance is no contact: a blow-up stays local
         return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     r = math.sqrt(r2)
     inv_r = 1.0 / r

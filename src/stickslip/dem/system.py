@@ -152,6 +152,9 @@ class System:
     def rebuild(self):
         """New pair list at the current positions, carrying every tangential history."""
         cfg = self.cfg
+        bad, status = step.check_state(self.g, self.gw, self.limits)
+        if status != step.OK:  # a NaN or a far-away particle would break the cell grid
+            raise InstabilityError(self._blowup_message(status, bad))
         pi, pj, self.start, overflow = neighbors.build_pairs(
             self.pos, self.cell.radii, self.n_sys, cfg.box_width, cfg.skin
         )
