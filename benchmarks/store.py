@@ -51,7 +51,7 @@ def synthetic_frames(count: int = 16) -> list[Frame]:
 def frame_bytes(frame: Frame) -> int:
     """Bytes of one frame as stored before compression."""
     c = frame.contacts
-    return 4 * (frame.positions.size + frame.velocities.size + frame.omega.size) + 25 * len(c)
+    return 8 * frame.positions.size + 4 * (frame.velocities.size + frame.omega.size) + 25 * len(c)
 
 
 def make_cell() -> Cell:

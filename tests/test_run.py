@@ -180,7 +180,7 @@ def test_replay_recomputes_stored_frames_bit_for_bit(tmp_path):
         assert list(run.snapshot_samples) == [0, 20, 40, 60, 80, 100, 120]
         stored = [run.frame(k) for k in range(33, 47)]
     for old, new in zip(stored, replay(path, 33, 47), strict=True):
-        # the run wrote its frames in place (System.frame_into); replay builds Frames
+        # the run wrote its frames in compiled code (dem.record); replay builds Frames
         assert old.step == new.step and old.time == new.time
         np.testing.assert_array_equal(old.positions, new.positions)
         np.testing.assert_array_equal(old.velocities, new.velocities.astype(np.float32))
