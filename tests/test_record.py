@@ -105,3 +105,21 @@ def test_non_finite_state_stops_the_run_naming_step_and_particle():
     system.g[1, 17, 0] = np.nan  # particle 17's velocity
     with pytest.raises(InstabilityError, match=r"step \d+: a non-finite .* \(particle 17\)"):
         system.advance(10)
+
+
+def test_particle_leaving_the_cell_stops_the_run_before_the_list_rebuild():
+    system = sheared(tiny())
+    system.g[0, 23, 1] = system.limits[step.Y_LOW] - 1.0  # far below the bottom wall
+    with pytest.raises(InstabilityError, match=r"step \d+: a particle left .* \(particle 23\)"):
+        system.advance(10)
+
+
+def test_engine_fingerprint_ignores_comments_and_docstrings_only():
+    from stickslip.dem import code_of
+
+    code = 'def f(x):\n    """Twice x."""\n    return 2 * x  # doubled\n'
+    assert code_of(code) == code_of("def f(x):\n\n    return 2 * x\n")
+    assert code_of(code) == code_of('def f(x):\n    """Two times x, in d."""\n    return 2*x')
+    assert code_of(code) != code_of("def f(x):\n    return 2.0 * x\n")
+    other = 'def f():\n    y = "b"\n    return y'
+    assert code_of(other.replace('"b"', '"a"')) != code_of(other)  # strings in code count
