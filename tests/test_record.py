@@ -77,6 +77,9 @@ def test_touching_flags_equal_the_overlaps_of_the_force_evaluation():
     np.testing.assert_array_equal(c.i, system.pi[touching])
     np.testing.assert_array_equal(c.j, system.pj[touching])
     np.testing.assert_array_equal(c.fn, system.fn[touching])
+    np.testing.assert_array_equal(c.ft, system.ft[touching])
+    np.testing.assert_array_equal(c.is_wall, c.j >= system.n_sys)
+    assert c.is_wall.any() and not c.is_wall.all()
     assert np.all(system.fn[~touching] == 0) and np.all(c.fn > 0)
 
 
@@ -109,17 +112,42 @@ def test_non_finite_state_stops_the_run_naming_step_and_particle():
 
 def test_particle_leaving_the_cell_stops_the_run_before_the_list_rebuild():
     system = sheared(tiny())
+    start = system.step_count
     system.g[0, 23, 1] = system.limits[step.Y_LOW] - 1.0  # far below the bottom wall
-    with pytest.raises(InstabilityError, match=r"step \d+: a particle left .* \(particle 23\)"):
+    # it moved more than skin/2: the first step asks for a rebuild, which refuses
+    message = rf"step {start}: a particle left the cell \(particle 23\)"
+    with pytest.raises(InstabilityError, match=message):
         system.advance(10)
+
+
+def test_a_blowup_inside_a_compiled_call_leaves_the_file_consistent(tmp_path):
+    """Samples recorded before the blow-up reach the file; the counters match it."""
+    cfg = tiny(frame_every=2)
+    system = sheared(cfg)
+    path = tmp_path / "run.h5"
+    with RunWriter.create(path, system.cell, cfg.to_toml(), cfg.to_dict(), cfg.seed,
+                          frame_every=2, block_frames=2, block_samples=3) as writer:  # fmt: skip
+        writer.record_from(system, 5, cfg.sample_every)
+        # particle 23 drifts down, free, and leaves the cell in the call's third sample
+        system.g[:, 23, 1] = (system.limits[step.Y_LOW] + 0.5, -0.5 / 25, 0.0, 0.0, 0.0)
+        with pytest.raises(InstabilityError, match=r"left the cell \(particle 23\)"):
+            writer.record_from(system, 5, cfg.sample_every)
+        counts = writer.n_samples, writer.n_frames, writer._last_step
+    with open_run(path) as run:
+        assert counts == (7, 4, run.wall["step"][-1]) == (run.n_samples, run.n_frames,
+                                                          run.wall["step"][-1])  # fmt: skip
+        assert np.all(np.diff(run.wall["step"]) == cfg.sample_every)
 
 
 def test_engine_fingerprint_ignores_comments_and_docstrings_only():
     from stickslip.dem import code_of
 
     code = 'def f(x):\n    """Twice x."""\n    return 2 * x  # doubled\n'
-    assert code_of(code) == code_of("def f(x):\n\n    return 2 * x\n")
-    assert code_of(code) == code_of('def f(x):\n    """Two times x, in d."""\n    return 2*x')
+    assert code_of(code) == code_of("def f(x):\n\n    # a comment\n    return 2 * x\n")
+    two_lines = 'def f(x):\n    """Two times x,\n    in d."""\n    return 2 * x'
+    assert code_of(code) == code_of(two_lines)
     assert code_of(code) != code_of("def f(x):\n    return 2.0 * x\n")
-    other = 'def f():\n    y = "b"\n    return y'
-    assert code_of(other.replace('"b"', '"a"')) != code_of(other)  # strings in code count
+    hash_in_string = 'def f():\n    return "#"\n'
+    assert code_of(hash_in_string) == hash_in_string.strip()
+    same_line = 'def f(): "doc"; return 1\n'  # the docstring shares its line with code
+    assert code_of(same_line) == same_line.strip()

@@ -8,6 +8,7 @@ import h5py
 import numpy as np
 import pytest
 
+from stickslip.checkpoint import load_checkpoint
 from stickslip.cli import main
 from stickslip.config import Config
 from stickslip.dem.system import System
@@ -95,6 +96,9 @@ def die(*args):
     if len(calls) == {kill_at}:
         os._exit(9)  # like kill -9: no cleanup, no flush
 if {compiled!r}:  # die in the compiled production, right after a call's samples
+    from stickslip.store import RunWriter
+    # blocks of 3 samples: some reach the file after the last checkpoint
+    RunWriter.__init__.__kwdefaults__.update(block_frames=2, block_samples=3)
     record = System.record
     def record_then_die(self, *args):
         full = record(self, *args)
@@ -107,7 +111,7 @@ else:  # die in the per-sample production that observers get
 """
 
 
-@pytest.mark.parametrize("kill_at,compiled", [(5, False), (57, False), (4, True)])
+@pytest.mark.parametrize("kill_at,compiled", [(5, False), (57, False), (20, True)])
 def test_resume_after_kill_equals_uninterrupted_run(tmp_path, kill_at, compiled):
     cfg = tiny()
     whole = simulate(cfg, tmp_path / "whole.h5", progress=False)
@@ -116,9 +120,10 @@ def test_resume_after_kill_equals_uninterrupted_run(tmp_path, kill_at, compiled)
     proc = subprocess.run([sys.executable, "-c", script, str(killed)], capture_output=True)
     assert proc.returncode == 9, proc.stderr.decode()
     assert checkpoint_path(killed).exists()
-    if compiled:  # killed after 80 samples: the file holds those of the checkpoint at 60
+    if compiled:  # resume must cut off what was written after the checkpoint
+        _, meta = load_checkpoint(checkpoint_path(killed))
         with open_run(killed) as run:
-            assert run.n_samples == 60
+            assert run.n_samples > meta["progress"]["samples"] > 0
     simulate(cfg, killed, resume=True, progress=False)
     a, b = all_datasets(whole), all_datasets(killed)
     assert a.keys() == b.keys()

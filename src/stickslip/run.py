@@ -297,7 +297,8 @@ def _new_system(cfg: Config, engine: str):
 
 
 class _NullWriter:
-    """What MPI ranks other than 0 write to: nothing (rank 0 writes the file)."""
+    """What MPI ranks other than 0 write to: nothing (rank 0 writes the file). Only
+    LAMMPS runs have such ranks, so production never calls its record_from."""
 
     frame_every = 1
     n_frames = 0

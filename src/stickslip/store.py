@@ -93,7 +93,7 @@ def _filters(dtype, compression: str) -> dict:
     file for a sixth of the writer's time).
     """
     dtype = np.dtype(dtype)
-    raw = dtype.kind == "f" or dtype.itemsize == 1
+    raw = dtype.kind == "f" or dtype.itemsize == 1  # floats; is_wall, the only 1-byte column
     if compression == "none" or (compression == "light" and raw):
         return {}
     if compression == "light":
@@ -349,6 +349,8 @@ class RunWriter:
         flush_interval: float = 10.0,
         background: bool = True,
     ):
+        if block_frames < 1 or block_samples < 1:
+            raise ValueError("block_frames and block_samples must be at least 1")
         self._h5 = h5
         self._ds = _datasets(h5)
         self._phases_ds = h5["parameters/phases"]
@@ -385,8 +387,8 @@ class RunWriter:
     ) -> RunWriter:
         """Create a new run file (refuses an existing one unless ``overwrite``).
 
-        ``compression``: ``light`` (default: lossless scale-offset packing of integer and
-        flag columns, floats raw), ``gzip`` (gzip-4 + shuffle on all columns), ``lzf``
+        ``compression``: ``light`` (default: lossless scale-offset packing of integer
+        columns; floats and one-byte flags raw), ``gzip`` (gzip-4 + shuffle on all columns), ``lzf``
         (lzf + shuffle on all), ``none``. ``config_flat`` maps dotted keys to scalars or
         lists. ``engine`` is recorded as the ``engine`` version (default: this build of
         stickslip.dem, whose runs replay exactly).
@@ -450,7 +452,10 @@ class RunWriter:
     def record_from(self, system, n_samples: int, sample_every: int) -> None:
         """Advance `system` (a stickslip.dem.system.System) by n_samples samples of
         sample_every steps, recording each as append_sample and append_frame would: the
-        engine writes the wall rows and frames straight into the write buffer."""
+        engine writes the wall rows and frames straight into the write buffer. Full
+        blocks go to the file during the call; the flush interval is checked when it
+        returns, so keep n_samples to a fraction of a second of engine time (the run
+        protocol uses at most stickslip.run.RECORD_CHUNK)."""
         if len(system.cell.radii) != self._n:  # the kernel writes without bounds checks
             raise ValueError(f"{len(system.cell.radii)} particles, the file has {self._n}")
         at = np.array([0, 0, self.n_samples], np.int64)  # see dem.record

@@ -35,19 +35,20 @@ class Buffers(NamedTuple):
     """Preallocated arrays that produce() writes into (S wall rows, F frames, C contacts)."""
 
     wall_step: np.ndarray  # (S,) int64
-    wall: np.ndarray  # (9, S) float64: time, x, y, vx, vy, ax, ay, spring_force, anchor
+    wall: np.ndarray  # (9, S) float64: time (tau_c), x, y (d), vx, vy (d / tau_c),
+    #                   ax, ay (d / tau_c^2), spring_force (m d / tau_c^2), anchor (d)
     step: np.ndarray  # (F,) int64
-    time: np.ndarray  # (F,) float64
+    time: np.ndarray  # (F,) float64, tau_c
     sample: np.ndarray  # (F,) int64: the frame's sample number in the run
-    position: np.ndarray  # (F, n, 2) float64
-    velocity: np.ndarray  # (F, n, 2) float32 or float64
-    omega: np.ndarray  # (F, n) float32 or float64
-    n_contacts: np.ndarray  # (F,) int64
+    position: np.ndarray  # (F, n, 2) float64, d
+    velocity: np.ndarray  # (F, n, 2) float32 or float64, d / tau_c
+    omega: np.ndarray  # (F, n) float32 or float64, 1 / tau_c
+    n_contacts: np.ndarray  # (F,) int64: contacts of each frame, in order
     i: np.ndarray  # (C,) int32
     j: np.ndarray  # (C,) int32
-    fn: np.ndarray  # (C,) float64
-    ft: np.ndarray  # (C,) float64
-    is_wall: np.ndarray  # (C,) uint8
+    fn: np.ndarray  # (C,) float64, m d / tau_c^2
+    ft: np.ndarray  # (C,) float64, m d / tau_c^2
+    is_wall: np.ndarray  # (C,) uint8: j is a wall particle
 
 
 @njit(cache=True, nogil=True)

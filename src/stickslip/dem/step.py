@@ -5,8 +5,8 @@ for a neighbour-list rebuild if anything moved more than skin/2 since the last o
 forces at the prediction; top-wall force = contacts + spring - pressure; gather and
 correct (free-rotating wall disks, if any, get their spins integrated the same way).
 Five parallel loops a step with several threads; with one, their serial builds run (a
-parallel region costs about a microsecond even on one thread). The caller
-(dem.system.System.advance) does
+parallel region costs about a microsecond even on one thread). The callers
+(dem.system.System.advance, and through dem.record.produce System.record) do
 
     while steps remain:
         status = advance(...)          # runs until done, rebuild needed, or blow-up
