@@ -30,9 +30,9 @@ def describe(path) -> str:
                 ", ".join(f"{p['name']} {p['first_step']}-{p['last_step']}" for p in run.phases)
                 or "none finished"
             ),
-            f"samples    {run.n_samples} (every {cfg.get('sample_every')} steps)",
-            f"frames     {run.n_frames} with particles and contacts (every "
-            f"{run.frame_every} samples)",
+            f"samples    {run.n_samples} ({_every(cfg.get('sample_every'), 'step')})",
+            f"frames     {run.n_frames} with particles and contacts "
+            f"({_every(run.frame_every, 'sample')})",
         ]
         if run.n_samples:
             t, vx = wall["time"], wall["vx"]
@@ -51,3 +51,8 @@ def _engine(version) -> str:
     if made_by_lammps(version):
         return f"{version} (stickslip simulate --engine lammps; frames stored, no replay)"
     return f"stickslip.dem build {version}"
+
+
+def _every(k, unit: str) -> str:
+    """'every step', 'every 10 steps'."""
+    return f"every {unit}" if k == 1 else f"every {k} {unit}s"

@@ -337,7 +337,7 @@ class RunWriter:
     Options (for `create` and `reopen`): ``block_frames`` frames (default 128) or
     ``block_samples`` samples (default 8192) per block, ``flush_interval`` seconds
     between flushes at most (default 10), ``background`` writes blocks in a thread
-    (default True). Memory is two blocks: about 60 MB at N = 2500 with the defaults.
+    (default True). Memory is two blocks: about 70 MB at N = 2500 with the defaults.
     """
 
     def __init__(
