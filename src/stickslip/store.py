@@ -83,18 +83,17 @@ class RunFileError(StickslipError, ValueError):
 # ----------------------------------------------------------------------------- layout
 
 
-def _filters(dtype, compression: str) -> dict:
-    """HDF5 filter keywords for a dataset of ``dtype`` under a compression policy.
+def _filters(name: str, dtype, compression: str) -> dict:
+    """HDF5 filter keywords for the dataset ``name`` of ``dtype`` under a compression policy.
 
-    ``light`` packs integer columns (steps, offsets, particle indices) with the lossless
-    scale-offset filter (each chunk stored with just the bits its value range needs);
-    float columns stay raw (their mantissas are near-random and shrink by < 20 % at
-    10-30x the write cost), and so do one-byte flags (packing is_wall saved 2 % of the
-    file for a sixth of the writer's time).
+    ``light`` packs the contact index columns i and j with the lossless scale-offset
+    filter (each chunk stored with just the bits its value range needs: 12 of 32 at
+    N = 2500) and stores everything else raw: float columns (their mantissas are
+    near-random and shrink by < 20 % at 10-30x the write cost), the one-byte is_wall
+    flag, and the per-sample and per-frame integers (a few bytes a frame, and packing
+    them re-encoded a whole chunk of 32768 rows at every block appended).
     """
-    dtype = np.dtype(dtype)
-    raw = dtype.kind == "f" or dtype.itemsize == 1  # floats; is_wall, the only 1-byte column
-    if compression == "none" or (compression == "light" and raw):
+    if compression == "none" or (compression == "light" and name not in ("i", "j")):
         return {}
     if compression == "light":
         return {"scaleoffset": 0}
@@ -118,7 +117,7 @@ def _series(group, name: str, dtype, row_shape=(), compression="light"):
         maxshape=(None, *row_shape),
         dtype=dtype,
         chunks=(rows, *row_shape),
-        **_filters(dtype, compression),
+        **_filters(name, dtype, compression),
     )
     if name in UNITS:
         ds.attrs["unit"] = UNITS[name]
@@ -387,11 +386,11 @@ class RunWriter:
     ) -> RunWriter:
         """Create a new run file (refuses an existing one unless ``overwrite``).
 
-        ``compression``: ``light`` (default: lossless scale-offset packing of integer
-        columns; floats and one-byte flags raw), ``gzip`` (gzip-4 + shuffle on all columns), ``lzf``
-        (lzf + shuffle on all), ``none``. ``config_flat`` maps dotted keys to scalars or
-        lists. ``engine`` is recorded as the ``engine`` version (default: this build of
-        stickslip.dem, whose runs replay exactly).
+        ``compression``: ``light`` (default: lossless scale-offset packing of the
+        contact indices i and j, everything else raw), ``gzip`` (gzip-4 + shuffle on all
+        columns), ``lzf`` (lzf + shuffle on all), ``none``. ``config_flat`` maps dotted
+        keys to scalars or lists. ``engine`` is recorded as the ``engine`` version
+        (default: this build of stickslip.dem, whose runs replay exactly).
         """
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {COMPRESSIONS}, not {compression!r}")
