@@ -22,6 +22,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from stickslip.analysis import run_events, windows
+from stickslip.checkpoint import atomic_replace
 from stickslip.events import SlipEvents
 from stickslip.measures.networks import system_contacts
 from stickslip.measures.pipeline import COLUMNS, frame_diagrams, frame_measures, pair_measures
@@ -585,7 +586,7 @@ def forecast_run(run_path, out_dir, *, horizons=(1, 2, 5), stride: int = 5,
     result["figures"] = _figures(result, out)
     tmp = out / "forecast.json.tmp"  # whole or absent, even if killed while writing
     tmp.write_text(json.dumps(_jsonable(result), indent=1) + "\n")
-    tmp.replace(out / "forecast.json")
+    atomic_replace(tmp, out / "forecast.json")
     return result
 
 

@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 from stickslip.analysis import measure_windows, run_events
+from stickslip.checkpoint import atomic_replace
 from stickslip.config import Config, from_dict
 from stickslip.errors import StickslipError
 from stickslip.events import SlipEvents
@@ -84,7 +85,7 @@ def _measures(run_path: Path, path: Path, events: SlipEvents, progress: bool) ->
     table = measure_windows(run_path, events.onsets, WINDOW, progress=progress)
     tmp = path.with_suffix(".tmp")
     table.to_parquet(tmp, index=False)
-    tmp.replace(path)
+    atomic_replace(tmp, path)
     return table
 
 

@@ -216,13 +216,12 @@ class Simulation:
             while self.at.samples < cfg.samples:
                 n = min(RECORD_CHUNK, cfg.samples - self.at.samples,
                         cfg.checkpoint_every - self.at.samples % cfg.checkpoint_every)  # fmt: skip
-                frames = self.writer.n_frames
                 if in_place:  # compiled: the engine writes into the file's buffer
                     self.writer.record_from(self.system, n, cfg.sample_every)
                 else:
                     for sample in range(self.at.samples, self.at.samples + n):
                         self._sample(sample)
-                self.at.frames += self.writer.n_frames - frames
+                self.at.frames = self.writer.n_frames
                 self.at.samples += n
                 self.at.phase_steps += n * cfg.sample_every
                 bar.update(n * cfg.sample_every)

@@ -83,8 +83,8 @@ class RunFileError(StickslipError, ValueError):
 # ----------------------------------------------------------------------------- layout
 
 
-def _filters(name: str, dtype, compression: str) -> dict:
-    """HDF5 filter keywords for the dataset ``name`` of ``dtype`` under a compression policy.
+def _filters(name: str, compression: str) -> dict:
+    """HDF5 filter keywords for the dataset ``name`` under a compression policy.
 
     ``light`` packs the contact index columns i and j with the lossless scale-offset
     filter (each chunk stored with just the bits its value range needs: 12 of 32 at
@@ -117,7 +117,7 @@ def _series(group, name: str, dtype, row_shape=(), compression="light"):
         maxshape=(None, *row_shape),
         dtype=dtype,
         chunks=(rows, *row_shape),
-        **_filters(name, dtype, compression),
+        **_filters(name, compression),
     )
     if name in UNITS:
         ds.attrs["unit"] = UNITS[name]
@@ -441,7 +441,9 @@ class RunWriter:
 
     def append_frame(self, frame: Frame) -> None:
         """Record a frame; its sample (same step) must have just been appended."""
-        self._check_frame_step(frame.step)
+        if frame.step != self._last_step:
+            raise ValueError(f"frame at step {frame.step} has no sample: call append_sample "
+                             f"first (last sample step {self._last_step})")  # fmt: skip
         if frame.positions.shape != (self._n, 2):
             raise ValueError(f"positions must have shape ({self._n}, 2)")
         self._block.add_frame(frame, self.n_samples - 1)
@@ -474,11 +476,6 @@ class RunWriter:
             elif full:
                 self._dispatch()
         self._after_append()
-
-    def _check_frame_step(self, step: int) -> None:
-        if step != self._last_step:
-            raise ValueError(f"frame at step {step} has no sample: call append_sample first "
-                             f"(last sample step {self._last_step})")  # fmt: skip
 
     def mark_phase(self, name: str, first_step: int, last_step: int) -> None:
         """Record a finished phase; a row with the same name is replaced (for resume)."""
