@@ -590,6 +590,38 @@ def forecast_run(run_path, out_dir, *, horizons=(1, 2, 5), stride: int = 5,
     return result
 
 
+def forecast_runs(run_paths, out_dir, *, stride: int = 10, horizons=(1, 2, 5),
+                  progress: bool = True, tables=None) -> dict:  # fmt: skip
+    """Forecast the slips of one or more realizations (run files, index = realization);
+    write forecast.json and the figures into `out_dir`; return the result.
+
+    tables: the realizations' `strided_measures(run_path, stride)` tables, if already
+    measured (else measured here).
+    """
+    paths = [Path(p) for p in run_paths]
+    if not paths:
+        raise ValueError("forecast_runs needs at least one run file")
+    if tables is not None and len(tables) != len(paths):
+        raise ValueError(f"{len(tables)} measure tables for {len(paths)} run files")
+    if len(paths) > 1:
+        raise NotImplementedError("the forecast of several realizations is not built yet")
+    table = None if tables is None else tables[0]
+    return forecast_run(paths[0], out_dir, horizons=horizons, stride=stride,
+                        progress=progress, table=table)  # fmt: skip
+
+
+def headline_lines(result: dict | None) -> list[str]:
+    """The forecast's lines of the job's headline: per horizon, the test AUC of all
+    measures, the local ones and the spring-force baseline."""
+    out = []
+    for h, sets in (result or {}).get("horizons", {}).items():
+        auc = {k: (sets.get(k) or {}).get("auc") for k in ("all", "local", "spring_force")}
+        if all(isinstance(v, float) for v in auc.values()):
+            out.append(f"forecast H = {h} tau_c: test AUC all {auc['all']:.2f}, local "
+                       f"{auc['local']:.2f}, spring force {auc['spring_force']:.2f}")  # fmt: skip
+    return out
+
+
 def _jsonable(value):
     """The result with numpy scalars as Python numbers and NaN / inf as null."""
     if isinstance(value, dict):
