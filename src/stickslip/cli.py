@@ -13,6 +13,7 @@ from stickslip.errors import StickslipError
 EPILOG = """examples:
   stickslip run                                 the main job on the demo cell
   stickslip run paper -o paper-run              the main job on any preset or config
+  stickslip run paper --realizations 10 -o ens  10 seeds on Dask, pooled, with a verdict
   stickslip report run.h5                       slips, measures before them, HTML report
   stickslip simulate demo -o run.h5             simulate the demo cell
   stickslip simulate paper -o paper.h5 --set samples=50000
@@ -20,6 +21,7 @@ EPILOG = """examples:
   mpirun -np 4 stickslip simulate paper -o paper.h5 --engine lammps
   stickslip info run.h5                         what a run file holds
   stickslip measures run.h5 -o run.parquet      every measure of the paper, per sample
+  stickslip calibrate --example > spec.toml     search parameters for slip statistics
 """
 
 
@@ -44,7 +46,9 @@ def cmd_simulate(args) -> int:
 def cmd_run(args) -> int:
     from stickslip.job import headline, run_job
 
-    result = run_job(_config(args), args.output, force=args.force, progress=not args.quiet)
+    result = run_job(_config(args), args.output, force=args.force, progress=not args.quiet,
+                     realizations=args.realizations, workers=args.workers,
+                     scheduler=args.scheduler)  # fmt: skip
     print(headline(result))
     return 0
 
@@ -92,6 +96,27 @@ def cmd_sweep(args) -> int:
         progress=not args.quiet,
     )
     print(summary.to_string(index=False))
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    from stickslip.calibrate import example_text, load_spec, run_study
+
+    if args.example:
+        print(example_text(), end="")
+        return 0
+    if args.spec is None or args.output is None:
+        raise StickslipError("calibrate needs SPEC.toml and -o DIR (or --example)")
+    table = run_study(load_spec(args.spec), args.output, trials=args.trials,
+                      workers=args.workers, scheduler=args.scheduler,
+                      progress=not args.quiet)  # fmt: skip
+    done = table[table["status"] == "complete"] if len(table) else table
+    print(f"{len(done)} of {len(table)} trials complete in {args.output}/ "
+          "(trials.csv, runs.csv, plots)")  # fmt: skip
+    if len(done):
+        best = done.loc[done["objective"].idxmin()]
+        print(f"best: trial {best['number']}, objective {best['objective']:.4g}; "
+              f"config in {args.output / 'best.toml'}")  # fmt: skip
     return 0
 
 
@@ -200,6 +225,21 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--force", action="store_true", help="start again from scratch")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--realizations",
+        type=int,
+        default=1,
+        metavar="K",
+        help="independent realizations (seeds seed .. seed+K-1) as Dask tasks, pooled into "
+        "one report; DIR/realizations/r000/ ... (default 1: one run, DIR/run.h5)",
+    )
+    run_dask = p.add_mutually_exclusive_group()
+    run_dask.add_argument(
+        "--workers", type=int, default=None, help="local Dask workers (default: one per core)"
+    )
+    run_dask.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS", help="an existing Dask scheduler"
+    )
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(
@@ -261,6 +301,22 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     _add_dask_args(p, workers=2)
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser(
+        "calibrate",
+        help="search parameters for target slip statistics (Optuna, Dask)",
+        description="Propose parameter sets with Optuna, run each as Dask tasks (one "
+        "resumable run file per seed), score its slip statistics against the targets; the "
+        "study lives in DIR and resumes when run again (docs/calibration.md).",
+    )
+    p.add_argument("spec", type=Path, nargs="?", metavar="SPEC.toml")
+    p.add_argument("-o", "--output", type=Path, metavar="DIR", help="the study's folder")
+    p.add_argument("--trials", type=int, default=None, help="finished trials to stop at "
+                   "(default: the spec's [search] trials)")  # fmt: skip
+    p.add_argument("--example", action="store_true", help="print a commented example spec")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_dask_args(p, workers=2)
+    p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser(
         "forecast",
