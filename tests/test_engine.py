@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from stickslip.config import Config
+from stickslip.dem.damping import gamma_coefficients
 from stickslip.dem.packing import random_placement
 from stickslip.dem.system import System
 from stickslip.frame import BOTTOM, SYSTEM, TOP
@@ -54,7 +55,7 @@ def collide(damping, radii=(0.5, 0.5), dt=1e-3):
     return (v[0, 0] - v[1, 0]) / (-2 * v0), steps_in_contact * dt, s
 
 
-@pytest.mark.parametrize("damping", ["kondic", "exact"])
+@pytest.mark.parametrize("damping", ["clipped", "kondic", "exact"])
 @pytest.mark.parametrize("radii", [(0.5, 0.5), (0.5, 0.625)])
 def test_binary_collision_restitution_and_duration(damping, radii):
     e, duration, s = collide(damping, radii)
@@ -68,7 +69,7 @@ def test_binary_collision_restitution_and_duration(damping, radii):
 
 
 def test_kondic_damping_is_two_ln_e_over_tau_c():
-    s = pair_system([[5.0, 5.0], [7.0, 5.0]], np.zeros((2, 2)))
+    s = pair_system([[5.0, 5.0], [7.0, 5.0]], np.zeros((2, 2)), damping="kondic")
     assert s.par[2] == pytest.approx(-2 * math.log(0.5))
     # two small disks: undamped contact lasts exactly tau_c = 1
     assert math.pi / math.sqrt(s.cfg.k_n / 0.5) == pytest.approx(1.0)
@@ -314,3 +315,27 @@ def test_top_wall_settles_where_contacts_balance_pressure():
     fy_on_wall = -(c.fn[top] * n[top, 1] + c.ft[top] * n[top, 0]).sum()
     assert fy_on_wall == pytest.approx(cfg.pressure * cfg.box_width, rel=1e-3)
     assert abs(w.vy) < 1e-4
+
+
+@pytest.mark.parametrize("rescale", ["spring", "spring_dashpot"])
+def test_coulomb_rescale_puts_spring_or_spring_plus_dashpot_on_the_limit(rescale):
+    """Sliding on the cone: the stored history xi makes k_t xi = -F_t ("spring"), or
+    k_t xi + gamma_t m_eff v_t = -F_t ("spring_dashpot", as LAMMPS), v_t the slip speed."""
+    s = oblique(0.2, coulomb_rescale=rescale)
+    sliding = 0
+    for _ in range(600):
+        s.advance(1)
+        c = s.contacts()
+        if not len(c) or not np.isclose(abs(c.ft[0]), 0.5 * c.fn[0], rtol=1e-12):
+            continue
+        sliding += 1
+        kt = s.cfg.k_t
+        spring = kt * s.state()["hist"][0]
+        if rescale == "spring":
+            assert spring == pytest.approx(-c.ft[0], rel=1e-12)
+        else:  # a wall pair: m_eff = m_i = 1; n = +y, t = -x: v_t = -(v_x + R w)
+            v_t = -(s.velocities[0, 0] + 0.5 * s.omega[0])
+            gamma_t = s.cfg.gamma_t_over_gamma_n * gamma_coefficients(
+                "clipped", s.cfg.restitution, 1.0)[1] * math.sqrt(s.cfg.k_n)
+            assert -c.ft[0] - spring == pytest.approx(gamma_t * v_t, rel=0.05)
+    assert sliding > 100

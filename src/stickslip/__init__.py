@@ -11,6 +11,10 @@ and measure what changes in the force network before a slip starts.
 
 __version__ = "0.1.0"
 
+from stickslip.kernel_cache import use_keyed_cache  # noqa: E402
+
+use_keyed_cache()  # before any kernel module is imported
+
 from stickslip.config import Config  # noqa: E402
 from stickslip.config import load as load_config  # noqa: E402
 from stickslip.dem.system import System  # noqa: E402

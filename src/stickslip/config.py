@@ -17,6 +17,7 @@ from pathlib import Path
 
 import tomli_w
 
+from stickslip.dem.damping import DAMPINGS
 from stickslip.errors import ConfigError
 
 PRESETS = ("paper", "demo")
@@ -38,6 +39,7 @@ GROUPS = {
         "restitution",
         "damping",
         "gamma_t_over_gamma_n",
+        "coulomb_rescale",
         "mu",
         "mu_wall",
     ),
@@ -74,8 +76,9 @@ class Config:
     k_n: float = math.pi**2 / 2  # units m / tau_c^2
     k_t_over_k_n: float = 6 / 7
     restitution: float = 0.5
-    damping: str = "kondic"  # "kondic": -2 ln(e)/tau_c; "exact": exact e; "none": elastic
+    damping: str = "clipped"  # e for every pair type (dem.damping); "exact", "kondic", "none"
     gamma_t_over_gamma_n: float = 0.5
+    coulomb_rescale: str = "spring"  # at the Coulomb limit: "spring" or "spring_dashpot" on it
     mu: float = 0.7  # particle-particle Coulomb coefficient
     mu_wall: float = 2.0  # particle-wall Coulomb coefficient
     # drive
@@ -213,12 +216,13 @@ def _checks(cfg: Config):
     yield "k_n", cfg.k_n > 0, "must be positive"
     yield "k_t_over_k_n", cfg.k_t_over_k_n >= 0, "must be >= 0"
     yield "restitution", 0 < cfg.restitution < 1, "must lie in (0, 1)"
-    yield (
-        "damping",
-        cfg.damping in ("kondic", "exact", "none"),
-        ("must be 'kondic', 'exact' or 'none'"),
-    )
+    yield "damping", cfg.damping in DAMPINGS, f"must be one of {', '.join(map(repr, DAMPINGS))}"
     yield "gamma_t_over_gamma_n", cfg.gamma_t_over_gamma_n >= 0, "must be >= 0"
+    yield (
+        "coulomb_rescale",
+        cfg.coulomb_rescale in ("spring", "spring_dashpot"),
+        "must be 'spring' or 'spring_dashpot'",
+    )
     yield "mu", cfg.mu >= 0, "must be >= 0"
     yield "mu_wall", cfg.mu_wall >= 0, "must be >= 0"
     yield "pressure", cfg.pressure >= 0, "must be >= 0"

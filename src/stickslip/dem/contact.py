@@ -5,7 +5,9 @@ overlap delta = R_i + R_j - |r_i - r_j|, relative velocities
     v_n = (v_i - v_j).n,    v_t = (v_i - v_j).t - (R_i w_i + R_j w_j).
     F_n = max(0, k_n delta - gamma_n m_eff v_n)
     xi <- xi + v_t dt,   F_t* = -k_t xi - gamma_t m_eff v_t,
-    |F_t*| > mu F_n:  F_t = mu F_n sign(F_t*), xi = -F_t / k_t (the spring sits on the limit)
+    |F_t*| > mu F_n:  F_t = mu F_n sign(F_t*), and xi = -F_t / k_t (the spring alone sits
+    on the limit) or, with the `spring_dashpot` rescale, xi = -(F_t + gamma_t m_eff v_t)/k_t
+    (spring plus dashpot on the limit, as LAMMPS's granular styles do)
 The force on i is F_n n + F_t t, its torque -R_i F_t; j gets the opposite force and the
 torque -R_j F_t. m_eff = m_i m_j/(m_i + m_j), or m_i when j is a wall particle.
 gamma_n = g0 + g1 sqrt(k_n / m_eff): g1 = 0 for the Kondic convention, g0 = 0 for exact e.
@@ -20,8 +22,8 @@ from numba import njit, prange
 from stickslip.dem.space import min_image
 
 # indices into the parameter vector of the kernels
-K_N, K_T, G0, G1, GT_RATIO, MU, MU_WALL, DT, LX = range(9)
-N_PARAMS = 9
+K_N, K_T, G0, G1, GT_RATIO, MU, MU_WALL, DT, LX, RESCALE_DASHPOT = range(10)
+N_PARAMS = 10
 
 
 @njit(inline="always")
@@ -50,11 +52,17 @@ def _pair(k, pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par):
     vt = -dvx * ny + dvy * nx - (radius[i] * omg[i] + radius[j] * omg[j])
     f_n = max(kn * (reach - r) - gamma_n * meff * vn, 0.0)
     xi = hist[k] + vt * par[DT]
-    f_t = -kt * xi - par[GT_RATIO] * gamma_n * meff * vt
+    damp_t = par[GT_RATIO] * gamma_n * meff * vt
+    f_t = -kt * xi - damp_t
     limit = (par[MU_WALL] if wall else par[MU]) * f_n
     if abs(f_t) > limit:
         f_t = math.copysign(limit, f_t)
-        xi = -f_t / kt if kt > 0 else 0.0
+        if kt <= 0:
+            xi = 0.0
+        elif par[RESCALE_DASHPOT] != 0.0:
+            xi = -(f_t + damp_t) / kt
+        else:
+            xi = -f_t / kt
     return True, reach - r, f_n * nx - f_t * ny, f_n * ny + f_t * nx, f_n, f_t, xi
 
 

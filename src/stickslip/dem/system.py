@@ -16,6 +16,7 @@ from numba import njit
 from stickslip.config import Config, collision_time
 from stickslip.dem import neighbors, record, step
 from stickslip.dem.contact import N_PARAMS
+from stickslip.dem.damping import gamma_coefficients
 from stickslip.dem.packing import build_cell
 from stickslip.errors import InstabilityError, StickslipError
 from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
@@ -43,13 +44,7 @@ STATE_ARRAYS = (
 
 def contact_parameters(cfg: Config) -> np.ndarray:
     """The kernel parameter vector (see dem.contact) for a config."""
-    log_e = math.log(cfg.restitution)
-    if cfg.damping == "kondic":
-        g0, g1 = -2.0 * log_e / collision_time(cfg), 0.0
-    elif cfg.damping == "exact":
-        g0, g1 = 0.0, 2.0 * -log_e / math.sqrt(math.pi**2 + log_e**2)
-    else:
-        g0, g1 = 0.0, 0.0
+    g0, g1 = gamma_coefficients(cfg.damping, cfg.restitution, collision_time(cfg))
     par = np.array(
         [
             cfg.k_n,
@@ -61,6 +56,7 @@ def contact_parameters(cfg: Config) -> np.ndarray:
             cfg.mu_wall,
             cfg.dt,
             cfg.box_width,
+            float(cfg.coulomb_rescale == "spring_dashpot"),
         ]
     )
     assert par.shape == (N_PARAMS,)
