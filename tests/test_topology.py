@@ -274,3 +274,42 @@ def test_w2_of_network_diagrams():
     pa, pb = persistence(n, edges, w), persistence(n, edges[5:], w2[5:])
     for k in (0, 1):
         assert wasserstein(pa[k], pb[k]) == pytest.approx(_w2_reference(pa[k], pb[k]), rel=1e-12)
+
+
+def _kernel_w2(a, b, nearest):
+    from stickslip.measures._topology_kernels import w2_squared_kernel
+
+    cols = [np.ascontiguousarray(x) for x in (a[:, 0], a[:, 1], b[:, 0], b[:, 1])]
+    w2sq, rounds, _ = w2_squared_kernel(*cols, nearest, 1000)
+    assert rounds >= 1
+    return float(np.sqrt(max(w2sq, 0.0))), rounds
+
+
+def test_w2_of_decorrelated_network_diagrams():
+    # the hard case: the forces of the second frame are unrelated to the first (inside a
+    # slip), so optimal partners are far apart and the certificate needs several rounds
+    rng = np.random.default_rng(8)
+    n, edges, w = _contact_graph(rng, nx=18, ny=18)
+    other = edges[rng.random(len(edges)) < 0.9]
+    for wb in (rng.exponential(1.0, len(edges)), rng.exponential(1.0, len(other))):
+        eb = edges if len(wb) == len(edges) else other
+        pa, pb = persistence(n, edges, w), persistence(n, eb, wb)
+        ref = _w2_reference(pa[0], pb[0])
+        assert wasserstein(pa[0], pb[0]) == pytest.approx(ref, rel=1e-12)
+        for nearest in (1, 3, 40):  # any candidate set: the same optimum, warm-started rounds
+            assert _kernel_w2(pa[0], pb[0], nearest)[0] == pytest.approx(ref, rel=1e-12)
+
+
+def test_w2_uncorrelated_and_degenerate_diagrams():
+    rng = np.random.default_rng(9)
+    big_a, big_b = _random_diagram(rng, 300, False), _random_diagram(rng, 280, False)
+    ties_a = rng.integers(1, 5, (80, 2)).astype(float)  # many equal points and coordinates
+    ties_a = np.stack([ties_a.max(1) + 1, ties_a.min(1)], 1)
+    ties_b = ties_a[rng.permutation(80)][:70] + rng.integers(0, 2, (70, 1))
+    same = np.tile([[2.0, 1.0]], (20, 1))
+    cases = [(big_a, big_b), (ties_a, ties_b), (same, same[:7]), (same[:1], big_a)]
+    for a, b in cases:
+        ref = _w2_reference(a, b)
+        assert wasserstein(a, b) == pytest.approx(ref, rel=1e-12, abs=1e-300)
+        w2, rounds = _kernel_w2(a, b, 1)
+        assert w2 == pytest.approx(ref, rel=1e-12, abs=1e-300)

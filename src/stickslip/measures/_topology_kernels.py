@@ -346,19 +346,36 @@ def _greedy_start(indptr, cols, cost, u, col_of, row_of):
 
 
 @njit(cache=True)
-def _assignment_ssp(indptr, cols, cost):
-    """Min-cost perfect assignment on a sparse square graph, with optimal duals.
+def _repair(indptr, cols, cost, u, v, col_of, row_of):
+    """Make duals of an earlier solve feasible on a graph with more edges (a warm start).
 
-    Shortest augmenting paths (Dijkstra on reduced costs cost - u - v >= 0, binary heap),
-    after a greedy start. Returns (col_of (N,), row_of (N,), u, v); the graph must admit a
-    perfect assignment.
+    A row with an edge of negative reduced cost gets u = its least cost - v; if its
+    matched edge is then no longer tight, the row is unmatched. Reduced costs are then
+    >= 0 and matched edges tight again, all `_assignment_ssp` needs.
+    """
+    for r in range(len(indptr) - 1):
+        low = u[r]
+        for k in range(indptr[r], indptr[r + 1]):
+            low = min(low, cost[k] - v[cols[k]])
+        if low < u[r]:
+            u[r] = low
+            c = col_of[r]
+            if c >= 0:
+                row_of[c] = -1
+                col_of[r] = -1
+
+
+@njit(cache=True)
+def _assignment_ssp(indptr, cols, cost, u, v, col_of, row_of):
+    """Complete a min-cost perfect assignment on a sparse square graph, with optimal duals.
+
+    Starts from duals u, v (reduced costs cost - u - v >= 0) and a partial matching
+    (col_of, row_of, -1 = free) whose edges are tight, e.g. from `_greedy_start` or
+    `_repair`; all four are updated in place. Shortest augmenting paths from each free
+    row (Dijkstra on reduced costs, binary heap). The graph must admit a perfect
+    assignment.
     """
     nn = len(indptr) - 1
-    u = np.zeros(nn)
-    v = np.zeros(nn)
-    col_of = np.full(nn, -1, dtype=np.int64)
-    row_of = np.full(nn, -1, dtype=np.int64)
-    _greedy_start(indptr, cols, cost, u, col_of, row_of)
     dist = np.full(nn, np.inf)
     done = np.zeros(nn, dtype=np.bool_)
     pred = np.empty(nn, dtype=np.int64)
@@ -432,7 +449,6 @@ def _assignment_ssp(indptr, cols, cost):
             if i == root:
                 break
             c = nxt
-    return col_of, row_of, u, v
 
 
 @njit(cache=True)
@@ -461,14 +477,13 @@ def _candidate_csr(n, pi, pj, ab, ad, bb, bd):
         fill[pi[p]] += 1
     out_ptr = np.zeros(n + 1, dtype=np.int64)
     out_cols = np.empty(len(pi), dtype=np.int64)
+    seen = np.full(len(bb), -1, dtype=np.int64)
     k = 0
     for i in range(n):
-        seg = np.sort(cols[indptr[i] : indptr[i + 1]])
         da = _diag_cost(ab[i], ad[i])
-        last = -1
-        for j in seg:
-            if j != last:
-                last = j
+        for j in cols[indptr[i] : indptr[i + 1]]:
+            if seen[j] != i:
+                seen[j] = i
                 g = da + _diag_cost(bb[j], bd[j]) - _pair_cost(ab[i], ad[i], bb[j], bd[j])
                 if g > 0.0:
                     out_cols[k] = j
@@ -516,24 +531,93 @@ def _augmented_graph(n, m, a_ptr, a_cols, ab, ad, bb, bd):
 
 
 @njit(cache=True)
-def _window_pairs(key_a, key_b, half):
-    """Pairs (i, j) with j among the 2*half nearest ranks of key_a[i] in sorted key_b."""
-    oa = np.argsort(key_a)
-    ob = np.argsort(key_b)
-    n, m = len(key_a), len(key_b)
-    pi = np.empty(n * 2 * half, dtype=np.int64)
-    pj = np.empty(n * 2 * half, dtype=np.int64)
-    k = 0
-    p = 0
-    for t in range(n):
-        i = oa[t]
-        while p < m and key_b[ob[p]] < key_a[i]:
-            p += 1
-        for q in range(max(0, p - half), min(m, p + half)):
-            pi[k] = i
-            pj[k] = ob[q]
-            k += 1
-    return pi[:k], pj[:k]
+def _quantile_edges(values, n_side):
+    """n_side + 1 cell edges at quantiles of `values` (first and last: -inf, inf)."""
+    srt = np.sort(values)
+    edges = np.empty(n_side + 1)
+    edges[0], edges[n_side] = -np.inf, np.inf
+    for c in range(1, n_side):
+        edges[c] = srt[(c * len(srt)) // n_side]
+    return edges
+
+
+@njit(cache=True)
+def _grid(xs, ys, n_side):
+    """Points bucketed on an n_side x n_side grid with cells at quantiles of x and of y
+    (about the same count per row and per column): (x edges, y edges, start
+    (n_side^2 + 1,), members), members[start[c]:start[c + 1]] in cell c = row * n_side +
+    column."""
+    ex, ey = _quantile_edges(xs, n_side), _quantile_edges(ys, n_side)
+    cell = np.empty(len(xs), dtype=np.int64)
+    start = np.zeros(n_side * n_side + 1, dtype=np.int64)
+    for p in range(len(xs)):
+        cx = np.searchsorted(ex, xs[p], side="right") - 1
+        cy = np.searchsorted(ey, ys[p], side="right") - 1
+        cell[p] = cy * n_side + cx
+        start[cell[p] + 1] += 1
+    start = np.cumsum(start)
+    fill = start[:-1].copy()
+    members = np.empty(len(xs), dtype=np.int64)
+    for p in range(len(xs)):
+        members[fill[cell[p]]] = p
+        fill[cell[p]] += 1
+    return ex, ey, start, members
+
+
+@njit(cache=True)
+def _insert_nearest(best_d, best_j, count, k, d, j):
+    """Insert (d, j) into the ascending list of the k nearest so far; returns the count."""
+    if count == k and d >= best_d[k - 1]:
+        return count
+    p = count if count < k else k - 1
+    while p > 0 and best_d[p - 1] > d:
+        best_d[p] = best_d[p - 1]
+        best_j[p] = best_j[p - 1]
+        p -= 1
+    best_d[p] = d
+    best_j[p] = j
+    return min(count + 1, k)
+
+
+@njit(cache=True)
+def _nearest_pairs(xb, xd, yb, yd, k):
+    """Pairs (x, y) with y among the k nearest Y points of each X point, L-inf distance
+    (exact, ties broken arbitrarily): rings of grid cells around the point's cell, until
+    every cell outside the rings lies farther than the k-th distance found."""
+    m = len(yb)
+    k = min(k, m)
+    side = max(1, int(np.sqrt(m / 2.0)))
+    ex, ey, start, members = _grid(yb, yd, side)
+    out_x = np.empty(len(xb) * k, dtype=np.int64)
+    out_y = np.empty(len(xb) * k, dtype=np.int64)
+    best_d = np.empty(k)
+    best_j = np.empty(k, dtype=np.int64)
+    w = 0
+    for i in range(len(xb)):
+        x, y = xb[i], xd[i]
+        cx = np.searchsorted(ex, x, side="right") - 1
+        cy = np.searchsorted(ey, y, side="right") - 1
+        count = 0
+        for ring in range(side):
+            for gy in range(max(cy - ring, 0), min(cy + ring, side - 1) + 1):
+                step = 2 * ring if abs(gy - cy) < ring else 1
+                for gx in range(cx - ring, cx + ring + 1, step):
+                    if 0 <= gx < side:
+                        c = gy * side + gx
+                        for t in range(start[c], start[c + 1]):
+                            q = members[t]
+                            d = max(abs(x - yb[q]), abs(y - yd[q]))
+                            count = _insert_nearest(best_d, best_j, count, k, d, q)
+            # the nearest point outside the rings done so far is at least this far
+            outside = min(x - ex[max(cx - ring, 0)], ex[min(cx + ring + 1, side)] - x,
+                          y - ey[max(cy - ring, 0)], ey[min(cy + ring + 1, side)] - y)  # fmt: skip
+            if count == k and best_d[k - 1] <= outside:
+                break
+        for t in range(count):
+            out_x[w] = i
+            out_y[w] = best_j[t]
+            w += 1
+    return out_x[:w], out_y[:w]
 
 
 @njit(cache=True)
@@ -542,74 +626,25 @@ def _violations_dense(ab, ad, bb, bd, y, z, tol, out_i, out_j):
 
     out_i, out_j must hold n * m entries.
     """
+    db = np.empty(len(bb))
+    for j in range(len(bb)):
+        db[j] = _diag_cost(bb[j], bd[j])
+    slack = np.empty(len(bb))
     nv = 0
     for i in range(len(ab)):
         da = _diag_cost(ab[i], ad[i])
-        for j in range(len(bb)):
-            slack = y[i] + z[j] + _pair_cost(ab[i], ad[i], bb[j], bd[j])
-            slack -= da + _diag_cost(bb[j], bd[j])
-            if slack < -tol:
-                out_i[nv] = i
-                out_j[nv] = j
-                nv += 1
-    return nv
-
-
-@njit(cache=True)
-def _violations_1d(a, b, y, z, tol, out_i, out_j):
-    """Same as _violations_dense for diagrams with all deaths 0, in O((n + m) log).
-
-    Slack of (i, j) = y_i - a_i^2/4 + [(a_i - b_j)^2 + h_j], h_j = z_j - b_j^2/4; the min
-    over j is a lower envelope of unit parabolas (distance transform), queried at sorted a.
-    """
-    ob = np.argsort(b)
-    m = len(b)
-    env = np.empty(m, dtype=np.int64)
-    bound = np.empty(m + 1)
-    ne = 0
-    for t in range(m):
-        q = ob[t]
-        hq = z[q] - 0.25 * b[q] * b[q]
-        if ne > 0 and b[env[ne - 1]] == b[q]:  # same position: keep the lower parabola
-            last = env[ne - 1]
-            if z[last] - 0.25 * b[last] * b[last] <= hq:
-                continue
-            ne -= 1
-        while ne > 0:
-            p = env[ne - 1]
-            hp = z[p] - 0.25 * b[p] * b[p]
-            s = ((hq + b[q] * b[q]) - (hp + b[p] * b[p])) / (2.0 * (b[q] - b[p]))
-            if s <= bound[ne - 1] and ne > 1:
-                ne -= 1
-                continue
-            bound[ne] = s
-            break
-        if ne == 0:
-            bound[0] = -np.inf
-        env[ne] = q
-        ne += 1
-    bound[ne] = np.inf
-    oa = np.argsort(a)
-    nv = 0
-    k = 0
-    for t in range(len(a)):
-        i = oa[t]
-        x = a[i]
-        while k + 1 < ne and bound[k + 1] < x:
-            k += 1
-        worst = -tol
-        arg = -1
-        for kk in range(max(0, k - 1), min(ne, k + 2)):
-            j = env[kk]
-            dx = x - b[j]
-            slack = y[i] + z[j] + dx * dx - 0.25 * (x * x + b[j] * b[j])
-            if slack < worst:
-                worst = slack
-                arg = j
-        if arg >= 0:
-            out_i[nv] = i
-            out_j[nv] = arg
-            nv += 1
+        bad = 0
+        for j in range(len(bb)):  # branch-free, so it vectorises
+            s = y[i] + z[j] + _pair_cost(ab[i], ad[i], bb[j], bd[j])
+            s -= da + db[j]
+            slack[j] = s
+            bad += s < -tol
+        if bad:
+            for j in range(len(bb)):
+                if slack[j] < -tol:
+                    out_i[nv] = i
+                    out_j[nv] = j
+                    nv += 1
     return nv
 
 
@@ -653,22 +688,20 @@ def _gain_duals(n, m, ab, ad, bb, bd, col_of, row_of, u, v):
 
 
 @njit(cache=True)
-def w2_squared_kernel(ab, ad, bb, bd, one_dim, half, max_rounds):
+def w2_squared_kernel(ab, ad, bb, bd, k, max_rounds):
     """Exact W2^2 (L-inf ground metric) between diagrams A = (ab, ad) and B = (bb, bd).
 
-    Solves the matching on a candidate set (the `half` nearest births, and deaths, on each
-    side), then certifies optimality with the max-gain duals against ALL pairs; violated
-    pairs are added and the problem re-solved until none remain. one_dim: all deaths are 0
-    (O((n+m) log) envelope check instead of the O(nm) scan). Returns (w2^2, rounds, worst
-    violation on candidate pairs relative to the cost scale); rounds = -1 if max_rounds
-    was exhausted.
+    Solves the matching on a candidate set (each point's k nearest points of the other
+    diagram), then certifies optimality with the max-gain duals against ALL pairs;
+    violated pairs are added and the problem re-solved, warm-started from the last duals,
+    until none remain. Returns (w2^2, rounds, worst violation on candidate pairs relative
+    to the cost scale); rounds = -1 if max_rounds was exhausted.
     """
     n, m = len(ab), len(bb)
-    pi, pj = _window_pairs(ab, bb, half)
-    if not one_dim:
-        qi, qj = _window_pairs(ad, bd, half)
-        pi = np.concatenate((pi, qi))
-        pj = np.concatenate((pj, qj))
+    pi, pj = _nearest_pairs(ab, ad, bb, bd, k)
+    qj, qi = _nearest_pairs(bb, bd, ab, ad, k)
+    pi = np.concatenate((pi, qi))
+    pj = np.concatenate((pj, qj))
     scale = 0.0
     for i in range(n):
         scale = max(scale, _diag_cost(ab[i], ad[i]))
@@ -676,27 +709,31 @@ def w2_squared_kernel(ab, ad, bb, bd, one_dim, half, max_rounds):
         scale = max(scale, _diag_cost(bb[j], bd[j]))
     scale = max(scale, 1e-300)
     tol = 8.0 * 2.220446049250313e-16 * scale
-    cap = n if one_dim else n * m
-    out_i = np.empty(cap, dtype=np.int64)
-    out_j = np.empty(cap, dtype=np.int64)
+    out_i = np.empty(n * m, dtype=np.int64)
+    out_j = np.empty(n * m, dtype=np.int64)
+    u = np.zeros(n + m)
+    v = np.zeros(n + m)
+    col_of = np.full(n + m, -1, dtype=np.int64)
+    row_of = np.full(n + m, -1, dtype=np.int64)
     rounds = 0
     while True:
         rounds += 1
         a_ptr, a_cols = _candidate_csr(n, pi, pj, ab, ad, bb, bd)
         indptr, cols, cost = _augmented_graph(n, m, a_ptr, a_cols, ab, ad, bb, bd)
-        col_of, row_of, u, v = _assignment_ssp(indptr, cols, cost)
-        mate_a, mate_b, y, z = _gain_duals(n, m, ab, ad, bb, bd, col_of, row_of, u, v)
-        if one_dim:
-            nv = _violations_1d(ab, bb, y, z, tol, out_i, out_j)
+        if rounds == 1:
+            _greedy_start(indptr, cols, cost, u, col_of, row_of)
         else:
-            nv = _violations_dense(ab, ad, bb, bd, y, z, tol, out_i, out_j)
+            _repair(indptr, cols, cost, u, v, col_of, row_of)
+        _assignment_ssp(indptr, cols, cost, u, v, col_of, row_of)
+        mate_a, mate_b, y, z = _gain_duals(n, m, ab, ad, bb, bd, col_of, row_of, u, v)
+        nv = _violations_dense(ab, ad, bb, bd, y, z, tol, out_i, out_j)
         new = 0
         worst_in = 0.0
         for t in range(nv):
             i, j = out_i[t], out_j[t]
             present = False
-            for k in range(a_ptr[i], a_ptr[i + 1]):
-                if a_cols[k] == j:
+            for q in range(a_ptr[i], a_ptr[i + 1]):
+                if a_cols[q] == j:
                     present = True
             if present:  # rounding on a pair the solver already saw
                 g = _diag_cost(ab[i], ad[i]) + _diag_cost(bb[j], bd[j])

@@ -19,7 +19,7 @@ import numpy as np
 
 from ._topology_kernels import persistence_kernel, w2_squared_1d_kernel, w2_squared_kernel
 
-_WINDOW = 3  # candidate partners per side and per sort key; any value gives the same result
+_NEAREST = 10  # first candidate partners of each point (L-inf); any value gives the same result
 _MAX_ROUNDS = 1000
 
 
@@ -88,8 +88,7 @@ def wasserstein(pd_a, pd_b) -> float:
         np.ascontiguousarray(a[:, 1]),
         np.ascontiguousarray(b[:, 0]),
         np.ascontiguousarray(b[:, 1]),
-        False,
-        _WINDOW,
+        _NEAREST,
         _MAX_ROUNDS,
     )
     if rounds < 0:
