@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from stickslip.backends import lammps as backend
-from stickslip.config import load
+from stickslip.config import Config, load
 from stickslip.dem.contact import DT, pair_forces
 from stickslip.dem.system import System
 from stickslip.errors import StickslipError
@@ -56,7 +56,7 @@ def zero_history_law(system: System) -> dict:
 
 
 @needs_lammps
-@pytest.mark.parametrize("damping", ["kondic", "exact"])
+@pytest.mark.parametrize("damping", ["clipped", "kondic", "exact"])
 def test_contact_forces_at_step_0_equal_ours(bed, damping):
     cfg, *state = bed
     # a heavy top wall: LAMMPS's dashpot uses m_i M / (m_i + M) for it, ours m_i
@@ -169,3 +169,11 @@ def test_missing_lammps_says_how_to_install(monkeypatch):
         assert not backend.available()
     finally:
         backend.load_lammps.cache_clear()
+
+
+def test_overdamped_clipped_dashpot_is_refused_for_lammps():
+    from stickslip.backends.lammps import pair_commands
+
+    assert "coeff_restitution" in pair_commands(Config(restitution=0.2))[1]
+    with pytest.raises(StickslipError, match="overdamped"):
+        pair_commands(Config(restitution=0.1))  # zeta = 1.24

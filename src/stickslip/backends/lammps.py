@@ -21,6 +21,7 @@ atom and contact to rank 0 and returns None on the other ranks (`is_root` is Fal
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import sys
 from functools import cache
@@ -30,6 +31,7 @@ import numpy as np
 from stickslip.backends import LAMMPS_ENGINE
 from stickslip.config import Config
 from stickslip.dem.contact import G0
+from stickslip.dem.damping import clipped_damping_ratio
 from stickslip.dem.system import contact_parameters, fresh_cell
 from stickslip.errors import InstabilityError, StickslipError
 from stickslip.frame import TOP, Cell, Contacts, Frame, Wall
@@ -117,11 +119,13 @@ def _ptr(array: np.ndarray) -> ctypes.c_void_p:
 
 def pair_commands(cfg: Config) -> list[str]:
     """pair_style and pair_coeff commands of our contact law (stickslip.dem.contact):
-    hooke k_n with a mass-weighted dashpot (or the exact-restitution one), the
-    Cundall-Strack spring k_t with damping gamma_t / gamma_n, mu between system disks,
-    mu_wall against wall disks, the total normal force clipped at zero."""
-    if cfg.damping == "exact":
-        normal = f"hooke {cfg.k_n!r} {cfg.restitution!r} damping coeff_restitution"
+    hooke k_n with a mass-weighted dashpot or the restitution one (LAMMPS's
+    coeff_restitution is 2 zeta sqrt(m_eff k_n) with zeta of the unclipped dashpot, so
+    `clipped` passes the unclipped e of the same zeta), the Cundall-Strack spring k_t with
+    damping gamma_t / gamma_n, mu between system disks, mu_wall against wall disks, the
+    total normal force clipped at zero."""
+    if cfg.damping in ("exact", "clipped"):
+        normal = f"hooke {cfg.k_n!r} {_lammps_restitution(cfg)!r} damping coeff_restitution"
     else:  # kondic: gamma_n = -2 ln(e) / tau_c; none: 0
         normal = f"hooke {cfg.k_n!r} {float(contact_parameters(cfg)[G0])!r} damping mass_velocity"
 
@@ -131,6 +135,18 @@ def pair_commands(cfg: Config) -> list[str]:
 
     return ["pair_style granular", f"pair_coeff * * {model(cfg.mu_wall)}",
             f"pair_coeff 1 1 {model(cfg.mu)}"]  # fmt: skip
+
+
+def _lammps_restitution(cfg: Config) -> float:
+    """The e of LAMMPS's coeff_restitution that gives our dashpot for cfg.damping."""
+    if cfg.damping == "exact":
+        return cfg.restitution
+    zeta = clipped_damping_ratio(cfg.restitution)
+    if zeta >= 1.0:
+        raise StickslipError(f"damping = 'clipped' with restitution = {cfg.restitution} is "
+                             "overdamped, which LAMMPS's coeff_restitution cannot express; "
+                             "use damping = 'kondic' or 'exact' with --engine lammps")  # fmt: skip
+    return math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta * zeta))
 
 
 class LammpsSystem:
