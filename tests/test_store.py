@@ -99,14 +99,15 @@ def assert_wall_equal(run, n_samples: int) -> None:
 
 
 def datasets(path) -> dict[str, np.ndarray]:
-    """Every dataset's values and every attribute (but the creation time) of a file."""
+    """Every dataset's values and every attribute (but the creation time and the
+    checksum of the text, which covers it) of a file."""
     out = {}
 
     def collect(name, obj):
         if isinstance(obj, h5py.Dataset):
             out[name] = np.asarray(obj[()])
         for key, value in obj.attrs.items():
-            if key != "created":
+            if key not in ("created", "text_crc32"):
                 out[f"{name}@{key}"] = np.asarray(value)
 
     with h5py.File(path, "r", swmr=True) as h5:

@@ -24,9 +24,12 @@ import io
 import math
 import os
 import platform
+import re
 import time
+import zlib
 from collections.abc import Iterator, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
 from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
@@ -39,6 +42,7 @@ from stickslip.checkpoint import atomic_replace
 from stickslip.dem import record
 from stickslip.errors import StickslipError
 from stickslip.frame import Cell, Contacts, Frame, Wall
+from stickslip.h5check import HDF5FileError, Superblock, bounded_retries, open_file, read_superblock
 
 FORMAT = "stickslip-run"
 FORMAT_VERSION = 1
@@ -80,11 +84,18 @@ class RunFileError(StickslipError, ValueError):
     """A run file is missing, not HDF5, not a stickslip run, or cannot be written."""
 
 
+class DamagedRunError(RunFileError):
+    """A run file is cut short or damaged: the message says what can still be read."""
+
+
 # ----------------------------------------------------------------------------- layout
 
 
-def _filters(name: str, compression: str) -> dict:
-    """HDF5 filter keywords for the dataset ``name`` under a compression policy.
+def _filters(chunks: tuple, name: str, compression: str) -> h5py.h5p.PropDCID:
+    """Chunked layout and HDF5 filters of the dataset ``name`` under a compression policy.
+
+    Every chunk ends with a Fletcher-32 checksum (the last filter, so it covers the bytes
+    as stored): damaged bytes are read as an error, not as data.
 
     ``light`` packs the contact index columns i and j with the lossless scale-offset
     filter (each chunk stored with just the bits its value range needs: 12 of 32 at
@@ -93,13 +104,18 @@ def _filters(name: str, compression: str) -> dict:
     flag, and the per-sample and per-frame integers (a few bytes a frame, and packing
     them re-encoded a whole chunk of 32768 rows at every block appended).
     """
-    if compression == "none" or (compression == "light" and name not in ("i", "j")):
-        return {}
-    if compression == "light":
-        return {"scaleoffset": 0}
-    if compression == "lzf":
-        return {"compression": "lzf", "shuffle": True}
-    return {"compression": "gzip", "compression_opts": 4, "shuffle": True}
+    dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+    dcpl.set_chunk(chunks)
+    if compression == "light" and name in ("i", "j"):
+        dcpl.set_scaleoffset(h5py.h5z.SO_INT, 0)  # h5py refuses it with fletcher32=True
+    elif compression in ("gzip", "lzf"):
+        dcpl.set_shuffle()
+        if compression == "gzip":
+            dcpl.set_deflate(4)
+        else:
+            dcpl.set_filter(h5py.h5z.FILTER_LZF, h5py.h5z.FLAG_OPTIONAL)
+    dcpl.set_fletcher32()
+    return dcpl
 
 
 def _chunk_rows(row_bytes: int) -> int:
@@ -117,7 +133,7 @@ def _series(group, name: str, dtype, row_shape=(), compression="light"):
         maxshape=(None, *row_shape),
         dtype=dtype,
         chunks=(rows, *row_shape),
-        **_filters(name, compression),
+        dcpl=_filters((rows, *row_shape), name, compression),
     )
     if name in UNITS:
         ds.attrs["unit"] = UNITS[name]
@@ -172,17 +188,38 @@ def _write_header(h5, cell: Cell, config_toml, config_flat, seed, frame_every, e
     ver = par.create_group("versions")
     for key, value in _versions(engine).items():
         ver.attrs[key] = value
-    par.create_dataset("phases", (0,), PHASE_DTYPE, maxshape=(None,), chunks=(64,))
+    par.create_dataset("phases", (0,), PHASE_DTYPE, maxshape=(None,), chunks=(64,),
+                       fletcher32=True)  # fmt: skip
     _write_cell(h5.create_group("cell"), cell)
+    _seal_text(h5)
 
 
 def _write_cell(group, cell: Cell) -> None:
     for name, dtype in (("radii", "<f8"), ("masses", "<f8"), ("kind", "i1")):
-        ds = group.create_dataset(name, data=np.asarray(getattr(cell, name), dtype=dtype))
+        data = np.asarray(getattr(cell, name), dtype=dtype)
+        ds = group.create_dataset(name, data=data, chunks=data.shape, fletcher32=True)
         if name in UNITS:
             ds.attrs["unit"] = UNITS[name]
     for name in ("box_width", "mu", "mu_wall", "k_n"):
         group.attrs[name] = float(getattr(cell, name))
+
+
+def _text_crc(h5) -> int:
+    """CRC-32 of the text in /parameters (string attributes and config_toml): HDF5 keeps
+    it in its global heap, which has no checksum of its own."""
+    par, crc = h5["parameters"], 0
+    for name in ("", "config", "versions"):
+        attrs = (par[name] if name else par).attrs
+        for key in sorted(attrs):
+            value = _python_value(attrs[key])
+            if isinstance(value, str) or (isinstance(value, list) and str in map(type, value)):
+                crc = zlib.crc32(f"{name}/{key}={value!r}\n".encode(), crc)
+    return zlib.crc32(par["config_toml"].asstr()[()].encode(), crc)
+
+
+def _seal_text(h5) -> None:
+    """Store `_text_crc` (in an object header, which HDF5 checksums)."""
+    h5["parameters"].attrs["text_crc32"] = np.int64(_text_crc(h5))
 
 
 def _create_series(h5, n: int, compression: str) -> None:
@@ -216,36 +253,130 @@ _SERIES = (
 )
 
 
+def _key(name: str) -> str:
+    """'wall/x', 'frames/position', 'contacts/fn' (for 'frames/contacts/fn'), ..."""
+    return name.replace("frames/contacts/", "contacts/")
+
+
 def _datasets(h5) -> dict[str, h5py.Dataset]:
-    """All time-series datasets, keyed 'wall/x', 'frames/position', 'contacts/fn', ..."""
-    return {name.replace("frames/contacts/", "contacts/"): h5[name] for name in _SERIES}
+    """All time-series datasets, keyed by `_key`."""
+    return {_key(name): h5[name] for name in _SERIES}
 
 
 def _check_format(h5, path) -> None:
+    """Refuse a file that is not a stickslip run, or lacks a dataset the format needs."""
     fmt = h5.attrs.get("format")
     if fmt != FORMAT:
         raise RunFileError(f"{path}: an HDF5 file but not a stickslip run (format={fmt!r})")
     version = int(h5.attrs.get("format_version", 0))
     if version > FORMAT_VERSION:
         raise RunFileError(f"{path}: written by a newer stickslip (format version {version})")
-    try:
-        _datasets(h5)
-        h5["parameters/phases"]
-        h5["cell/radii"]
-    except KeyError as exc:
-        raise RunFileError(f"{path}: incomplete stickslip run file ({exc})") from exc
+    for name in (*_SERIES, "parameters/phases", "parameters/config_toml", *_CELL):
+        if name not in h5:
+            raise RunFileError(f"{path}: incomplete stickslip run file (no {name})")
 
 
-def _counts(ds: Mapping[str, h5py.Dataset]) -> tuple[int, int]:
-    """(n_samples, n_frames) that are complete in every dataset (safe under SWMR)."""
-    n_samples = min(ds[f"wall/{c}"].shape[0] for c in WALL_COLUMNS)
-    per_frame = [d.shape[0] for k, d in ds.items() if k.startswith("frames/")]
-    n_frames = min(*per_frame, ds["contacts/offsets"].shape[0] - 1)
-    n_contacts = min(ds[f"contacts/{c}"].shape[0] for c in CONTACT_DTYPES)
+_CELL = ("cell/radii", "cell/masses", "cell/kind")
+
+
+def _check_shapes(h5, path) -> None:
+    """Every dataset's rank and row shape as the format has them (n particles)."""
+    n = h5["cell/radii"].shape[0] if h5["cell/radii"].ndim == 1 else -1
+    rows = {"frames/position": (n, 2), "frames/velocity": (n, 2), "frames/omega": (n,)}
+    for name in (*_SERIES, *_CELL):
+        shape = h5[name].shape
+        want = (n,) if name in _CELL else (None, *rows.get(name, ()))
+        if len(shape) != len(want) or any(
+            w not in (None, s) for w, s in zip(want, shape, strict=True)
+        ):
+            want_text = str(want).replace("None", "rows")
+            raise DamagedRunError(f"{path}: damaged: {name} has shape {shape}, not {want_text}")
+    if h5["frames/contacts/offsets"].shape[0] < 1:
+        raise DamagedRunError(f"{path}: damaged: frames/contacts/offsets is empty")
+
+
+def _counts(ds: Mapping[str, h5py.Dataset], rows: Mapping[str, int] | None = None):
+    """(n_samples, n_frames) that are complete in every dataset (safe under SWMR).
+
+    ``rows``: how many leading rows of each dataset to trust (default: all it has).
+    """
+    rows = rows or {k: d.shape[0] for k, d in ds.items()}
+    n_samples = min(rows[f"wall/{c}"] for c in WALL_COLUMNS)
+    per_frame = [n for k, n in rows.items() if k.startswith("frames/")]
+    n_frames = max(0, min(*per_frame, rows["contacts/offsets"] - 1))
+    n_contacts = min(rows[f"contacts/{c}"] for c in CONTACT_DTYPES)
     if n_frames > 0 and ds["contacts/offsets"][n_frames] > n_contacts:
         offsets = ds["contacts/offsets"][: n_frames + 1]
         n_frames = int(np.searchsorted(offsets, n_contacts, side="right")) - 1
+    if n_frames > 0 and ds["frames/sample"][n_frames - 1] >= n_samples:  # wall cut shorter
+        n_frames = int(np.searchsorted(ds["frames/sample"][:n_frames], n_samples))
     return n_samples, n_frames
+
+
+# HDF5 errors as h5py raises them (KeyError: an object that cannot be opened)
+_HDF5_ERRORS = (OSError, RuntimeError, KeyError)
+
+
+def _stored_within(ds: h5py.Dataset, row: int, size: int) -> bool:
+    """True if the chunk holding ``row`` (or the contiguous data) lies in ``size`` bytes."""
+    if ds.chunks is None:
+        offset = ds.id.get_offset()
+        return offset is not None and offset + ds.id.get_storage_size() <= size
+    info = ds.id.get_chunk_info_by_coord((row,) + (0,) * (ds.ndim - 1))
+    return info.byte_offset is not None and info.byte_offset + info.size <= size
+
+
+def _intact_rows(h5, name: str, size: int, verify: bool) -> int:
+    """Leading rows of dataset ``name`` stored within the first ``size`` bytes of the file
+    (and, with ``verify``, read back without error: checksums, chunk index)."""
+    try:
+        ds = h5[name]
+        n, step = ds.shape[0], (ds.chunks or ds.shape)[0]
+        for row in range(0, n, max(step, 1)):
+            if not _stored_within(ds, row, size):
+                return row
+            if verify:
+                try:
+                    ds[row : row + step]
+                except _HDF5_ERRORS:
+                    return row
+        return n
+    except _HDF5_ERRORS:
+        return 0
+
+
+def _intact_counts(h5, size: int, verify: bool) -> tuple[int, int]:
+    """(n_samples, n_frames) whose every byte is in the file (and reads, with verify)."""
+    ds, rows = {}, {}
+    for name in _SERIES:
+        rows[_key(name)] = _intact_rows(h5, name, size, verify)
+        ds[_key(name)] = h5[name] if rows[_key(name)] else None
+    try:
+        return _counts(ds, rows)
+    except _HDF5_ERRORS:
+        return 0, 0
+
+
+def _totals(h5) -> tuple[int, int] | None:
+    """(samples, frames) the datasets' shapes promise, or None if they cannot be read."""
+    try:
+        rows = {_key(name): h5[name].shape[0] for name in _SERIES}
+    except _HDF5_ERRORS:
+        return None
+    per_frame = [n for k, n in rows.items() if k.startswith("frames/")]
+    n_frames = min(*per_frame, rows["contacts/offsets"] - 1)
+    return min(rows[f"wall/{c}"] for c in WALL_COLUMNS), n_frames
+
+
+def _readable(path, intact: tuple[int, int], totals: tuple[int, int] | None) -> str:
+    """'nothing can be read' or which samples and frames are intact."""
+    n_samples, n_frames = intact
+    if not n_samples and not n_frames:
+        return "nothing can be read"
+    of = [f" of {t:,}" if totals else "" for t in (totals or (0, 0))]
+    frames = f"frames 0-{n_frames - 1:,}{of[1]}" if n_frames else "no frame"
+    return (f"intact: the wall series up to sample {n_samples - 1:,}{of[0]} and {frames} "
+            f"(stickslip salvage {path} -o OUT.h5 copies them)")  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- writer
@@ -423,9 +554,10 @@ class RunWriter:
         path = Path(path)
         h5 = _open_for_append(path)
         try:
-            _check_format(h5, path)
-            _truncate(h5, path, n_samples, n_frames, n_phases)
-            return cls(h5, **options)
+            with _damage(path, "cannot resume"):
+                _check_format(h5, path)
+                _truncate(h5, path, n_samples, n_frames, n_phases)
+                return cls(h5, **options)
         except BaseException:
             h5.close()
             raise
@@ -605,13 +737,37 @@ class RunWriter:
         self._h5.flush()
 
 
+_PLAIN = {
+    "filter returned failure during read": "a data chunk fails its checksum",
+    "incorrect metadata checksum after all read attempts": "HDF5 metadata fails its checksum",
+}
+
+
 def _reason(exc: BaseException) -> str:
-    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    """The first line of an error's message, without h5py's wrapping."""
+    text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
+    text = text.splitlines()[0] if text.strip() else type(exc).__name__
+    inner = re.fullmatch(r"(?:Unable to|Can't) [^(]*\((.*)\)", text)
+    text = inner.group(1) if inner else text
+    return _PLAIN.get(text, text)
+
+
+@contextmanager
+def _damage(path, consequence: str):
+    """Raise an HDF5 error inside as a one-line `DamagedRunError` naming the file."""
+    try:
+        yield
+    except _HDF5_ERRORS as exc:
+        raise DamagedRunError(f"{path}: damaged ({_reason(exc)}); {consequence}") from exc
 
 
 def _open_for_append(path: Path) -> h5py.File:
-    if not path.is_file():
-        raise RunFileError(f"{path}: no such run file")
+    block = _superblock(path)
+    if block.cut_short:
+        raise DamagedRunError(
+            f"{path}: cut short at {block.size:,} of {block.eof:,} bytes; cannot resume "
+            "(stickslip salvage copies what is intact)"
+        )
     try:
         return h5py.File(path, "r+", libver=LIBVER, **_WRITE_CACHE)
     except OSError as exc:
@@ -624,7 +780,7 @@ def _open_for_append(path: Path) -> h5py.File:
 def _rebuild(path: Path) -> None:
     """Copy a file left open by a killed writer into a clean one, replacing it."""
     tmp = path.with_name(f".{path.name}.rebuild")
-    with h5py.File(path, "r", swmr=True) as src, h5py.File(tmp, "w", libver=LIBVER) as dst:
+    with open_file(path, swmr=True) as src, h5py.File(tmp, "w", libver=LIBVER) as dst:
         for key, value in src.attrs.items():
             dst.attrs[key] = value
         for name in src:
@@ -632,6 +788,15 @@ def _rebuild(path: Path) -> None:
     with open(tmp, "rb+") as fh:
         os.fsync(fh.fileno())
     atomic_replace(tmp, path)
+
+
+def _rows(name: str, n_samples: int, n_frames: int, n_contacts: int) -> int:
+    """Rows of the dataset `name` (a `_key`) in a run of these counts."""
+    if name.startswith("wall/"):
+        return n_samples
+    if name == "contacts/offsets":
+        return n_frames + 1
+    return n_contacts if name.startswith("contacts/") else n_frames
 
 
 def _truncate(h5, path, n_samples: int, n_frames: int, n_phases: int | None) -> None:
@@ -646,12 +811,7 @@ def _truncate(h5, path, n_samples: int, n_frames: int, n_phases: int | None) -> 
         raise RunFileError(f"{path}: frame {n_frames - 1} belongs to a sample past {n_samples}")
     n_contacts = int(ds["contacts/offsets"][n_frames])
     for name, d in ds.items():
-        if name.startswith("wall/"):
-            d.resize(n_samples, axis=0)
-        elif name == "contacts/offsets":
-            d.resize(n_frames + 1, axis=0)
-        else:
-            d.resize(n_contacts if name.startswith("contacts/") else n_frames, axis=0)
+        d.resize(_rows(name, n_samples, n_frames, n_contacts), axis=0)
     if n_phases is not None:
         h5["parameters/phases"].resize(min(n_phases, h5["parameters/phases"].shape[0]), axis=0)
     if "snapshots" in h5:
@@ -666,30 +826,40 @@ def _truncate(h5, path, n_samples: int, n_frames: int, n_phases: int | None) -> 
 # ----------------------------------------------------------------------------- reader
 
 
-def open_run(path) -> Run:
-    """Open a run file for reading (also while it is being written). See `Run`."""
-    return Run(path)
+def open_run(path, *, salvage: bool = False) -> Run:
+    """Open a run file for reading (also while it is being written). See `Run`.
+
+    The file is checked first (`Run`); ``salvage=True`` opens a cut-short or damaged
+    file with only its intact samples and frames instead of refusing it.
+    """
+    return Run(path, salvage=salvage)
 
 
-def _open_for_read(path: Path) -> h5py.File:
+def _superblock(path: Path) -> Superblock:
     if not path.exists():
         raise RunFileError(f"{path}: no such run file")
     if not path.is_file():
         raise RunFileError(f"{path}: not a file")
     try:
-        is_hdf5 = h5py.is_hdf5(path)
+        return read_superblock(path)
+    except HDF5FileError as exc:
+        raise RunFileError(f"{path}: {exc}") from None
     except OSError as exc:
         raise RunFileError(f"{path}: cannot read ({_reason(exc)})") from exc
-    if not is_hdf5:
-        raise RunFileError(f"{path}: not an HDF5 file")
+
+
+def _open_for_read(path: Path, block: Superblock) -> h5py.File:
+    """Open for reading: in SWMR mode if a writer has (or had) the file open, or to look
+    into a cut-short file (SWMR readers skip HDF5's own end-of-file check)."""
+    cut = f"cut short at {block.size:,} of {block.eof:,} bytes"
+    if block.cut_short and (block.version < 3 or not bounded_retries()):
+        raise DamagedRunError(f"{path}: {cut}; nothing can be read")
+    swmr = block.version >= 3 and (block.open_for_writing or block.cut_short)
     try:
-        return h5py.File(path, "r", swmr=True, **_READ_CACHE)
-    except OSError:
-        pass  # an older-format HDF5 file cannot be opened in SWMR mode
-    try:
-        return h5py.File(path, "r", **_READ_CACHE)
+        return open_file(path, swmr=swmr, cache=_READ_CACHE)
     except OSError as exc:
-        raise RunFileError(f"{path}: cannot read ({_reason(exc)})") from exc
+        raise DamagedRunError(f"{path}: {cut if block.cut_short else 'damaged'} "
+                              f"({_reason(exc)}); nothing can be read") from exc  # fmt: skip
 
 
 class WallSeries(Mapping):
@@ -701,7 +871,8 @@ class WallSeries(Mapping):
     def __getitem__(self, name: str) -> np.ndarray:
         if name not in WALL_COLUMNS:
             raise KeyError(name)
-        return self._run._ds[f"wall/{name}"][: self._run.n_samples]
+        with self._run._reading(f"the wall series ({name})"):
+            return self._run._ds[f"wall/{name}"][: self._run.n_samples]
 
     def __iter__(self) -> Iterator[str]:
         return iter(WALL_COLUMNS)
@@ -720,20 +891,45 @@ class Run:
     freshly read block (safe to keep): positions float64, velocities, omega float32 as stored,
     contact forces float64, is_wall bool. For a file still being
     written, `refresh` updates the counts to what the writer has flushed.
+
+    Opening checks the file: its size against the end of file HDF5 recorded, that the
+    header and the datasets the format needs read back with the shapes it has. A file cut
+    short or damaged raises `DamagedRunError` saying which samples and frames are intact;
+    with ``salvage=True`` the run opens with just those (every chunk read once to verify
+    it). Damage found later, while reading, raises `DamagedRunError` naming the frame.
     """
 
-    def __init__(self, path):
+    def __init__(self, path, *, salvage: bool = False):
         self.path = Path(path)
-        self._h5 = _open_for_read(self.path)
+        self.salvage = salvage
+        block = _superblock(self.path)
+        self._h5 = _open_for_read(self.path, block)
         try:
-            _check_format(self._h5, self.path)
-            self._ds = _datasets(self._h5)
-            self._read_header()
+            self._open(block)
         except BaseException:
             self._h5.close()
             raise
+
+    def _open(self, block: Superblock) -> None:
+        self._size = block.size
+        problem = f"cut short at {block.size:,} of {block.eof:,} bytes" if block.cut_short else ""
+        try:
+            _check_format(self._h5, self.path)
+            _check_shapes(self._h5, self.path)
+            self._ds = _datasets(self._h5)
+            self._read_header()
+        except (*_HDF5_ERRORS, RunFileError) as exc:
+            if isinstance(exc, RunFileError) and not problem:
+                raise
+            problem = problem or f"damaged ({_reason(exc)})"
+            raise DamagedRunError(f"{self.path}: {problem}; nothing can be read") from exc
         self.wall = WallSeries(self)
-        self.n_samples, self.n_frames = _counts(self._ds)
+        if problem and not self.salvage:
+            intact = _intact_counts(self._h5, block.size, verify=False)
+            raise DamagedRunError(
+                f"{self.path}: {problem}; {_readable(self.path, intact, _totals(self._h5))}"
+            )
+        self._count()
 
     def _read_header(self) -> None:
         par, cell = self._h5["parameters"], self._h5["cell"]
@@ -743,6 +939,11 @@ class Run:
         self.config_toml = par["config_toml"].asstr()[()]
         self.config = {k: _python_value(v) for k, v in par["config"].attrs.items()}
         self.versions = {k: _python_value(v) for k, v in par["versions"].attrs.items()}
+        if "text_crc32" in par.attrs and int(par.attrs["text_crc32"]) != _text_crc(self._h5):
+            raise OSError("the config and versions text does not match its checksum")
+        for name in _CELL:
+            if not _stored_within(self._h5[name], 0, self._size):
+                raise OSError(f"{name} lies past the end of the file")
         self.cell = Cell(
             radii=cell["radii"][()],
             masses=cell["masses"][()],
@@ -750,41 +951,86 @@ class Run:
             **{k: float(cell.attrs[k]) for k in ("box_width", "mu", "mu_wall", "k_n")},
         )
 
+    def _count(self) -> None:
+        """Set n_samples, n_frames (salvage: the intact ones) and the snapshot count."""
+        if self.salvage:
+            self.n_samples, self.n_frames = _intact_counts(self._h5, self._size, verify=True)
+            self._lost = (self.n_samples, self.n_frames) != _totals(self._h5)
+        else:
+            with self._reading("the sample and frame counts"):
+                self.n_samples, self.n_frames = _counts(self._ds)
+            self._lost = False
+        self._n_snapshots = self._count_snapshots()
+
+    @contextmanager
+    def _reading(self, what: str):
+        with _damage(self.path, f"cannot read {what}; stickslip salvage {self.path} "
+                     "-o OUT.h5 copies what is intact"):  # fmt: skip
+            yield
+
     @property
     def phases(self) -> list[dict]:
-        """Finished phases in order: dicts with name, first_step, last_step."""
-        ds = self._h5["parameters/phases"]
-        if self._h5.swmr_mode:
-            ds.refresh()
-        return [
-            {"name": n.decode(), "first_step": int(a), "last_step": int(b)}
-            for n, a, b in ds[()].tolist()
-        ]
+        """Finished phases in order: dicts with name, first_step, last_step.
+
+        Salvaged with samples lost: the phases that end by the last intact sample.
+        """
+        try:
+            with self._reading("the phases table"):
+                ds = self._h5["parameters/phases"]
+                if self._h5.swmr_mode:
+                    ds.refresh()
+                rows = ds[()].tolist()
+        except DamagedRunError:
+            if not self.salvage:
+                raise
+            rows = []
+        if self._lost:
+            last = int(self.wall["step"][-1]) if self.n_samples else -1
+            rows = [row for row in rows if row[2] <= last]
+        return [{"name": n.decode(), "first_step": int(a), "last_step": int(b)}
+                for n, a, b in rows]  # fmt: skip
 
     def refresh(self) -> None:
         """See data flushed by a live writer since opening (no-op for a closed file)."""
         if self._h5.swmr_mode:
-            for ds in self._ds.values():
-                ds.refresh()
-        self.n_samples, self.n_frames = _counts(self._ds)
+            with self._reading("what the writer flushed"):
+                for ds in self._ds.values():
+                    ds.refresh()
+        self._count()
+
+    def _count_snapshots(self) -> int:
+        """Snapshots complete in the file (salvage: intact, and of intact samples)."""
+        if "snapshots" not in self._h5:
+            return 0
+        snaps = self._h5["snapshots"]
+        with self._reading("the snapshot index"):
+            if self._h5.swmr_mode:
+                for name in ("sample", "offsets", "bytes"):
+                    snaps[name].refresh()
+            if not self.salvage:
+                return min(snaps["sample"].shape[0], snaps["offsets"].shape[0] - 1)
+        rows = {n: _intact_rows(snaps, n, self._size, True) for n in ("sample", "offsets", "bytes")}
+        n = min(rows["sample"], rows["offsets"] - 1)
+        if n <= 0:
+            return 0
+        ends, samples = snaps["offsets"][1 : n + 1], snaps["sample"][:n]
+        return int(np.count_nonzero((ends <= rows["bytes"]) & (samples <= self.n_samples)))
 
     @property
     def snapshot_samples(self) -> np.ndarray:
         """Sample counts after which a complete restart state was stored (for replay)."""
-        if "snapshots" not in self._h5:
+        if not self._n_snapshots:
             return np.empty(0, np.int64)
-        snaps = self._h5["snapshots"]
-        if self._h5.swmr_mode:
-            for name in ("sample", "offsets", "bytes"):
-                snaps[name].refresh()
-        n = min(snaps["sample"].shape[0], snaps["offsets"].shape[0] - 1)
-        return snaps["sample"][:n]
+        with self._reading("the snapshot index"):
+            return self._h5["snapshots/sample"][: self._n_snapshots]
 
     def snapshot(self, k: int) -> dict[str, np.ndarray]:
         """The k-th stored restart state (arrays of `System.state()`)."""
         snaps = self._h5["snapshots"]
-        a, b = snaps["offsets"][k : k + 2]
-        with np.load(io.BytesIO(snaps["bytes"][a:b].tobytes()), allow_pickle=False) as z:
+        with self._reading(f"snapshot {k}"):
+            a, b = snaps["offsets"][k : k + 2]
+            blob = snaps["bytes"][a:b].tobytes()
+        with np.load(io.BytesIO(blob), allow_pickle=False) as z:
             return {name: z[name] for name in z.files}
 
     def frame(self, k: int) -> Frame:
@@ -809,31 +1055,56 @@ class Run:
             previous = frame
 
     def _read_block(self, a: int, b: int) -> Iterator[Frame]:
+        """Frames a..b-1; on damage, those before the first damaged frame, then an error
+        naming it."""
+        if b - a == 1:
+            with self._reading(f"frame {a}"):
+                arrays = self._read_arrays(a, b)
+        else:
+            try:
+                arrays = self._read_arrays(a, b)
+            except _HDF5_ERRORS:
+                for k in range(a, b):
+                    yield from self._read_block(k, k + 1)
+                return
+        yield from _block_frames(*arrays)
+
+    def _read_arrays(self, a: int, b: int):
         ds = self._ds
         offsets = ds["contacts/offsets"][a : b + 1]
         flat = {c: ds[f"contacts/{c}"][offsets[0] : offsets[-1]] for c in CONTACT_DTYPES}
         per = {c: ds[f"frames/{c}"][a:b] for c in ("step", "time", "sample", "position")}
         per |= {c: ds[f"frames/{c}"][a:b] for c in ("velocity", "omega")}
         lo, hi = int(per["sample"].min()), int(per["sample"].max()) + 1
+        if lo < 0 or hi > self.n_samples:
+            raise OSError(f"frames/sample points past the wall series ({hi - 1})")
         walls = {f: ds[f"wall/{f}"][lo:hi] for f in WALL_FIELDS}
-        for k in range(b - a):
-            s, e = offsets[k] - offsets[0], offsets[k + 1] - offsets[0]
-            row = int(per["sample"][k]) - lo
-            yield Frame(
-                step=int(per["step"][k]),
-                time=float(per["time"][k]),
-                positions=per["position"][k],
-                velocities=per["velocity"][k],
-                omega=per["omega"][k],
-                contacts=Contacts(
-                    i=flat["i"][s:e],
-                    j=flat["j"][s:e],
-                    fn=flat["fn"][s:e],
-                    ft=flat["ft"][s:e],
-                    is_wall=flat["is_wall"][s:e].view(np.bool_),
-                ),
-                wall=Wall(**{f: float(walls[f][row]) for f in WALL_FIELDS}),
-            )
+        return offsets, flat, per, walls, lo
+
+    def _copy_into(self, h5: h5py.File) -> None:
+        """Write this run's header and its samples, frames and snapshots into ``h5``."""
+        _write_header(h5, self.cell, self.config_toml, self.config, self.seed,
+                      self.frame_every, self.versions.get("engine"))  # fmt: skip
+        h5["parameters"].attrs["created"] = self.created
+        versions = h5["parameters/versions"].attrs
+        for key in list(versions):
+            del versions[key]
+        versions.update(self.versions)
+        _seal_text(h5)
+        _create_series(h5, len(self.cell.radii), _compression(self._ds))
+        n_contacts = int(self._ds["contacts/offsets"][self.n_frames])
+        out = _datasets(h5)
+        for name, ds in self._ds.items():
+            _copy_rows(ds, out[name], _rows(name, self.n_samples, self.n_frames, n_contacts))
+        phases = np.array([(p["name"].encode(), p["first_step"], p["last_step"])
+                           for p in self.phases], PHASE_DTYPE)  # fmt: skip
+        _append(h5["parameters/phases"], 0, phases)
+        n = self._n_snapshots
+        if n:
+            snaps, out = self._h5["snapshots"], h5["snapshots"]
+            _copy_rows(snaps["sample"], out["sample"], n)
+            _copy_rows(snaps["offsets"], out["offsets"], n + 1)
+            _copy_rows(snaps["bytes"], out["bytes"], int(snaps["offsets"][n]))
 
     def close(self) -> None:
         self._h5.close()
@@ -843,3 +1114,61 @@ class Run:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def salvage(src, dst, *, overwrite: bool = False) -> tuple[int, int]:
+    """Copy the intact samples and frames of a cut-short or damaged run file (with its
+    header, the phases that end by the last intact sample, and the intact snapshots) into
+    a new run file ``dst``. Returns (n_samples, n_frames) copied."""
+    dst = Path(dst)
+    if dst.exists() and not overwrite:
+        raise RunFileError(f"{dst}: already exists (overwrite explicitly)")
+    if dst.exists() and dst.resolve() == Path(src).resolve():
+        raise RunFileError(f"{dst}: salvage into another file than the damaged one")
+    tmp = dst.with_name(f".{dst.name}.salvage")
+    with open_run(src, salvage=True) as run:
+        try:
+            with h5py.File(tmp, "w", libver=LIBVER) as h5:
+                run._copy_into(h5)
+            atomic_replace(tmp, dst)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return run.n_samples, run.n_frames
+
+
+def _compression(ds: Mapping[str, h5py.Dataset]) -> str:
+    """The compression policy a run file was written with (`COMPRESSIONS`)."""
+    if ds["contacts/fn"].compression in ("gzip", "lzf"):
+        return ds["contacts/fn"].compression
+    return "light" if ds["contacts/i"].scaleoffset is not None else "none"
+
+
+def _copy_rows(src: h5py.Dataset, dst: h5py.Dataset, n: int) -> None:
+    """Append rows 0..n-1 of ``src`` to ``dst`` (from row 0), 64 MiB at a time."""
+    row_bytes = src.dtype.itemsize * math.prod(src.shape[1:])
+    step = max(1, (64 << 20) // max(1, row_bytes))
+    for a in range(0, n, step):
+        _append(dst, a, src[a : min(a + step, n)])
+
+
+def _block_frames(offsets, flat, per, walls, lo) -> Iterator[Frame]:
+    """The `Frame` objects of a block of arrays read by `Run._read_arrays`."""
+    for k in range(len(per["step"])):
+        s, e = offsets[k] - offsets[0], offsets[k + 1] - offsets[0]
+        row = int(per["sample"][k]) - lo
+        yield Frame(
+            step=int(per["step"][k]),
+            time=float(per["time"][k]),
+            positions=per["position"][k],
+            velocities=per["velocity"][k],
+            omega=per["omega"][k],
+            contacts=Contacts(
+                i=flat["i"][s:e],
+                j=flat["j"][s:e],
+                fn=flat["fn"][s:e],
+                ft=flat["ft"][s:e],
+                is_wall=flat["is_wall"][s:e].view(np.bool_),
+            ),
+            wall=Wall(**{f: float(walls[f][row]) for f in WALL_FIELDS}),
+        )
