@@ -9,6 +9,7 @@ from stickslip.config import Config
 from stickslip.dem.damping import gamma_coefficients
 from stickslip.dem.packing import random_placement
 from stickslip.dem.system import System
+from stickslip.errors import ConfigError
 from stickslip.frame import BOTTOM, SYSTEM, TOP
 
 LX = 20.0
@@ -339,3 +340,29 @@ def test_coulomb_rescale_puts_spring_or_spring_plus_dashpot_on_the_limit(rescale
                 "clipped", s.cfg.restitution, 1.0)[1] * math.sqrt(s.cfg.k_n)
             assert -c.ft[0] - spring == pytest.approx(gamma_t * v_t, rel=0.05)
     assert sliding > 100
+
+
+def spin_between_walls(c_dt: float, integrator: str = "gear", steps: int = 1500) -> float:
+    """A disk wedged between two fixed wall disks, spinning: the tangential dashpots damp
+    theta'' = -(4 k_t/m) theta - 4 gamma_t theta' (I = m R^2/2, two contacts). Returns the
+    spin after `steps` over the initial spin, for 4 gamma_t dt = c_dt (dt = 0.02)."""
+    gamma_n = -2 * math.log(0.5)  # kondic
+    s = pair_system([[5.0, 5.0], [4.01, 5.0], [5.99, 5.0]], np.zeros((3, 2)),
+                    omega=(1e-6, 0.0, 0.0), radii=(0.5, 0.5, 0.5),
+                    kinds=(SYSTEM, BOTTOM, BOTTOM), damping="kondic", integrator=integrator,
+                    gamma_t_over_gamma_n=c_dt / (4 * gamma_n * 0.02))  # fmt: skip
+    s.advance(steps)
+    return abs(s.omega[0]) / 1e-6
+
+
+def test_gear_is_unstable_past_its_damping_bound():
+    """The linear bound of Gear's corrector, c dt < 0.30 (validation/gear.py), holds in the
+    engine: a spin mode damped at c dt = 0.28 dies out, at 0.32 it grows; Verlet (bound 2)
+    damps both. The config refuses a dt past the bound (docs/physics.md, stability)."""
+    assert spin_between_walls(0.28) < 1e-3
+    assert spin_between_walls(0.32) > 1e3
+    assert spin_between_walls(0.32, "verlet") < 1e-3
+    with pytest.raises(ConfigError, match=r"'dt' = 0.02 is too large .* needs dt <= 0.00853"):
+        Config().replace(restitution=0.1)
+    assert Config().replace(restitution=0.1, dt=0.0085).dt == 0.0085
+    assert Config().replace(restitution=0.1, integrator="verlet").integrator == "verlet"

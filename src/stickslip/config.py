@@ -17,7 +17,7 @@ from pathlib import Path
 
 import tomli_w
 
-from stickslip.dem.damping import DAMPINGS
+from stickslip.dem.damping import DAMPINGS, fastest_contact_mode, stable_dt
 from stickslip.errors import ConfigError
 
 PRESETS = ("paper", "demo")
@@ -255,6 +255,19 @@ def _checks(cfg: Config):
         ),
     )
     yield "integrator", cfg.integrator in ("gear", "verlet"), "must be 'gear' or 'verlet'"
+    if cfg.integrator in ("gear", "verlet") and cfg.damping in DAMPINGS and 0 < cfg.restitution < 1:
+        mode = damped_mode(cfg)
+        limit = stable_dt(cfg.integrator, mode)
+        yield (
+            "dt",
+            cfg.dt <= limit,
+            (
+                f"is too large for integrator '{cfg.integrator}' with this damping: the "
+                f"fastest damped contact mode relaxes at {mode:.3g} / tau_c, which needs "
+                f"dt <= {limit:.3g} (docs/physics.md, stability)"
+                + ("; or use integrator = 'verlet'" if cfg.integrator == "gear" else "")
+            ),
+        )
     yield "skin", 0 < cfg.skin <= 1, "must lie in (0, 1] d"
     yield "threads", cfg.threads >= 0, "must be >= 0"
     yield "relax_ratio", cfg.relax_ratio > 0, "must be positive"
@@ -263,6 +276,13 @@ def _checks(cfg: Config):
     for key in ("sample_every", "frame_every", "checkpoint_every"):
         yield key, getattr(cfg, key) >= 1, "must be >= 1"
     yield "max_overlap", 0 < cfg.max_overlap < 1, "must lie in (0, 1)"
+
+
+def damped_mode(cfg: Config) -> float:
+    """Rate (1 / tau_c) of the fastest damped contact mode of the cell (dem.damping)."""
+    return fastest_contact_mode(cfg.damping, cfg.restitution, cfg.k_n, collision_time(cfg),
+                                cfg.gamma_t_over_gamma_n, cfg.large_diameter**2,
+                                cfg.wall_rotation == "free")  # fmt: skip
 
 
 def collision_time(cfg: Config) -> float:

@@ -88,3 +88,34 @@ def gamma_coefficients(damping: str, e: float, tau_c: float) -> tuple[float, flo
     if damping == "none":
         return 0.0, 0.0
     raise ValueError(f"unknown damping {damping!r} (choose from {', '.join(DAMPINGS)})")
+
+
+# Linear stability of the integrators for a damped mode x'' = -w0^2 x - c x' at the
+# contact stiffness of the cell (w0 dt < 0.1): Gear's five-value corrector contracts for
+# c dt < 0.30 (either c0; validation/gear.py), velocity Verlet for c dt < 2.
+STABLE_DAMPING = {"gear": 0.30, "verlet": 2.0}
+MODE_CONTACTS = 3  # contacts damping one mode of a disk together (docs/physics.md)
+
+
+def fastest_contact_mode(damping: str, e: float, k_n: float, tau_c: float, gt_ratio: float,
+                         large_mass: float, free_wall: bool) -> float:  # fmt: skip
+    """Rate (1/tau_c) of the fastest damped relative mode of one contact, over the pair
+    types of the cell (small m = 1, large m = large_mass, wall disks small): the normal
+    mode damps at gamma_n, the tangential one with both spins at gamma_t m_eff (1/m_i +
+    R_i^2/I_i + 1/m_j + R_j^2/I_j) = 3 gamma_t (a locked wall disk adds nothing, a free
+    one 2 gamma_t m_i / m_w)."""
+    g0, g1 = gamma_coefficients(damping, e, tau_c)
+    fastest = 0.0
+    for m_i in (1.0, large_mass):
+        partners = [(m_i * m_j / (m_i + m_j), 3.0) for m_j in (1.0, large_mass)]
+        partners.append((m_i, 3.0 + (2.0 * m_i if free_wall else 0.0)))  # wall disk m = 1
+        for m_eff, tangential in partners:
+            gamma_n = g0 + g1 * math.sqrt(k_n / m_eff)
+            fastest = max(fastest, gamma_n, tangential * gt_ratio * gamma_n)
+    return fastest
+
+
+def stable_dt(integrator: str, fastest_mode: float) -> float:
+    """Largest dt at which the integrator stays stable with this damping (inf if none)."""
+    rate = MODE_CONTACTS * fastest_mode
+    return STABLE_DAMPING[integrator] / rate if rate > 0 else math.inf
