@@ -315,6 +315,7 @@ def _counts(ds: Mapping[str, h5py.Dataset], rows: Mapping[str, int] | None = Non
 
 # HDF5 errors as h5py raises them (KeyError: an object that cannot be opened)
 _HDF5_ERRORS = (OSError, RuntimeError, KeyError)
+_RETRY_PAUSES = (0.001, 0.004, 0.016, 0.064)  # seconds, in a file a writer has open
 
 
 def _stored_within(ds: h5py.Dataset, row: int, size: int) -> bool:
@@ -871,8 +872,9 @@ class WallSeries(Mapping):
     def __getitem__(self, name: str) -> np.ndarray:
         if name not in WALL_COLUMNS:
             raise KeyError(name)
-        with self._run._reading(f"the wall series ({name})"):
-            return self._run._ds[f"wall/{name}"][: self._run.n_samples]
+        run = self._run
+        return run._read(f"the wall series ({name})",
+                         lambda: run._ds[f"wall/{name}"][: run.n_samples])  # fmt: skip
 
     def __iter__(self) -> Iterator[str]:
         return iter(WALL_COLUMNS)
@@ -903,14 +905,23 @@ class Run:
         self.path = Path(path)
         self.salvage = salvage
         block = _superblock(self.path)
+        for pause in _RETRY_PAUSES if block.open_for_writing else ():
+            try:
+                return self._open(block)
+            except DamagedRunError:  # or caught a live writer's metadata half written
+                time.sleep(pause)
+                block = _superblock(self.path)
+        self._open(block)
+
+    def _open(self, block: Superblock) -> None:
         self._h5 = _open_for_read(self.path, block)
         try:
-            self._open(block)
+            self._check(block)
         except BaseException:
             self._h5.close()
             raise
 
-    def _open(self, block: Superblock) -> None:
+    def _check(self, block: Superblock) -> None:
         self._size = block.size
         problem = f"cut short at {block.size:,} of {block.eof:,} bytes" if block.cut_short else ""
         try:
@@ -957,16 +968,32 @@ class Run:
             self.n_samples, self.n_frames = _intact_counts(self._h5, self._size, verify=True)
             self._lost = (self.n_samples, self.n_frames) != _totals(self._h5)
         else:
-            with self._reading("the sample and frame counts"):
-                self.n_samples, self.n_frames = _counts(self._ds)
+            counts = self._read("the sample and frame counts", lambda: _counts(self._ds))
+            self.n_samples, self.n_frames = counts
             self._lost = False
         self._n_snapshots = self._count_snapshots()
 
-    @contextmanager
-    def _reading(self, what: str):
+    def _read(self, what: str, read):
+        """``read()``, its HDF5 errors raised as `DamagedRunError` naming ``what``."""
         with _damage(self.path, f"cannot read {what}; stickslip salvage {self.path} "
                      "-o OUT.h5 copies what is intact"):  # fmt: skip
-            yield
+            return self._retry(read)
+
+    def _retry(self, read):
+        """``read()``, tried again a few times in a file a writer has open (a chunk read
+        while the writer rewrites it fails its checksum)."""
+        for pause in _RETRY_PAUSES if self._h5.swmr_mode else ():
+            try:
+                return read()
+            except _HDF5_ERRORS:
+                time.sleep(pause)
+        return read()
+
+    def _phase_rows(self) -> list[tuple]:
+        ds = self._h5["parameters/phases"]
+        if self._h5.swmr_mode:
+            ds.refresh()
+        return ds[()].tolist()
 
     @property
     def phases(self) -> list[dict]:
@@ -975,11 +1002,7 @@ class Run:
         Salvaged with samples lost: the phases that end by the last intact sample.
         """
         try:
-            with self._reading("the phases table"):
-                ds = self._h5["parameters/phases"]
-                if self._h5.swmr_mode:
-                    ds.refresh()
-                rows = ds[()].tolist()
+            rows = self._read("the phases table", self._phase_rows)
         except DamagedRunError:
             if not self.salvage:
                 raise
@@ -993,9 +1016,7 @@ class Run:
     def refresh(self) -> None:
         """See data flushed by a live writer since opening (no-op for a closed file)."""
         if self._h5.swmr_mode:
-            with self._reading("what the writer flushed"):
-                for ds in self._ds.values():
-                    ds.refresh()
+            self._read("what the writer flushed", lambda: [d.refresh() for d in self._ds.values()])
         self._count()
 
     def _count_snapshots(self) -> int:
@@ -1003,12 +1024,10 @@ class Run:
         if "snapshots" not in self._h5:
             return 0
         snaps = self._h5["snapshots"]
-        with self._reading("the snapshot index"):
-            if self._h5.swmr_mode:
-                for name in ("sample", "offsets", "bytes"):
-                    snaps[name].refresh()
-            if not self.salvage:
-                return min(snaps["sample"].shape[0], snaps["offsets"].shape[0] - 1)
+        if self._h5.swmr_mode:
+            self._read("the snapshot index", lambda: [snaps[n].refresh() for n in snaps])
+        if not self.salvage:
+            return min(snaps["sample"].shape[0], snaps["offsets"].shape[0] - 1)
         rows = {n: _intact_rows(snaps, n, self._size, True) for n in ("sample", "offsets", "bytes")}
         n = min(rows["sample"], rows["offsets"] - 1)
         if n <= 0:
@@ -1021,15 +1040,14 @@ class Run:
         """Sample counts after which a complete restart state was stored (for replay)."""
         if not self._n_snapshots:
             return np.empty(0, np.int64)
-        with self._reading("the snapshot index"):
-            return self._h5["snapshots/sample"][: self._n_snapshots]
+        return self._read("the snapshot index",
+                          lambda: self._h5["snapshots/sample"][: self._n_snapshots])  # fmt: skip
 
     def snapshot(self, k: int) -> dict[str, np.ndarray]:
         """The k-th stored restart state (arrays of `System.state()`)."""
         snaps = self._h5["snapshots"]
-        with self._reading(f"snapshot {k}"):
-            a, b = snaps["offsets"][k : k + 2]
-            blob = snaps["bytes"][a:b].tobytes()
+        a, b = self._read(f"snapshot {k}", lambda: snaps["offsets"][k : k + 2])
+        blob = self._read(f"snapshot {k}", lambda: snaps["bytes"][a:b].tobytes())
         with np.load(io.BytesIO(blob), allow_pickle=False) as z:
             return {name: z[name] for name in z.files}
 
@@ -1058,11 +1076,10 @@ class Run:
         """Frames a..b-1; on damage, those before the first damaged frame, then an error
         naming it."""
         if b - a == 1:
-            with self._reading(f"frame {a}"):
-                arrays = self._read_arrays(a, b)
+            arrays = self._read(f"frame {a}", lambda: self._read_arrays(a, b))
         else:
             try:
-                arrays = self._read_arrays(a, b)
+                arrays = self._retry(lambda: self._read_arrays(a, b))
             except _HDF5_ERRORS:
                 for k in range(a, b):
                     yield from self._read_block(k, k + 1)
