@@ -6,6 +6,7 @@ import textwrap
 
 import h5py
 import numpy as np
+import pandas as pd
 import pytest
 
 from stickslip.checkpoint import load_checkpoint
@@ -13,6 +14,8 @@ from stickslip.cli import main
 from stickslip.config import Config
 from stickslip.dem.system import System
 from stickslip.errors import InstabilityError
+from stickslip.forecast import strided_measures
+from stickslip.measures.strided import rows_path
 from stickslip.run import checkpoint_path, simulate
 from stickslip.store import open_run
 
@@ -111,12 +114,15 @@ else:  # die in the per-sample production that observers get
 """
 
 
-@pytest.mark.parametrize("kill_at,compiled", [(5, False), (57, False), (20, True)])
-def test_resume_after_kill_equals_uninterrupted_run(tmp_path, kill_at, compiled):
-    cfg = tiny()
+@pytest.mark.parametrize("kill_at,compiled,every", [(5, False, 20), (57, False, 20),
+                                                    (20, True, 20), (20, True, 21)])  # fmt: skip
+def test_resume_after_kill_equals_uninterrupted_run(tmp_path, kill_at, compiled, every):
+    # checkpoint_every 21: a checkpoint falls between the two frames of a measure row
+    cfg = tiny(checkpoint_every=every)
     whole = simulate(cfg, tmp_path / "whole.h5", progress=False)
     killed = tmp_path / "killed.h5"
-    script = textwrap.dedent(KILLER.format(cfg=TINY, kill_at=kill_at, compiled=compiled))
+    changed = TINY | {"checkpoint_every": every}
+    script = textwrap.dedent(KILLER.format(cfg=changed, kill_at=kill_at, compiled=compiled))
     proc = subprocess.run([sys.executable, "-c", script, str(killed)], capture_output=True)
     assert proc.returncode == 9, proc.stderr.decode()
     assert checkpoint_path(killed).exists()
@@ -124,11 +130,44 @@ def test_resume_after_kill_equals_uninterrupted_run(tmp_path, kill_at, compiled)
         _, meta = load_checkpoint(checkpoint_path(killed))
         with open_run(killed) as run:
             assert run.n_samples > meta["progress"]["samples"] > 0
+        if every == 21:  # resumed from the first frame of the measure row of sample 20
+            assert meta["progress"]["samples"] == 21
     simulate(cfg, killed, resume=True, progress=False)
     a, b = all_datasets(whole), all_datasets(killed)
     assert a.keys() == b.keys()
     for name in a:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    rows_whole, rows_killed = strided_measures(whole, 10), strided_measures(killed, 10)
+    assert len(rows_whole) == 12  # samples 0, 10, ..., 110, measured during production
+    pd.testing.assert_frame_equal(rows_whole, rows_killed, check_exact=True)
+
+
+def test_rows_measured_in_production_equal_replayed_rows(tmp_path):
+    cfg = tiny(samples=95, checkpoint_every=31, frame_every=7)  # unstored frames: replayed
+    path = simulate(cfg, tmp_path / "run.h5", progress=False, measure_every=3)
+    made = strided_measures(path, 3)
+    assert made["sample"].tolist() == list(range(0, 94, 3))
+    assert strided_measures(path, 2)["sample"].tolist() == list(range(0, 94, 2))  # replayed
+    rows_path(path).rename(tmp_path / "aside.npz")
+    replayed = strided_measures(path, 3)
+    pd.testing.assert_frame_equal(made, replayed, check_exact=True)
+    assert not made[["W2B0", "W2B1", "r_bc", "Z"]].isna().any().any()
+    no_rows = simulate(cfg, tmp_path / "plain.h5", progress=False, measure_every=0)
+    assert not rows_path(no_rows).exists()
+    a, b = all_datasets(path), all_datasets(no_rows)  # measuring changes nothing stored
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_rows_of_another_run_are_not_used(tmp_path):
+    cfg = tiny(samples=40, frame_every=7)
+    first = simulate(cfg, tmp_path / "a.h5", progress=False)
+    other = simulate(cfg.replace(seed=2), tmp_path / "b.h5", progress=False)
+    rows_path(other).replace(rows_path(first))  # a sidecar that does not belong to `first`
+    replayed = strided_measures(first, 10)
+    simulate(cfg, tmp_path / "c.h5", progress=False)
+    pd.testing.assert_frame_equal(replayed, strided_measures(tmp_path / "c.h5", 10),
+                                  check_exact=True)  # fmt: skip
 
 
 def test_refuses_to_overwrite_and_force_replaces(tmp_path, capsys):

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import html
 import json
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,9 +24,9 @@ from tqdm import tqdm
 
 from stickslip.analysis import run_events, windows
 from stickslip.checkpoint import atomic_replace
+from stickslip.config import from_dict
 from stickslip.events import SlipEvents
-from stickslip.measures.networks import system_contacts
-from stickslip.measures.pipeline import COLUMNS, frame_diagrams, frame_measures, pair_measures
+from stickslip.measures import strided
 from stickslip.replay import frame_source
 from stickslip.store import open_run
 
@@ -35,45 +36,43 @@ from stickslip.store import open_run
 def strided_measures(run_path, stride: int, *, progress: bool = False) -> pd.DataFrame:
     """Every measure (COLUMNS) at production samples 0, stride, 2 stride, ...
 
-    Row s is measured from the replayed frames s and s+1 (pair measures complete); the
-    `sample` column holds s (the replay checks every frame against the stored wall).
-    Samples whose s+1 is past the run's end are left out.
+    Row s is measured from frames s and s+1 (pair measures complete); the `sample`
+    column holds s. Samples whose s+1 is past the run's end are left out. The rows the
+    run measured during production (stickslip.measures.strided) are read when they
+    match; otherwise the frames are replayed (the replay checks every frame against the
+    stored wall) and measured here, with the same result bit for bit.
     """
     if int(stride) != stride or stride < 1:
         raise ValueError(f"stride must be a positive integer, got {stride}")
     with open_run(run_path) as run:
         cell, n = run.cell, run.n_samples
-    samples = np.arange(0, max(n - 1, 0), int(stride))
+        config = from_dict(tomllib.loads(run.config_toml), source=str(run_path)).to_dict()
+    recorded = strided.recorded_rows(run_path, int(stride), config, n)
+    if recorded is not None:
+        return recorded
+    samples = strided.expected_samples(int(stride), n)
     wanted = set(samples.tolist())
     frames = frame_source(run_path)
     bar = tqdm(total=samples.size, desc="  forecast measures", unit="sample",
                disable=not progress, mininterval=1.0)  # fmt: skip
-    rows = []
+    found, rows = [], []
     for a, b in windows(samples, 0, n):
         for sample, row in _span_rows(cell, frames(a, b), a, wanted):
-            rows.append([sample, *(row.get(c, np.nan) for c in COLUMNS)])
+            found.append(sample)
+            rows.append(row)
             bar.update(1)
     bar.close()
-    table = pd.DataFrame(rows, columns=["sample", *COLUMNS], dtype=float)
-    return table.astype({"sample": np.int64})
+    return strided.as_table(found, rows)
 
 
 def _span_rows(cell, frames, first: int, wanted: set):
-    """(sample, measures) for each wanted sample whose next frame is in `frames`."""
+    """(sample, row) for each wanted sample whose next frame is in `frames`."""
     prev = None
     for sample, frame in enumerate(frames, start=first):
-        sc = system_contacts(cell, frame)
-        cur = (frame, sc, frame_diagrams(cell, frame, sc=sc))
+        cur = strided.measured(cell, frame)
         if prev is not None and sample - 1 in wanted:
-            yield sample - 1, _pair_row(cell, prev, cur)
+            yield sample - 1, strided.pair_row(cell, prev, cur)
         prev = cur
-
-
-def _pair_row(cell, a, b) -> dict[str, float]:
-    (fa, sa, da), (fb, sb, db) = a, b
-    row = frame_measures(cell, fa, sc=sa, diagrams=da)
-    row.update(pair_measures(cell, fa, fb, sc_a=sa, sc_b=sb, diagrams_a=da, diagrams_b=db))
-    return row
 
 
 # ----------------------------------------------------------------------------- labels

@@ -37,12 +37,14 @@ from stickslip.config import Config, from_dict
 from stickslip.dem.system import System
 from stickslip.errors import StickslipError
 from stickslip.frame import Frame
+from stickslip.measures.strided import RowRecorder, identity
 from stickslip.store import RunFileError, RunWriter, open_run
 
 PHASES = ("relax", "prepare", "discard", "production")
 ENGINES = ("stickslip", "lammps")
 RELAX_CHECK = 100  # steps between E_k/E_p checks while relaxing
 RECORD_CHUNK = 256  # production samples per compiled call (and progress update) at most
+MEASURE_EVERY = 10  # samples between the forecast's measure rows made during production
 
 
 @dataclasses.dataclass
@@ -69,6 +71,9 @@ class Simulation:
 
     observers: callables receiving every stored Frame (for in-situ analysis).
     engine: "stickslip" (stickslip.dem) or "lammps" (stickslip.backends.lammps).
+    measure_every: the stride of the forecast's measure rows, measured during production
+    into the run's sidecar (stickslip.measures.strided); 0: none. Only the stickslip
+    engine measures them.
     """
 
     def __init__(
@@ -79,6 +84,7 @@ class Simulation:
         observers: tuple[Callable[[Frame], None], ...] = (),
         progress: bool = True,
         engine: str = "stickslip",
+        measure_every: int = MEASURE_EVERY,
     ):
         if engine not in ENGINES:
             raise StickslipError(f"unknown engine {engine!r} (choose from {', '.join(ENGINES)})")
@@ -92,6 +98,8 @@ class Simulation:
         self.system: System | None = None
         self.writer: RunWriter | None = None
         self.at = Progress()
+        self.measure_every = int(measure_every) if engine == "stickslip" else 0
+        self.rows: RowRecorder | None = None
 
     # ---- starting -----------------------------------------------------------------------
     def start(self, *, force: bool = False) -> None:
@@ -119,6 +127,8 @@ class Simulation:
                 )
             except StickslipError as exc:
                 failure = exc
+            if self.measure_every and failure is None:
+                self.rows = RowRecorder.fresh(self.path, *self._rows_args())
         else:  # an MPI rank other than 0 writes nothing
             self.writer, self.observers, self.show_progress = _NullWriter(), (), False
         self._all_ranks_stop_on(failure)
@@ -164,6 +174,15 @@ class Simulation:
         self.writer = RunWriter.reopen(
             self.path, self.at.samples, self.at.frames, n_phases=self.at.phase
         )
+        if self.measure_every:
+            self.rows = RowRecorder.resumed(self.path, *self._rows_args(), done=self.at.samples)
+            if self.rows is not None and self.at.name == "production":
+                self.rows.after_sample(self.at.samples, self.system.frame)
+
+    def _rows_args(self) -> tuple:
+        """What a RowRecorder of this run is made with, after its path."""
+        return (self.system.cell, self.measure_every, self.cfg.samples,
+                identity(self.cfg.to_dict()))  # fmt: skip
 
     # ---- running ------------------------------------------------------------------------
     def run(self) -> Path | None:
@@ -216,11 +235,15 @@ class Simulation:
             while self.at.samples < cfg.samples:
                 n = min(RECORD_CHUNK, cfg.samples - self.at.samples,
                         cfg.checkpoint_every - self.at.samples % cfg.checkpoint_every)  # fmt: skip
+                if self.rows is not None:  # end the chunk where a measure row needs a frame
+                    n = min(n, self.rows.next_stop(self.at.samples) - self.at.samples)
                 if in_place:  # compiled: the engine writes into the file's buffer
                     self.writer.record_from(self.system, n, cfg.sample_every)
                 else:
                     for sample in range(self.at.samples, self.at.samples + n):
                         self._sample(sample)
+                if self.rows is not None:
+                    self.rows.after_sample(self.at.samples + n, self.system.frame)
                 self.at.frames = self.writer.n_frames
                 self.at.samples += n
                 self.at.phase_steps += n * cfg.sample_every
@@ -270,6 +293,8 @@ class Simulation:
         if self.at.name == "production":
             self.writer.append_snapshot(self.at.samples, state)
         self.writer.flush()
+        if self.rows is not None:  # the rows, then the checkpoint that vouches for them
+            self.rows.save()
         meta = {"config": self.cfg.to_toml(), "progress": dataclasses.asdict(self.at)}
         save_checkpoint(checkpoint_path(self.path), state, meta)
 
@@ -338,10 +363,13 @@ def simulate(
     progress: bool = True,
     observers=(),
     engine: str = "stickslip",
+    measure_every: int = MEASURE_EVERY,
 ) -> Path | None:
     """Run the whole protocol of cfg into the trajectory file `path`; returns the path
-    (None on the MPI ranks of a LAMMPS run that do not write)."""
-    sim = Simulation(cfg, path, observers=observers, progress=progress, engine=engine)
+    (None on the MPI ranks of a LAMMPS run that do not write). measure_every: see
+    Simulation."""
+    sim = Simulation(cfg, path, observers=observers, progress=progress, engine=engine,
+                     measure_every=measure_every)  # fmt: skip
     if resume:
         sim.resume()
     else:

@@ -1,0 +1,188 @@
+"""The forecast's measure rows (every `stride`-th production sample), measured while the
+run is produced, so that the forecast needs no second pass over the trajectory.
+
+Row s (s = 0, stride, 2 stride, ...; only where sample s + 1 exists) holds every measure
+of frame s (`pipeline.COLUMNS`), its pair measures against frame s + 1 included, exactly
+as `stickslip.forecast.strided_measures` computes them from replayed frames: the engine
+is deterministic, so the frames are the same bit for bit, and so are the rows.
+
+The rows are kept in a sidecar file beside the run, RUN.h5.rows.npz, rewritten whole and
+atomically at every checkpoint. A resumed run keeps the rows whose two frames came before
+its checkpoint and measures the rest again, so a killed and resumed run ends with the
+rows of an uninterrupted one. A sidecar that does not match the run (another config or
+stride, rows missing) is ignored, and the forecast replays the run instead.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..checkpoint import atomic_replace
+from ..frame import Cell, Frame
+from .networks import system_contacts
+from .pipeline import COLUMNS, frame_diagrams, frame_measures, pair_measures
+
+
+def rows_path(run_path) -> Path:
+    """The sidecar of a run file: RUN.h5.rows.npz."""
+    run_path = Path(run_path)
+    return run_path.with_name(run_path.name + ".rows.npz")
+
+
+def wanted(sample: int, stride: int, n_samples: int) -> bool:
+    """True if production sample `sample` (0-based) starts a row of a run of n_samples."""
+    return sample % stride == 0 and sample + 1 < n_samples
+
+
+def expected_samples(stride: int, n_samples: int) -> np.ndarray:
+    """The samples with a row in a run of n_samples samples."""
+    return np.arange(0, max(n_samples - 1, 0), stride, dtype=np.int64)
+
+
+# ----------------------------------------------------------------------------- measuring
+
+
+def measured(cell: Cell, frame: Frame):
+    """What a frame's row and its pair measures need: (frame, contacts, diagrams)."""
+    sc = system_contacts(cell, frame)
+    return frame, sc, frame_diagrams(cell, frame, sc=sc)
+
+
+def pair_row(cell: Cell, a, b) -> np.ndarray:
+    """The COLUMNS row of frame a, pair measures against frame b (both from `measured`)."""
+    (fa, sa, da), (fb, sb, db) = a, b
+    row = frame_measures(cell, fa, sc=sa, diagrams=da)
+    row.update(pair_measures(cell, fa, fb, sc_a=sa, sc_b=sb, diagrams_a=da, diagrams_b=db))
+    return np.array([row.get(c, np.nan) for c in COLUMNS], dtype=np.float64)
+
+
+def as_table(samples, values) -> pd.DataFrame:
+    """The strided measure table: a `sample` column (int64), then COLUMNS."""
+    values = np.asarray(values, dtype=np.float64).reshape(len(samples), len(COLUMNS))
+    table = pd.DataFrame(values, columns=list(COLUMNS))
+    table.insert(0, "sample", np.asarray(samples, dtype=np.int64))
+    return table
+
+
+# ----------------------------------------------------------------------------- recording
+
+
+class RowRecorder:
+    """Measures the rows while a run is produced and keeps them in the run's sidecar.
+
+    Call `after_sample(done, frame_of)` whenever the engine has completed `done`
+    production samples (frame_of() gives the current frame), `save()` before every
+    checkpoint. identity: `identity(cfg.to_dict())` of the run.
+    """
+
+    def __init__(self, path, cell: Cell, stride: int, n_samples: int, identity: dict):
+        if int(stride) != stride or stride < 1:
+            raise ValueError(f"the measure stride must be a positive integer, got {stride}")
+        self.path = rows_path(path)
+        self.cell, self.stride, self.n_samples = cell, int(stride), int(n_samples)
+        self.identity = identity
+        self.samples: list[int] = []
+        self.values: list[np.ndarray] = []
+        self._open = None  # (sample, measured) of a row waiting for its next frame
+        self._saved = -1
+
+    @classmethod
+    def fresh(cls, path, cell, stride, n_samples, identity) -> RowRecorder:
+        """A new run: any old sidecar is removed."""
+        rows_path(path).unlink(missing_ok=True)
+        return cls(path, cell, stride, n_samples, identity)
+
+    @classmethod
+    def resumed(cls, path, cell, stride, n_samples, identity, done: int):
+        """A run resumed after `done` production samples: the sidecar's rows whose two
+        frames both came before (the rest are measured again). None if the sidecar
+        lacks some of them or belongs to another run: the run then records no rows."""
+        rec = cls(path, cell, stride, n_samples, identity)
+        keep = expected_samples(rec.stride, done)  # rows with s + 1 < done
+        loaded = _load(rec.path)
+        if keep.size == 0:
+            return rec
+        if loaded is None or loaded[2] != identity or loaded[3] != rec.stride:
+            rec.path.unlink(missing_ok=True)
+            return None
+        samples, values = loaded[0], loaded[1]
+        if samples.size < keep.size or not np.array_equal(samples[: keep.size], keep):
+            rec.path.unlink(missing_ok=True)
+            return None
+        rec.samples = samples[: keep.size].tolist()
+        rec.values = list(values[: keep.size])
+        return rec
+
+    def next_stop(self, done: int) -> int:
+        """After how many production samples (> done) the recorder next needs a frame;
+        n_samples if none."""
+        if self._open is not None:
+            return self._open[0] + 2
+        s = -(-done // self.stride) * self.stride
+        return s + 1 if wanted(s, self.stride, self.n_samples) else self.n_samples
+
+    def after_sample(self, done: int, frame_of) -> None:
+        """The engine has completed `done` production samples: measure if a row needs it."""
+        s = done - 1
+        if self._open is not None and self._open[0] == s - 1:
+            cur = measured(self.cell, frame_of())
+            self.samples.append(s - 1)
+            self.values.append(pair_row(self.cell, self._open[1], cur))
+            self._open = None
+        if wanted(s, self.stride, self.n_samples):
+            self._open = (s, measured(self.cell, frame_of()))
+
+    def save(self) -> None:
+        """Write the rows so far (whole file, atomic replace), if any were added."""
+        if len(self.samples) == self._saved:
+            return
+        values = np.array(self.values, dtype=np.float64).reshape(-1, len(COLUMNS))
+        buf = io.BytesIO()
+        np.savez(buf, allow_pickle=False, sample=np.array(self.samples, dtype=np.int64),
+                 values=values, stride=np.int64(self.stride),
+                 columns=np.array(COLUMNS), identity=np.array(self.identity))  # fmt: skip
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        tmp.write_bytes(buf.getvalue())
+        atomic_replace(tmp, self.path)
+        self._saved = len(self.samples)
+
+
+def identity(config: dict) -> str:
+    """The config values that make a trajectory, all but its length and thread count, as
+    JSON (config: a Config's to_dict())."""
+    return json.dumps({k: v for k, v in config.items() if k not in ("samples", "threads")},
+                      sort_keys=True)  # fmt: skip
+
+
+def _load(path: Path):
+    """(samples, values, identity, stride) of a sidecar, or None if absent or unreadable."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if tuple(z["columns"].tolist()) != tuple(COLUMNS):
+                return None
+            return (z["sample"], z["values"], str(z["identity"]),
+                    int(z["stride"]))  # fmt: skip
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+# ----------------------------------------------------------------------------- reading
+
+
+def recorded_rows(run_path, stride: int, config: dict, n_samples: int) -> pd.DataFrame | None:
+    """The rows recorded for a run (its Config's to_dict(), its sample count), or None
+    if its sidecar is absent, of another stride or run, or lacks a row."""
+    loaded = _load(rows_path(run_path))
+    if loaded is None:
+        return None
+    samples, values, ident, got_stride = loaded
+    if got_stride != stride or ident != identity(config):
+        return None
+    if not np.array_equal(samples, expected_samples(stride, n_samples)):
+        return None
+    return as_table(samples, values)
