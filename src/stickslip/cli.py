@@ -20,6 +20,7 @@ EPILOG = """examples:
   stickslip simulate my.toml -o run.h5 --resume continue a killed run
   mpirun -np 4 stickslip simulate paper -o paper.h5 --engine lammps
   stickslip info run.h5                         what a run file holds
+  stickslip salvage cut.h5 -o ok.h5             the intact part of a damaged run file
   stickslip measures run.h5 -o run.parquet      every measure of the paper, per sample
   stickslip calibrate --example > spec.toml     search parameters for slip statistics
 """
@@ -80,8 +81,16 @@ def cmd_measures(args) -> int:
         )
     else:
         with open_run(args.run) as run:
-            table = measure_table(run.cell, run.frames(), progress=not args.quiet)
+            table = measure_table(run.cell, run.frames(), progress=not args.quiet, source=args.run)
     print(f"wrote {write_table(table, out)} ({len(table)} frames)")
+    return 0
+
+
+def cmd_salvage(args) -> int:
+    from stickslip.store import salvage
+
+    n_samples, n_frames = salvage(args.run, args.output, overwrite=args.force)
+    print(f"wrote {args.output} ({n_samples} samples, {n_frames} frames)")
     return 0
 
 
@@ -279,6 +288,17 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("run", type=Path, metavar="RUN.h5")
     p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser(
+        "salvage",
+        help="copy what is intact of a cut-short or damaged run file",
+        description="Write a new run file with the intact samples, frames and snapshots "
+        "of a damaged one (every chunk is read and its checksum verified).",
+    )
+    p.add_argument("run", type=Path, metavar="RUN.h5")
+    p.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.h5")
+    p.add_argument("--force", action="store_true", help="replace an existing OUT.h5")
+    p.set_defaults(func=cmd_salvage)
 
     p = sub.add_parser(
         "measures",

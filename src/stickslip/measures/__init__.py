@@ -8,7 +8,9 @@ Stable public API: `persistence`, `total_persistence`, `wasserstein` (persistent
 from .contacts import broken_contacts, coordination, friction_measures
 from .kinematics import energies, kinetic_energy, potential_energy, speed_stats
 from .networks import (
+    MeasureError,
     SystemContacts,
+    check_frame,
     contact_network,
     differential_force_network,
     force_network,
@@ -34,10 +36,12 @@ __all__ = [
     "COLUMNS",
     "PAIR_COLUMNS",
     "MeasureAccumulator",
+    "MeasureError",
     "SystemContacts",
     "broken_contacts",
     "cauchy_stress",
     "cell_area",
+    "check_frame",
     "contact_network",
     "coordination",
     "dfn_percolation",

@@ -14,8 +14,37 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import StickslipError
 from ..frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame
 from ._kernels import geometry, member, merge_forces
+
+
+class MeasureError(StickslipError, ValueError):
+    """A frame the measures cannot take: the message names the frame and the contact."""
+
+
+def check_frame(cell: Cell, frame: Frame) -> None:
+    """Raise `MeasureError` naming the first contact (its row in the frame's list) that is
+    not a contact of the cell, or a system-system contact whose forces are not finite or
+    whose normal force is negative (force-network weights are force magnitudes)."""
+    c, n = frame.contacts, len(cell.radii)
+    if frame.positions.shape != (n, 2) or not np.all(np.isfinite(frame.positions)):
+        raise MeasureError(f"positions of shape {frame.positions.shape} not all finite, or "
+                           f"not the ({n}, 2) of the cell")  # fmt: skip
+    bad = np.flatnonzero((c.i < 0) | (c.j >= n) | (c.i >= c.j))
+    if bad.size:
+        k = int(bad[0])
+        raise MeasureError(f"contact {k} joins particles {c.i[k]} and {c.j[k]}: "
+                           f"not 0 <= i < j < {n}")  # fmt: skip
+    sys = system_mask(cell, c)
+    bad = np.flatnonzero(sys & ~(np.isfinite(c.fn) & np.isfinite(c.ft) & (c.fn >= 0)))
+    if bad.size:
+        k = int(bad[0])
+        raise MeasureError(
+            f"contact {k} (particles {c.i[k]} and {c.j[k]}) has fn = {c.fn[k]:.4g}, "
+            f"ft = {c.ft[k]:.4g}: force-network weights must be finite and >= 0"
+            + (f" ({bad.size} such contacts)" if bad.size > 1 else "")
+        )
 
 
 def system_mask(cell: Cell, contacts: Contacts) -> np.ndarray:
@@ -65,7 +94,8 @@ class SystemContacts:
 
 
 def system_contacts(cell: Cell, frame: Frame) -> SystemContacts:
-    """Select, sort and measure the system-system contacts of `frame`."""
+    """Select, sort and measure the system-system contacts of `frame` (`check_frame`)."""
+    check_frame(cell, frame)
     c = frame.contacts
     m = system_mask(cell, c)
     i, j = c.i[m].astype(np.int64), c.j[m].astype(np.int64)

@@ -45,6 +45,7 @@ from ..frame import Cell, Frame
 from .contacts import broken_contacts, coordination, friction_measures
 from .kinematics import energies, speed_stats
 from .networks import (
+    MeasureError,
     SystemContacts,
     differential_force_network,
     force_network,
@@ -148,11 +149,14 @@ class MeasureAccumulator:
     """Feed frames one at a time (e.g. from a live simulation); get the table at any time.
 
     Holds only the previous frame, its contacts and diagrams, plus one row of floats per frame.
+    A frame the measures cannot take raises `MeasureError` naming ``source`` (e.g. the run
+    file), the frame (``first`` + its position in the stream, and its step) and the contact.
     """
 
-    def __init__(self, cell: Cell, *, triangles: bool = True):
+    def __init__(self, cell: Cell, *, triangles: bool = True, source=None, first: int = 0):
         self.cell = cell
         self.triangles = triangles
+        self.source, self.first = source, first
         self._rows: list[np.ndarray] = []
         self._prev: tuple[Frame, SystemContacts, Diagrams, dict[str, float]] | None = None
 
@@ -161,6 +165,14 @@ class MeasureAccumulator:
 
     def add(self, frame: Frame) -> None:
         """Measure `frame`; complete the pair measures of the previous row."""
+        try:
+            self._add(frame)
+        except ValueError as exc:
+            where = f"{self.source}: " if self.source is not None else ""
+            raise MeasureError(f"{where}frame {self.first + len(self)} (step {frame.step}): "
+                               f"{exc}") from exc  # fmt: skip
+
+    def _add(self, frame: Frame) -> None:
         cell = self.cell
         sc = system_contacts(cell, frame)
         diagrams = frame_diagrams(cell, frame, sc=sc, triangles=self.triangles)
@@ -189,10 +201,18 @@ def _as_row(values: dict[str, float]) -> np.ndarray:
 
 
 def measure_table(
-    cell: Cell, frames: Iterable[Frame], *, progress: bool = False, triangles: bool = True
+    cell: Cell,
+    frames: Iterable[Frame],
+    *,
+    progress: bool = False,
+    triangles: bool = True,
+    source=None,
+    first: int = 0,
 ) -> pd.DataFrame:
-    """Stream `frames` (consecutive samples) through a `MeasureAccumulator`; return its table."""
-    acc = MeasureAccumulator(cell, triangles=triangles)
+    """Stream `frames` (consecutive samples) through a `MeasureAccumulator`; return its table.
+
+    ``source`` and ``first`` (the number of the first frame) name a frame in errors."""
+    acc = MeasureAccumulator(cell, triangles=triangles, source=source, first=first)
     if progress:
         from tqdm import tqdm
 
@@ -202,8 +222,8 @@ def measure_table(
     return acc.table()
 
 
-def _chunk_table(cell: Cell, frames: Sequence[Frame], last: bool, triangles: bool):
-    table = measure_table(cell, frames, triangles=triangles)
+def _chunk_table(cell: Cell, frames: Sequence[Frame], last: bool, triangles: bool, first: int):
+    table = measure_table(cell, frames, triangles=triangles, first=first)
     return table if last else table.iloc[:-1]
 
 
@@ -222,7 +242,8 @@ def measure_table_parallel(
     chunks = [frames[s : min(e + 1, n)] for s, e in zip(bounds[:-1], bounds[1:], strict=True)]
     lasts = [e >= n for e in bounds[1:]]
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        parts = list(pool.map(_chunk_table, [cell] * workers, chunks, lasts, [triangles] * workers))
+        parts = list(pool.map(_chunk_table, [cell] * workers, chunks, lasts,
+                              [triangles] * workers, bounds[:-1].tolist()))  # fmt: skip
     return pd.concat(parts, ignore_index=True)
 
 
