@@ -173,7 +173,13 @@ def apply_overrides(cfg: Config, assignments: list[str]) -> Config:
         key, sep, text = item.partition("=")
         if not sep:
             raise ConfigError(f"--set {item!r}: expected key=value")
-        key = key.strip().split(".")[-1]
+        group, _, key = key.strip().rpartition(".")
+        if group and group not in GROUPS:
+            raise ConfigError(f"--set {item.strip()!r}: unknown group '{group}' "
+                              f"(groups: {', '.join(GROUPS)})")  # fmt: skip
+        if group and _GROUP_OF.get(key, group) != group:
+            raise ConfigError(f"--set {item.strip()!r}: '{key}' is in [{_GROUP_OF[key]}], "
+                              f"not [{group}]")  # fmt: skip
         data[key] = _parse_value(text.strip())
     return from_dict(data, cfg, source="--set")
 
