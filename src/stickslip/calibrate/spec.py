@@ -343,6 +343,8 @@ def _search(path, data: dict, params: tuple[Param, ...]) -> dict:
         raise _fail(path, f"[search] schedule '{out['schedule']}' unknown "
                           f"(choose from {', '.join(SCHEDULES)})")  # fmt: skip
     if out["sampler"] == "cmaes":
+        if len(params) < 2:
+            raise _fail(path, "[search] sampler 'cmaes' needs at least two parameters")
         for p in params:
             if p.kind == "choice":
                 raise _fail(path, f"[search] sampler 'cmaes' needs continuous parameters; "

@@ -10,10 +10,13 @@ that were RUNNING when a study was killed are submitted again with their paramet
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import json
 import math
 import time
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 
@@ -44,13 +47,26 @@ def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
     run, is returned as ``error`` (one line) instead of raised."""
     start = time.perf_counter()
     try:
-        summary = run_point(cfg, path, detection)
+        with _exclusive(Path(path)):
+            summary = run_point(cfg, path, detection)
         record = run_record(run_events(path, detection), counted_time(cfg))
         record |= {"regime": summary["regime"], "run_status": summary["status"], "error": ""}
     except (StickslipError, ValueError) as exc:
         record = {"error": f"{type(exc).__name__}: {exc}".replace("\n", " ")}
     return record | {"seed": cfg.seed, "run": Path(path).name,
                      "wall_s": time.perf_counter() - start}  # fmt: skip
+
+
+@contextlib.contextmanager
+def _exclusive(path: Path):
+    """Hold an exclusive lock on ``path``.lock: a run a killed study left running on a
+    cluster's worker finishes before its resubmitted task reads or resumes the file."""
+    with open(path.with_name(path.name + ".lock"), "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def run_path(out: Path, number: int, seed: int) -> Path:
@@ -60,9 +76,11 @@ def run_path(out: Path, number: int, seed: int) -> Path:
 # ----------------------------------------------------------------------------- proposals
 
 
-def trial_seed(seed: int, number: int) -> int:
-    """The sampler seed of trial ``number`` of a study seeded ``seed``."""
-    return int(np.random.SeedSequence([seed, number]).generate_state(1)[0])
+def trial_seed(seed: int, number: int, name: str = "") -> int:
+    """The sampler seed of trial ``number`` of a study seeded ``seed`` (and of its
+    parameter ``name`` when drawn independently)."""
+    entropy = [seed, number] + ([zlib.crc32(name.encode())] if name else [])
+    return int(np.random.SeedSequence(entropy).generate_state(1)[0])
 
 
 def _sampler_factory(spec: Spec) -> Callable:
@@ -76,10 +94,11 @@ def _sampler_factory(spec: Spec) -> Callable:
 
 
 def trial_seeded_sampler(spec: Spec):
-    """An Optuna sampler that hands trial k to a fresh sampler seeded trial_seed(seed, k):
-    a proposal depends on the spec, its seed, k and the trials told before, not on the
-    draws this process made earlier, so a resumed study proposes what an uninterrupted
-    one would."""
+    """An Optuna sampler that hands trial k to a fresh sampler seeded trial_seed(seed, k)
+    (and each parameter it draws independently to one seeded by its name too): a proposal
+    depends on the spec, its seed, k and the trials before it, not on the draws this
+    process made earlier, so a resumed study proposes what an uninterrupted one would,
+    even for a trial that was killed halfway through its proposal."""
     import optuna
 
     factory = _sampler_factory(spec)
@@ -100,7 +119,8 @@ def trial_seeded_sampler(spec: Spec):
             return self._for(trial).sample_relative(study, trial, search_space)
 
         def sample_independent(self, study, trial, name, distribution):
-            return self._for(trial).sample_independent(study, trial, name, distribution)
+            own = factory(trial_seed(spec.seed, trial.number, name))
+            return own.sample_independent(study, trial, name, distribution)
 
         def before_trial(self, study, trial):
             self._for(trial).before_trial(study, trial)
@@ -112,14 +132,44 @@ def trial_seeded_sampler(spec: Spec):
     return TrialSeeded()
 
 
+@contextlib.contextmanager
+def study_lock(out: Path):
+    """Hold DIR/study.lock (released by the system when the process dies, even by kill
+    -9): one calibrate process per study folder. Refuses a folder in use."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "study.lock", "a") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise StickslipError(f"{out}: another calibrate process runs this study") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _drop_partial_line(journal: Path) -> None:
+    """Cut a journal to its last complete line: an operation a kill interrupted while
+    it was being written never happened (Optuna refuses lines after a partial one)."""
+    if not journal.exists():
+        return
+    data = journal.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with open(journal, "r+b") as handle:
+            handle.truncate(data.rfind(b"\n") + 1)
+
+
 def open_study(spec: Spec, out: Path):
     """The study of ``out`` (its journal file), created if new; a study made from another
-    spec (anything but the number of trials changed) is refused."""
+    spec (anything but the number of trials changed) is refused. Call it holding
+    study_lock(out): the journal's own lock file, if a killed process left one, is stale
+    then and removed."""
     import optuna
     from optuna.storages.journal import JournalFileBackend, JournalStorage
 
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "trials").mkdir(exist_ok=True)
+    (out / "trials").mkdir(parents=True, exist_ok=True)
+    (out / (JOURNAL + ".lock")).unlink(missing_ok=True)  # Optuna's lock: journal path + .lock
+    _drop_partial_line(out / JOURNAL)
     mine = json.dumps(spec.fingerprint(), indent=1, sort_keys=True)
     saved = out / FINGERPRINT
     if (out / JOURNAL).exists() and saved.exists() and saved.read_text() != mine:
@@ -217,6 +267,29 @@ def _best_text(study) -> str:
     return f"best {best.value:.3g} (#{best.number})"
 
 
+def _complete(study, frozen, distributions: dict) -> dict:
+    """The parameters of a RUNNING trial of an earlier process; those it had no time to
+    draw before it was killed are drawn now (by the same trial-seeded sampler)."""
+    if set(frozen.params) == set(distributions):
+        return frozen.params
+    import optuna
+
+    # FrozenTrial has no public id; Trial(study, id) is how ask-and-tell reaches a trial
+    trial = optuna.Trial(study, frozen._trial_id)
+    return {name: _suggest(trial, name, d) for name, d in distributions.items()}
+
+
+def _suggest(trial, name: str, distribution):
+    """trial.suggest_* for an Optuna distribution (a drawn parameter returns its value)."""
+    from optuna.distributions import CategoricalDistribution, IntDistribution
+
+    if isinstance(distribution, CategoricalDistribution):
+        return trial.suggest_categorical(name, distribution.choices)
+    if isinstance(distribution, IntDistribution):
+        return trial.suggest_int(name, distribution.low, distribution.high)
+    return trial.suggest_float(name, distribution.low, distribution.high, log=distribution.log)
+
+
 def _drive(study, spec: Spec, out: Path, client, total: int, slots: int, progress: bool,
            callback: Callable | None) -> None:  # fmt: skip
     """Keep ``slots`` trials in flight until the study holds ``total`` finished ones."""
@@ -226,8 +299,8 @@ def _drive(study, spec: Spec, out: Path, client, total: int, slots: int, progres
     distributions = {p.name: p.distribution() for p in spec.params}
     trials = study.get_trials(deepcopy=False)
     running = [t for t in trials if t.state == optuna.trial.TrialState.RUNNING]
-    # FrozenTrial has no public id; Trial(study, id) is how ask-and-tell reaches it again
-    pending = [_submit(client, spec, out, t.number, t._trial_id, t.params) for t in running]
+    pending = [_submit(client, spec, out, t.number, t._trial_id, _complete(study, t, distributions))
+               for t in running]  # fmt: skip
     done = len(trials) - len(running)
     bar = tqdm(total=max(total, done), initial=done, desc="calibrate", unit="trial",
                disable=not progress, dynamic_ncols=True)  # fmt: skip
@@ -260,25 +333,29 @@ def run_study(
     progress: bool = False,
     plots: bool = True,
     callback: Callable | None = None,
+    client=None,
 ) -> pd.DataFrame:
     """Run (or resume) the study of ``spec`` in ``out_dir`` until it holds ``trials``
     (default: the spec's) finished trials, as many in flight as the cluster has worker
     threads; write trials.csv, runs.csv, best.toml and the plots; return the trials
-    table. ``callback(study)`` is called after every finished trial."""
+    table. The cluster: ``client`` (a dask.distributed Client) if given, else
+    ``dask_client(workers, scheduler)``. ``callback(study)`` runs after every trial."""
     out = Path(out_dir).resolve()
-    study = open_study(spec, out)
     total = spec.trials if trials is None else trials
     if total < 1:
         raise SpecError(f"--trials must be >= 1, got {total}")
-    with dask_client(workers, scheduler) as client:
-        slots = max(1, sum(client.nthreads().values()))
-        _drive(study, spec, out, client, total, slots, progress, callback)
-    table = write_trials(study, spec, out)
-    write_best(study, spec, out)
-    if plots:
-        from stickslip.calibrate.plots import write_plots
+    with study_lock(out):
+        study = open_study(spec, out)
+        cluster = contextlib.nullcontext(client) if client else dask_client(workers, scheduler)
+        with cluster as dask:
+            slots = max(1, sum(dask.nthreads().values()))
+            _drive(study, spec, out, dask, total, slots, progress, callback)
+        table = write_trials(study, spec, out)
+        write_best(study, spec, out)
+        if plots:
+            from stickslip.calibrate.plots import write_plots
 
-        write_plots(study, spec, table, out)
+            write_plots(study, spec, table, out)
     return table
 
 
