@@ -1,8 +1,10 @@
 """LAMMPS dump import/export and GSD export (stickslip.io)."""
 
+import io
 import re
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from stickslip.analysis import run_events
@@ -216,3 +218,118 @@ def test_gsd_export_reads_back(run_path, tmp_path):
             np.testing.assert_array_equal(snap.log["bonds/ft"], c.ft)
             np.testing.assert_array_equal(snap.log["particles/omega"], frame.omega)
             assert snap.log["wall/x"][0] == frame.wall.x
+
+
+# ----------------------------------------------------------------------------- a LAMMPS run
+
+DENSITY = 1.27  # LAMMPS's atom_style sphere: m = DENSITY * 4/3 pi r^3, also in 2D
+NEGATIVE_FN = (-2.75e-5, -1.0e-5)  # a separating pair's unclipped dashpot, in frame 3
+
+
+def _lammps_cell(rng, columns=20, rows=12, dx=0.98, dy=0.9):
+    """(ids, types, x, y, radii): 240 bidisperse system disks (type 1) in offset rows,
+    a row of bottom (type 2) and top (type 3) wall disks; ids in shuffled order."""
+    c, r = np.meshgrid(np.arange(columns), np.arange(rows))
+    x = ((c + 0.5 * (r % 2)) * dx).ravel()
+    y = (1.0 + dy * r).ravel()
+    radii = np.where(rng.random(x.size) < 0.25, 0.625, 0.5)
+    wall_x = np.arange(columns) * dx
+    x = np.concatenate([x, wall_x, wall_x])
+    y = np.concatenate([y, np.full(columns, 0.1), np.full(columns, 1.0 + dy * rows)])
+    radii = np.concatenate([radii, np.full(2 * columns, 0.5)])
+    types = np.repeat([1, 2, 3], [rows * columns, columns, columns])
+    return rng.permutation(x.size) + 1, types, x, y, radii
+
+
+def _pair_forces(x, y, radii, types, width, rng):
+    """Rows (a, b, force on a): every overlapping pair but wall-wall, plus a few pairs
+    within the cutoff that do not touch (pair/local lists them); normal force k_n * overlap
+    (unclipped: two are negative), tangential up to 0.3 of it."""
+    dx = x[:, None] - x[None, :]
+    dx -= width * np.round(dx / width)
+    dist = np.hypot(dx, y[:, None] - y[None, :])
+    near = np.triu(dist < radii[:, None] + radii[None, :] + 0.05, 1)
+    near &= ~((types[:, None] > 1) & (types[None, :] > 1))
+    a, b = np.nonzero(near)
+    normal = np.column_stack([dx[a, b], y[a] - y[b]]) / dist[a, b, None]
+    fn = Config().k_n * (radii[a] + radii[b] - dist[a, b])
+    ft = rng.uniform(-0.3, 0.3, a.size) * np.abs(fn)
+    tangent = np.column_stack([-normal[:, 1], normal[:, 0]])
+    return a, b, fn, normal * fn[:, None], tangent * ft[:, None]
+
+
+def _rows(n_int: int, *columns, order=None) -> str:
+    """Table text: the first n_int columns as integers, the rest with 17 digits."""
+    table = np.column_stack(columns)[order if order is not None else slice(None)]
+    text = io.StringIO()
+    np.savetxt(text, table, fmt=["%d"] * n_int + ["%.17g"] * (table.shape[1] - n_int))
+    return text.getvalue()
+
+
+def write_lammps_run(folder, n_frames=8, width=19.6):
+    """Write atoms.dump and contacts.dump as LAMMPS writes them (dump custom and dump
+    local, `dump_modify time yes`), not through the backend. Returns their paths and the
+    number of the contacts with a negative normal force."""
+    rng = np.random.default_rng(17)
+    ids, types, x0, y, radii = _lammps_cell(rng)
+    mass = DENSITY * 4 / 3 * np.pi * radii**3
+    atoms, contacts = [], []
+    for k in range(n_frames):
+        x = np.mod(x0 + 0.02 * k * y / y.max() + rng.normal(0, 0.003, x0.size), width)
+        head = (f"ITEM: TIME\n{0.02 * 50 * k!r}\nITEM: TIMESTEP\n{50 * k}\n"
+                f"ITEM: NUMBER OF {{}}\n{{}}\nITEM: BOX BOUNDS pp ff pp\n0 {width!r}\n"
+                "-1 12\n-0.5 0.5\n")  # fmt: skip
+        atoms.append(head.format("ATOMS", x.size)
+                     + "ITEM: ATOMS id type x y vx vy omegaz radius mass\n")  # fmt: skip
+        v = rng.normal(0, 1e-3, (x.size, 3))
+        order = rng.permutation(x.size)
+        atoms.append(_rows(2, ids, types, x, y, *v.T, radii, mass, order=order))
+        a, b, fn, f_n, f_t = _pair_forces(x, y, radii, types, width, rng)
+        if k == 3:  # the two least overlapping contacts separate: the dashpot wins
+            touching = np.flatnonzero(fn > 0)
+            for row, value in zip(touching[np.argsort(fn[touching])[:2]], NEGATIVE_FN,
+                                  strict=True):  # fmt: skip
+                f_n[row] *= value / fn[row]
+        names = "c_ids[1] c_ids[2] c_pl[1] c_pl[2] c_pl[3] c_pl[4]"
+        contacts.append(head.format("ENTRIES", a.size) + f"ITEM: ENTRIES {names}\n")
+        contacts.append(_rows(2, ids[a], ids[b], *f_n.T, *f_t.T))
+    paths = folder / "atoms.dump", folder / "contacts.dump"
+    for path, lines in zip(paths, (atoms, contacts), strict=True):
+        path.write_text("".join(lines))
+    return paths
+
+
+def test_a_lammps_run_through_every_command(tmp_path, capsys):
+    from stickslip.cli import main
+
+    atoms, contacts = write_lammps_run(tmp_path)
+    run = tmp_path / "run.h5"
+    assert main(["import-lammps", str(atoms), str(contacts), "-o", str(run)]) == 0
+    err = capsys.readouterr().err
+    assert f"{contacts}: 2 contacts in 8 frames with a negative normal force" in err
+    assert "clipped to 0" in err and "the smallest -2.75e-05" in err
+    assert f"{atoms}:" in err and "density/disc" in err and "m ~ r^3.00" in err
+    with open_run(run) as r:
+        fn = np.concatenate([f.contacts.fn for f in r.frames()])
+        masses = r.cell.masses
+        assert r.n_frames == 8 and fn.min() == 0.0 and np.count_nonzero(fn == 0) == 2
+    np.testing.assert_allclose(masses, DENSITY * 4 / 3 * np.pi * r.cell.radii**3, rtol=1e-15)
+
+    assert main(["info", str(run)]) == 0
+    out = capsys.readouterr().out
+    assert "engine     imported from LAMMPS dumps" in out
+    assert "p = unknown, k_s = unknown, v_s = unknown, dt = 1.0, integrator unknown" in out
+    assert "samples    8 (every unknown number of steps)" in out
+
+    table_path = tmp_path / "m.parquet"
+    assert main(["measures", str(run), "-o", str(table_path), "-q"]) == 0
+    table = pd.read_parquet(table_path)
+    assert len(table) == 8 and np.all(np.isfinite(table["TP0"])) and np.all(table["Z"] > 2)
+    with open_run(run) as r:
+        frame = r.frame(2)
+        sys = r.cell.kind == 0
+        ek = 0.5 * np.sum(r.cell.masses[sys] * np.sum(frame.velocities[sys] ** 2, axis=1))
+    np.testing.assert_allclose(table["Ek"][2], ek, rtol=1e-6)  # the masses as imported
+
+    assert main(["report", str(run), "-o", str(tmp_path / "report"), "-q"]) == 0
+    assert (tmp_path / "report" / "index.html").is_file()

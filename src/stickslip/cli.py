@@ -130,17 +130,23 @@ def cmd_calibrate(args) -> int:
 
 
 def cmd_import_lammps(args) -> int:
-    from stickslip.io import import_lammps
+    import warnings
 
-    path = import_lammps(
-        args.atoms,
-        args.contacts,
-        args.output,
-        box_width=args.box_width,
-        wall_types=tuple(args.wall_types),
-        wall_table=args.wall_table,
-        overwrite=args.force,
-    )
+    from stickslip.io import LammpsImportWarning, import_lammps
+
+    with warnings.catch_warnings(record=True) as notes:
+        warnings.simplefilter("always", LammpsImportWarning)
+        path = import_lammps(
+            args.atoms,
+            args.contacts,
+            args.output,
+            box_width=args.box_width,
+            wall_types=tuple(args.wall_types),
+            wall_table=args.wall_table,
+            overwrite=args.force,
+        )
+    for note in notes:
+        print(f"stickslip: warning: {note.message}", file=sys.stderr)
     print(f"wrote {path}")
     return 0
 

@@ -18,13 +18,13 @@ def describe(path) -> str:
         wall = run.wall
         lines = [
             f"{path}  ({path.stat().st_size / 2**20:.1f} MiB, stickslip "
-            f"{run.versions.get('stickslip', '?')}, created {run.created})",
-            f"engine     {_engine(run.versions.get('engine'))}",
+            f"{_known(run.versions.get('stickslip'))}, created {run.created})",
+            f"engine     {_engine(run.versions.get('engine'), cfg.get('source'))}",
             f"cell       N = {cell.n_system} system disks + {len(cell.radii) - cell.n_system} "
             f"wall disks, Lx = {cell.box_width:g} d, mu = {cell.mu:g} / {cell.mu_wall:g} (wall)",
-            f"drive      p = {cfg.get('pressure')}, k_s = {cfg.get('k_s'):.4g}, "
-            f"v_s = {cfg.get('v_s')}, dt = {cfg.get('dt')}, {cfg.get('integrator')}, "
-            f"seed {run.seed}",
+            f"drive      p = {_known(cfg.get('pressure'))}, k_s = {_known(cfg.get('k_s'), '.4g')}, "
+            f"v_s = {_known(cfg.get('v_s'))}, dt = {_known(cfg.get('dt'))}, "
+            f"integrator {_known(cfg.get('integrator'))}, seed {run.seed}",
             "phases     "
             + (
                 ", ".join(f"{p['name']} {p['first_step']}-{p['last_step']}" for p in run.phases)
@@ -44,8 +44,15 @@ def describe(path) -> str:
     return "\n".join(lines)
 
 
-def _engine(version) -> str:
+def _known(value, spec: str = "") -> str:
+    """A config value as text, or 'unknown' for a value the run does not record."""
+    return "unknown" if value is None else format(value, spec)
+
+
+def _engine(version, source=None) -> str:
     """Who computed the run: LAMMPS (version), or this package's engine (build hash)."""
+    if source is not None:
+        return f"imported from {source} (frames stored, no replay)"
     if version is None:
         return "unknown"
     if made_by_lammps(version):
@@ -54,5 +61,7 @@ def _engine(version) -> str:
 
 
 def _every(k, unit: str) -> str:
-    """'every step', 'every 10 steps'."""
+    """'every step', 'every 10 steps', 'every unknown number of steps'."""
+    if k is None:
+        return f"every unknown number of {unit}s"
     return f"every {unit}" if k == 1 else f"every {k} {unit}s"

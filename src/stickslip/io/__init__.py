@@ -5,6 +5,17 @@ the optional ``gsd`` package (``pip install "stickslip[gsd]"``), imported when c
 """
 
 from stickslip.io.gsd import export_gsd
-from stickslip.io.lammps import LammpsFormatError, export_lammps, import_lammps
+from stickslip.io.lammps import (
+    LammpsFormatError,
+    LammpsImportWarning,
+    export_lammps,
+    import_lammps,
+)
 
-__all__ = ["LammpsFormatError", "export_gsd", "export_lammps", "import_lammps"]
+__all__ = [
+    "LammpsFormatError",
+    "LammpsImportWarning",
+    "export_gsd",
+    "export_lammps",
+    "import_lammps",
+]

@@ -19,6 +19,7 @@ to i, force on i = fn n + ft t, t = (-n_y, n_x)).
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, replace
 from itertools import chain
@@ -49,6 +50,10 @@ _FMT = "%.17g"  # shortest text that reads back to the same float64
 
 class LammpsFormatError(StickslipError, ValueError):
     """A LAMMPS dump that cannot be read: the message names the file and the line."""
+
+
+class LammpsImportWarning(UserWarning):
+    """What the import changed or doubts: clipped normal forces, masses not of disks."""
 
 
 def _error(path, line: int, message: str) -> LammpsFormatError:
@@ -242,9 +247,28 @@ def _atom_column(block: DumpBlock, columns, field: str) -> np.ndarray:
 
 
 def _masses(block: DumpBlock, columns, radii: np.ndarray, order: np.ndarray) -> np.ndarray:
-    if columns.get("mass") in block.names:
-        return _atom_column(block, columns, "mass")[order]
-    return (2 * radii) ** 2
+    if columns.get("mass") not in block.names:
+        return (2 * radii) ** 2
+    masses = _atom_column(block, columns, "mass")[order]
+    _check_disk_masses(block, radii, masses)
+    return masses
+
+
+def _check_disk_masses(block: DumpBlock, radii: np.ndarray, masses: np.ndarray) -> None:
+    """Warn if the masses are not proportional to the disks' areas: LAMMPS's atom_style
+    sphere gives a disk a sphere's mass (m ~ r^3) even in 2D."""
+    ratio = masses / radii**2
+    if np.allclose(ratio, ratio[0], rtol=1e-6, atol=0) or not np.all(ratio > 0):
+        return
+    slope = np.polyfit(np.log(radii), np.log(masses), 1)[0]
+    warnings.warn(
+        f"{block.path}:{block.header_line}: masses are not proportional to the disks' "
+        f"areas (m / r^2 from {ratio.min():.4g} to {ratio.max():.4g}, m ~ r^{slope:.2f}; "
+        "LAMMPS's atom_style sphere gives a sphere's mass): kinetic energies and Ek/Ep "
+        "follow these masses; for disks use 'set group all density/disc RHO' in LAMMPS",
+        LammpsImportWarning,
+        stacklevel=4,
+    )
 
 
 def _atoms(layout: _Layout, block: DumpBlock) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -273,8 +297,38 @@ def _atoms(layout: _Layout, block: DumpBlock) -> tuple[np.ndarray, np.ndarray, n
     return positions, velocities, omega
 
 
-def _contacts(layout: _Layout, block: DumpBlock, positions, columns) -> Contacts:
-    """The contacts of one local block, keyed by atom ids, in stickslip's convention."""
+@dataclass
+class _Clipped:
+    """Contacts whose normal force was negative (LAMMPS's dashpot is not clipped)."""
+
+    contacts: int = 0
+    frames: int = 0
+    smallest: float = 0.0
+
+    def clip(self, fn: np.ndarray) -> np.ndarray:
+        """fn with its negative values set to 0, counted."""
+        negative = fn < 0
+        if negative.any():
+            self.contacts += int(negative.sum())
+            self.frames += 1
+            self.smallest = min(self.smallest, float(fn.min()))
+        return np.where(negative, 0.0, fn)
+
+    def warn(self, path, n_frames: int) -> None:
+        if self.contacts:
+            warnings.warn(
+                f"{path}: {self.contacts} contacts in {n_frames} frames with a negative "
+                f"normal force ({self.frames} frame{'s' * (self.frames != 1)} with any, "
+                f"the smallest {self.smallest:.3g}): "
+                "clipped to 0, as stickslip's engine clips its dashpot",
+                LammpsImportWarning,
+                stacklevel=3,
+            )
+
+
+def _contacts(layout: _Layout, block: DumpBlock, positions, columns, clipped) -> Contacts:
+    """The contacts of one local block, keyed by atom ids, in stickslip's convention;
+    negative normal forces are clipped to 0 (counted by ``clipped``)."""
     col = {f: block.column(name, f, "contact_columns") for f, name in columns.items() if name}
     a, bad_a = layout.index(col["id1"].astype(np.int64))
     b, bad_b = layout.index(col["id2"].astype(np.int64))
@@ -294,7 +348,7 @@ def _contacts(layout: _Layout, block: DumpBlock, positions, columns) -> Contacts
     _, first = np.unique(key, return_index=True)  # sorted by (i, j), duplicates dropped
     rows = np.flatnonzero(keep)[first]
     n, force, i, j = n[rows], force[rows], i[rows], j[rows]
-    fn = np.einsum("ij,ij->i", force, n)
+    fn = clipped.clip(np.einsum("ij,ij->i", force, n))
     ft = force[:, 1] * n[:, 0] - force[:, 0] * n[:, 1]
     return Contacts(i.astype(np.int32), j.astype(np.int32), fn, ft, cell.kind[j] != SYSTEM)
 
@@ -403,7 +457,7 @@ def read_wall_table(path) -> WallTable:
     return WallTable(path, names, data, {int(s): k for k, s in enumerate(steps)})
 
 
-def _frames(layout, atoms, contacts_path, contact_columns, dt) -> Iterator[Frame]:
+def _frames(layout, atoms, contacts_path, contact_columns, dt, clipped) -> Iterator[Frame]:
     """Frames of the two dumps, checked against each other (ax, ay still zero)."""
     contacts = read_dump(contacts_path, "ENTRIES")
     previous: DumpBlock | None = None
@@ -425,7 +479,7 @@ def _frames(layout, atoms, contacts_path, contact_columns, dt) -> Iterator[Frame
             raise _error(local.path, local.step_line, f"timestep {local.step} does not match "
                          f"timestep {block.step} at {block.path}:{block.step_line}")  # fmt: skip
         positions, velocities, omega = _atoms(layout, block)
-        found = _contacts(layout, local, positions, contact_columns)
+        found = _contacts(layout, local, positions, contact_columns, clipped)
         wall = _derived_wall(layout, positions, velocities, found, wall_x)
         wall_x, previous = wall.x, block
         time = block.time if block.time is not None else block.step * dt
@@ -526,6 +580,9 @@ def import_lammps(
     the sum of its particles' masses) for the derived spring force. config: extra keys
     for the run's config record (e.g. pressure, v_s). Raises LammpsFormatError naming
     the file and line.
+
+    Negative normal forces (LAMMPS's dashpot is not clipped) are clipped to 0, and masses
+    not proportional to the disks' areas are kept; both raise a `LammpsImportWarning`.
     """
     defaults = Config()
     physics = {name: float(getattr(defaults, name) if value is None else value)
@@ -538,7 +595,8 @@ def import_lammps(
     if first is None:
         raise LammpsFormatError(f"{atoms_dump}: no ITEM: ATOMS block")
     layout = _layout(first, atom_cols, wall_types, box_width, physics)
-    frames = _frames(layout, chain([first], atoms), contacts_dump, contact_cols, dt)
+    clipped = _Clipped()
+    frames = _frames(layout, chain([first], atoms), contacts_dump, contact_cols, dt, clipped)
     flat = _config_record(layout.cell, dt, config)
     out_path = Path(out_path)
     with RunWriter.create(out_path, layout.cell, tomli_w.dumps(flat), flat, 0,
@@ -548,6 +606,7 @@ def import_lammps(
         frame_samples = _write(sink, _with_accelerations(frames, mass, k_s), walls)
         writer.mark_phase("production", sink.first_step, sink.last_step)
     _set_frame_every(out_path, _frame_every(frame_samples))
+    clipped.warn(contacts_dump, len(frame_samples))
     return out_path
 
 
