@@ -85,3 +85,28 @@ def test_clear_errors(tmp_path):
         load_checkpoint(plain)
     with pytest.raises(ValueError, match="reserved"):
         save_checkpoint(tmp_path / "c.npz", {META_KEY: np.zeros(1)}, {})
+
+
+def test_damaged_checkpoints_are_refused_never_trusted(tmp_path):
+    """Cut short anywhere or with bytes changed anywhere (the zip's CRC-32 covers every
+    array): a one-line CheckpointError naming the file, or the state exactly as saved
+    (damage to bytes that hold no data, e.g. a zip time stamp)."""
+    path = tmp_path / "ckpt.npz"
+    save_checkpoint(path, *state(1))
+    good = path.read_bytes()
+    rng = np.random.default_rng(4)
+    damaged, refused = tmp_path / "damaged.npz", 0
+    for k in range(120):
+        data = bytearray(good[: rng.integers(0, len(good))] if k % 2 else good)
+        if k % 2 == 0:
+            at = int(rng.integers(0, len(data) - 4))
+            data[at : at + 4] = bytes(b ^ 0xFF for b in data[at : at + 4])
+        damaged.write_bytes(bytes(data))
+        try:
+            loaded = load_checkpoint(damaged)
+        except CheckpointError as exc:
+            assert str(exc).startswith(f"{damaged}: ") and "\n" not in str(exc)
+            refused += 1
+        else:
+            assert_state_equal(loaded, state(1))
+    assert refused >= 110

@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -67,12 +66,24 @@ def load_checkpoint(path) -> tuple[dict[str, np.ndarray], dict]:
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {name: npz[name] for name in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
-        raise CheckpointError(f"{path}: not a readable checkpoint ({exc})") from exc
+    except Exception as exc:  # a damaged zip or .npy header fails in many ways
+        raise CheckpointError(f"{path}: not a readable checkpoint ({_reason(exc)})") from exc
     if META_KEY not in arrays:
         raise CheckpointError(f"{path}: not a stickslip checkpoint (no {META_KEY!r} entry)")
-    meta = json.loads(str(arrays.pop(META_KEY)))
+    try:
+        meta = json.loads(str(arrays.pop(META_KEY)))
+    except ValueError:
+        meta = None
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{path}: damaged checkpoint (its {META_KEY!r} entry is not a "
+                              "JSON object)")  # fmt: skip
     return arrays, meta
+
+
+def _reason(exc: Exception) -> str:
+    """The first line of an error's message, or its type."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 def atomic_replace(tmp, path) -> None:
