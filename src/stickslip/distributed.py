@@ -14,6 +14,7 @@ Dask (``pip install "stickslip[dask]"``) is imported only when these functions r
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import itertools
 import logging
@@ -48,31 +49,83 @@ def _distributed():
 
 
 @contextlib.contextmanager
-def dask_client(workers: int = 2, scheduler: str | None = None):
+def dask_client(workers: int = 2, scheduler: str | None = None, *, connect_timeout=None):
     """A dask.distributed Client: on ``scheduler`` (an address) if given, else on a new
-    LocalCluster of ``workers`` processes with one thread each (closed on exit)."""
+    LocalCluster of ``workers`` processes with one thread each (closed on exit).
+    connect_timeout: seconds to wait for the scheduler (default: Dask's setting); one
+    that cannot be reached is a StickslipError."""
     dd = _distributed()
     if scheduler is not None:
-        with dd.Client(scheduler) as client:
+        try:
+            client = dd.Client(scheduler, timeout=connect_timeout)
+        except (OSError, TimeoutError, ValueError) as exc:
+            message = " ".join(str(exc).split())
+            raise StickslipError(f"cannot reach the Dask scheduler at {scheduler}: "
+                                 f"{message}") from None  # fmt: skip
+        with client:
             yield client
         return
     if workers < 1:
         raise StickslipError(f"workers must be >= 1, got {workers}")
     cluster = dd.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                              dashboard_address=None, silence_logs=logging.ERROR)  # fmt: skip
+                              dashboard_address=":0", silence_logs=logging.ERROR)  # fmt: skip
     with cluster, dd.Client(cluster) as client:
         yield client
 
 
+def gather_tasks(futures: list, *, progress: bool = False, desc: str = "tasks",
+                 total: float | None = None, poll=None, on_done=None,
+                 errors: str = "raise", interval: float = 1.0) -> list:  # fmt: skip
+    """Results of ``futures`` in their order, with one progress bar as they run.
+
+    The bar counts finished tasks, or with ``poll`` it shows ``poll(finished)`` (the set
+    of finished indices -> (units done, postfix text)) out of ``total`` units, polled
+    every ``interval`` seconds. ``on_done(index, result, error)`` runs on the caller as
+    each task ends (error None, or the exception). errors: 'raise' (the first error) or
+    'return' (the exception in place of a failed task's result).
+    """
+    from tqdm import tqdm
+
+    dd = _distributed()
+    results: list = [None] * len(futures)
+    index = {f.key: k for k, f in enumerate(futures)}
+    remaining, finished = set(futures), set()
+    bar = tqdm(total=len(futures) if total is None else total, desc=desc, disable=not progress,
+               dynamic_ncols=True, unit_scale=total is not None)  # fmt: skip
+    with bar:
+        while remaining:
+            try:
+                done = dd.wait(list(remaining), timeout=interval,
+                               return_when="FIRST_COMPLETED").done  # fmt: skip
+            except TimeoutError:
+                done = set()
+            for future in done:
+                k = index[future.key]
+                remaining.discard(future)
+                finished.add(k)
+                results[k], error = _outcome(future)
+                if error is not None and errors == "raise":
+                    raise error
+                if on_done is not None:
+                    on_done(k, results[k], error)
+            n, postfix = (len(finished), "") if poll is None else poll(frozenset(finished))
+            bar.n = n
+            bar.set_postfix_str(postfix, refresh=False)
+            bar.refresh()
+    return results
+
+
+def _outcome(future):
+    """(result, None) of a finished future, or (exception, exception) of a failed one."""
+    try:
+        return future.result(), None
+    except (Exception, asyncio.CancelledError) as exc:  # noqa: BLE001 (the caller's to record)
+        return exc, exc
+
+
 def _gather(client, futures: list, progress: bool, desc: str) -> list:
     """Results of ``futures`` in order, with a progress bar as they complete."""
-    if progress:
-        from tqdm import tqdm
-
-        dd = _distributed()
-        for _ in tqdm(dd.as_completed(futures), total=len(futures), desc=desc):
-            pass
-    return client.gather(futures)
+    return gather_tasks(futures, progress=progress, desc=desc)
 
 
 # ----------------------------------------------------------------------------- measures

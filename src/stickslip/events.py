@@ -7,6 +7,7 @@ where the paper is not explicit are listed in docs/events.md.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -325,6 +326,9 @@ class EpochStats:
     counts: same index, one column per measure: the n behind each mean.
     values: per-event windows, shape (n_used, window + 1, n_measures).
     onsets: onsets of the events used; excluded: onset and reason of the others.
+    realization: for statistics pooled over realizations (`pool_epochs`), the
+        realization of each event used (excluded then has a `realization` column too);
+        None for one run.
     """
 
     frame: pd.DataFrame
@@ -336,6 +340,7 @@ class EpochStats:
     excluded: pd.DataFrame = field(
         default_factory=lambda: pd.DataFrame({"onset": [], "reason": []})
     )
+    realization: np.ndarray | None = None
 
     @property
     def delta_t(self) -> np.ndarray:
@@ -420,6 +425,30 @@ def epoch_derivative(stats: EpochStats) -> EpochStats:
         raise ValueError("the derivative needs a window of at least one sample")
     grads = np.gradient(stats.values, stats.dt, axis=1) if stats.n_used else stats.values
     return _stats(grads, stats.measures, stats.delta_t, stats.dt, stats.onsets, stats.excluded)
+
+
+def pool_epochs(parts) -> EpochStats:
+    """Statistics over the events of several realizations, as if they were one set.
+
+    parts: (realization, EpochStats) pairs, each computed from one realization's own
+    table with the same window, dt and measures. The per-event windows are concatenated
+    in the given order and the mean, sem and counts recomputed over all of them; the
+    onsets stay each realization's own sample indices, labelled by `realization`.
+    """
+    parts = list(parts)
+    if not parts:
+        raise ValueError("pool_epochs needs at least one realization")
+    first = parts[0][1]
+    for label, st in parts:
+        if st.measures != first.measures or not np.array_equal(st.delta_t, first.delta_t):
+            raise ValueError(f"realization {label}: other measures or Delta t than the first")
+    values = np.concatenate([st.values for _, st in parts], axis=0)
+    labels = np.concatenate([np.full(st.n_used, label, dtype=np.int64) for label, st in parts])
+    excluded = pd.concat([st.excluded.assign(realization=label) for label, st in parts],
+                         ignore_index=True)  # fmt: skip
+    onsets = np.concatenate([st.onsets for _, st in parts]).astype(np.int64)
+    pooled = _stats(values, first.measures, first.delta_t, first.dt, onsets, excluded)
+    return dataclasses.replace(pooled, realization=labels)
 
 
 def _sample_spacing(table: pd.DataFrame, dt: float | None) -> float:

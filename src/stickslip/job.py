@@ -1,12 +1,12 @@
 """The main job: simulate, detect slips, measure before every slip, report.
 
-    stickslip run [PRESET|CONFIG.toml] [-o DIR]
+    stickslip run [PRESET|CONFIG.toml] [-o DIR] [--realizations K]
 
 Works in DIR (default ./stickslip-demo): DIR/run.h5 (the trajectory), DIR/events.csv,
 DIR/measures.parquet (every measure in the window before each slip, by exact replay),
 DIR/report/forecast/ (slip forecasts from the precursors, stickslip.forecast) and
 DIR/report/index.html. Running it again resumes a killed simulation and reuses every
-finished stage.
+finished stage. With K > 1 realizations it runs an ensemble (stickslip.ensemble).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from stickslip.checkpoint import atomic_replace
 from stickslip.config import Config, from_dict
 from stickslip.errors import StickslipError
 from stickslip.events import SlipEvents
+from stickslip.measures.pipeline import COLUMNS
 from stickslip.run import checkpoint_path, is_complete, simulate
 from stickslip.store import open_run
 
@@ -41,33 +42,73 @@ class JobResult:
 
 
 def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
-            forecast: bool = True) -> JobResult:  # fmt: skip
-    """Run every stage that is not done yet; returns where the report is."""
+            forecast: bool = True, realizations: int = 1, workers: int | None = None,
+            scheduler: str | None = None):  # fmt: skip
+    """Run every stage that is not done yet; returns where the report is.
+
+    realizations > 1: an ensemble of independent realizations on Dask (workers: local
+    processes, default one per core; or an existing scheduler's address), see
+    stickslip.ensemble.run_ensemble, which returns an EnsembleResult instead.
+    """
+    check_counts(realizations, workers)
+    if realizations > 1:
+        from stickslip.ensemble import run_ensemble
+
+        return run_ensemble(cfg, out_dir, realizations, workers=workers, scheduler=scheduler,
+                            force=force, progress=progress, forecast=forecast)  # fmt: skip
     out = Path(out_dir)
     if force and out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     run_path = out / "run.h5"
-    _simulate(cfg, run_path, progress)
+    simulate_stage(cfg, run_path, progress)
     events = run_events(run_path)
     events.table.to_csv(out / "events.csv", index=False)
-    table = _measures(run_path, out / "measures.parquet", events, progress)
+    table = window_measures(run_path, out / "measures.parquet", events, progress)
     result = _forecast(run_path, out / "report" / "forecast", progress) if forecast else None
     from stickslip.report import write_report
 
     report = write_report(run_path, out / "report", table=table, events=events)
+    return JobResult(report, events, run_duration(run_path), result)
+
+
+def check_counts(realizations: int, workers: int | None) -> None:
+    """StickslipError unless realizations >= 1 and workers (if given) >= 1."""
+    if int(realizations) != realizations or realizations < 1:
+        raise StickslipError(f"--realizations must be >= 1, got {realizations}")
+    if workers is not None and (int(workers) != workers or workers < 1):
+        raise StickslipError(f"--workers must be >= 1, got {workers}")
+
+
+def run_duration(run_path) -> float:
+    """Production time of a run (tau_c)."""
     with open_run(run_path) as run:
         t = run.wall["time"]
-        duration = float(t[-1] - t[0]) if len(t) else 0.0
-    return JobResult(report, events, duration, result)
+        return float(t[-1] - t[0]) if len(t) else 0.0
 
 
-def _simulate(cfg: Config, run_path: Path, progress: bool) -> None:
-    if run_path.exists() and not checkpoint_path(run_path).exists() and is_complete(run_path):
-        _check_same_config(cfg, run_path)
-        return
-    resume = run_path.exists() or checkpoint_path(run_path).exists()
+def simulate_stage(cfg: Config, run_path: Path, progress: bool) -> str:
+    """Simulate into run_path unless it holds the complete run of cfg: 'reused' (complete,
+    same config), 'resumed' (from its checkpoint) or 'ran' (from the start; also when a
+    run killed before its first checkpoint left an unreadable file)."""
+    ckpt = checkpoint_path(run_path)
+    if run_path.exists() and not ckpt.exists():
+        if _complete(run_path):
+            _check_same_config(cfg, run_path)
+            return "reused"
+        simulate(cfg, run_path, force=True, progress=progress)
+        return "ran"
+    resume = run_path.exists() or ckpt.exists()
     simulate(cfg, run_path, resume=resume, progress=progress)
+    return "resumed" if resume else "ran"
+
+
+def _complete(run_path: Path) -> bool:
+    """Whether the run file holds a finished run (False when it cannot be read)."""
+    try:
+        return is_complete(run_path)
+    except StickslipError:
+        return False
 
 
 def _check_same_config(cfg: Config, run_path: Path) -> None:
@@ -78,31 +119,85 @@ def _check_same_config(cfg: Config, run_path: Path) -> None:
                              "DIR, or --force to start again")  # fmt: skip
 
 
-def _measures(run_path: Path, path: Path, events: SlipEvents, progress: bool) -> pd.DataFrame:
-    """The window measure table, cached beside the run (recomputed if the run is newer)."""
-    if path.exists() and path.stat().st_mtime >= run_path.stat().st_mtime:
-        return pd.read_parquet(path)
-    table = measure_windows(run_path, events.onsets, WINDOW, progress=progress)
-    tmp = path.with_suffix(".tmp")
+def cached_table(path: Path, source: Path, compute, valid=None) -> pd.DataFrame:
+    """The Parquet table at path if it is at least as new as source, readable and
+    `valid(table)`; otherwise compute() written there atomically (whole or absent)."""
+    if path.exists() and path.stat().st_mtime >= source.stat().st_mtime:
+        try:
+            table = pd.read_parquet(path)
+        except Exception:  # noqa: BLE001 (pyarrow raises many kinds on a damaged file)
+            table = None
+        if table is not None and (valid is None or valid(table)):
+            return table
+    table = compute()
+    tmp = path.with_name(path.name + ".tmp")
     table.to_parquet(tmp, index=False)
     atomic_replace(tmp, path)
     return table
 
 
+def window_measures(run_path: Path, path: Path, events: SlipEvents,
+                    progress: bool) -> pd.DataFrame:  # fmt: skip
+    """The window measure table (a row per sample), cached beside the run (recomputed if
+    the run is newer or the cache is damaged or of another length)."""
+    with open_run(run_path) as run:
+        n = run.n_samples
+
+    def compute():
+        return measure_windows(run_path, events.onsets, WINDOW, progress=progress)
+
+    return cached_table(path, run_path, compute, lambda t: _has(t, COLUMNS) and len(t) == n)
+
+
+def _has(table: pd.DataFrame, columns) -> bool:
+    return set(columns) <= set(table.columns)
+
+
+def forecast_measures(run_path: Path, path: Path, stride: int = FORECAST_STRIDE,
+                      progress: bool = False) -> pd.DataFrame:  # fmt: skip
+    """The forecast's strided measure table of a run (stickslip.forecast.strided_measures),
+    cached like `window_measures`."""
+    from stickslip.forecast import strided_measures
+
+    def compute():
+        return strided_measures(run_path, stride, progress=progress)
+
+    def valid(table):
+        samples = table["sample"].to_numpy() if "sample" in table else np.zeros(0)
+        return _has(table, COLUMNS) and bool(np.all(samples % stride == 0))
+
+    return cached_table(path, run_path, compute, valid)
+
+
+def read_json(path: Path, source: Path) -> dict | None:
+    """The JSON object at path if at least as new as source and readable, else None."""
+    if not path.exists() or path.stat().st_mtime < source.stat().st_mtime:
+        return None
+    try:
+        value = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return value if isinstance(value, dict) else None
+
+
 def _forecast(run_path: Path, out: Path, progress: bool) -> dict:
     """The forecast of the run's slips, cached beside the report (redone if the run is newer)."""
-    from stickslip.forecast import forecast_run
+    from stickslip.forecast import forecast_runs
 
-    done = out / "forecast.json"
-    if done.exists() and done.stat().st_mtime >= run_path.stat().st_mtime:
-        result = json.loads(done.read_text())
-        if result.get("stride") == FORECAST_STRIDE:
-            return result
-    return forecast_run(run_path, out, stride=FORECAST_STRIDE, progress=progress)
+    result = read_json(out / "forecast.json", run_path)
+    if result is not None and result.get("stride") == FORECAST_STRIDE:
+        return result
+    return forecast_runs([run_path], out, stride=FORECAST_STRIDE, progress=progress)
 
 
-def headline(result: JobResult) -> str:
+def headline(result) -> str:
     """A few lines with the numbers a physicist looks at first."""
+    if not isinstance(result, JobResult):
+        from stickslip.ensemble import headline as ensemble_headline
+
+        return ensemble_headline(result)
+    from stickslip.forecast import headline_lines
+
     t = result.events.table
     lines = [f"report: {result.report}"]
     n = len(t)
@@ -112,19 +207,8 @@ def headline(result: JobResult) -> str:
         drop, peak = np.nanmean(t["force_drop"]), np.nanmedian(t["peak_vx"])
         lines.append(f"mean force drop {drop:.3g}, median peak v_x {peak:.3g}, "
                      f"v_f {result.events.v_fine:.3g}")  # fmt: skip
-    lines += _forecast_lines(result.forecast)
+    lines += headline_lines(result.forecast)
     return "\n".join(lines)
-
-
-def _forecast_lines(forecast: dict | None) -> list[str]:
-    """One line per horizon: test AUC of all measures against the spring-force baseline."""
-    out = []
-    for h, sets in (forecast or {}).get("horizons", {}).items():
-        auc = {k: (sets.get(k) or {}).get("auc") for k in ("all", "local", "spring_force")}
-        if all(isinstance(v, float) for v in auc.values()):
-            out.append(f"forecast H = {h} tau_c: test AUC all {auc['all']:.2f}, local "
-                       f"{auc['local']:.2f}, spring force {auc['spring_force']:.2f}")  # fmt: skip
-    return out
 
 
 def report_run(run_path, out_dir=None, *, progress: bool = True) -> Path:

@@ -20,6 +20,7 @@ from . import plots
 from .events import SlipEvents, detect_slips, epoch_average, epoch_derivative, rise_summary
 from .replay import frame_source
 from .store import open_run
+from .verdict import verdict_table
 
 WINDOW = 20.0  # tau_c before each onset (Sec. 4.2: Delta t = -20 .. 0)
 EVENT_SPAN = (-20.0, 5.0)  # Delta t range of the single-event figure (Fig. 5)
@@ -82,37 +83,103 @@ def write_report(run_path, out_dir, *, table=None, events=None, animate=True) ->
 
     table: the run's measure table (one row per frame; computed if None); events: slips
     detected in the run's wall series (detected if None). Contents: PNG figures, their
-    PDFs in pdf/, slip.gif (``animate``), events.csv, epoch.csv, rise.csv, index.html.
+    PDFs in pdf/, slip.gif (``animate``), events.csv, epoch.csv, rise.csv, verdict.csv,
+    index.html.
     """
-    out = Path(out_dir)
-    (out / "pdf").mkdir(parents=True, exist_ok=True)
+    out = _folder(out_dir)
     with open_run(run_path) as run:
-        wall = {k: np.asarray(run.wall[k]) for k in ("time", "x", "y", "vx", "spring_force")}
+        wall = run_wall(run)
         if table is None:
             from .measures.pipeline import measure_table
 
             table = measure_table(run.cell, run.frames())
         events = wall_events(wall) if events is None else events
         table = with_derived(table)
-        onsets, previous = table_rows(events, wall["time"], table["time"].to_numpy())
-        stats = event_stats(table, onsets, previous)
-        featured = featured_event(onsets, stats, len(table))
-        figures = wall_figures(out, wall, events, featured, table)
-        if stats.n_used >= MIN_EVENTS:
-            figures += statistics_figures(out, stats)
-        if featured is not None and len(table) in (run.n_frames, run.n_samples):
-            frames = sample_frames(run_path, run, by_sample=len(table) == run.n_samples)
-            figures += frame_figures(out, run.cell, frames, table, featured, animate)
-        rise = ranking(stats)
+        stats = run_stats(table, events, wall["time"])
+        before, after = illustrations(out, run_path, run, wall, table, events, stats, animate)
         summary = run_summary(run, wall, events, stats)
     events.to_csv(out / "events.csv")
+    figures, rise, verdict = statistics_outputs(out, stats)
+    title = html.escape(str(summary.pop("Run file")))
+    page = out / "index.html"
+    page.write_text(render_page(title, summary, before + figures + after, rise, stats,
+                                forecast_section(out), verdict), encoding="utf-8")  # fmt: skip
+    return page
+
+
+def write_ensemble_report(out_dir, realizations: pd.DataFrame, events: pd.DataFrame, stats,
+                          *, featured=None, animate=True) -> Path:  # fmt: skip
+    """Write the report folder of an ensemble of realizations; returns its index.html.
+
+    realizations: one row per realization (stickslip.ensemble.REALIZATION_COLUMNS);
+    events: every onset with its `realization`; stats: the pooled EpochStats
+    (events.pool_epochs); featured: (index, run_path, measure table, SlipEvents) of the
+    realization whose slip is shown in detail (Figs. 2-5, the animation), or None.
+    Contents as `write_report`, plus realizations.csv.
+    """
+    out = _folder(out_dir)
+    before, after, note = [], [], ""
+    if featured is not None:
+        index, run_path, table, run_events = featured
+        with open_run(run_path) as run:
+            wall = run_wall(run)
+            table = with_derived(table)
+            own = run_stats(table, run_events, wall["time"])
+            before, after = illustrations(out, run_path, run, wall, table, run_events, own,
+                                          animate)  # fmt: skip
+        note = f"Figs. 2-5 and the animation show realization r{index:03d}."
+    events.to_csv(out / "events.csv", index=False)
+    realizations.to_csv(out / "realizations.csv", index=False)
+    figures, rise, verdict = statistics_outputs(out, stats)
+    summary = ensemble_summary(realizations, events, stats)
+    title = f"ensemble of {len(realizations)} realizations"
+    page = out / "index.html"
+    text = render_page(title, summary, before + figures + after, rise, stats,
+                       forecast_section(out), verdict, realizations_section(realizations, note))
+    page.write_text(text, encoding="utf-8")
+    return page
+
+
+def _folder(out_dir) -> Path:
+    out = Path(out_dir)
+    (out / "pdf").mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def run_wall(run) -> dict[str, np.ndarray]:
+    """The wall series the report uses, as arrays."""
+    return {k: np.asarray(run.wall[k]) for k in ("time", "x", "y", "vx", "spring_force")}
+
+
+def run_stats(table: pd.DataFrame, events: SlipEvents, wall_time):
+    """Superposed-epoch statistics of a run's measure table (`with_derived` applied)."""
+    onsets, previous = table_rows(events, wall_time, table["time"].to_numpy())
+    return event_stats(table, onsets, previous)
+
+
+def illustrations(out: Path, run_path, run, wall, table, events, stats, animate):
+    """(wall figures, frame figures) of one run: Figs. 2, 3, 5 and Fig. 4 with its
+    diagrams and the animation of the slip shown in detail."""
+    onsets, _ = table_rows(events, wall["time"], table["time"].to_numpy())
+    featured = featured_event(onsets, stats, len(table))
+    before = wall_figures(out, wall, events, featured, table)
+    after = []
+    if featured is not None and len(table) in (run.n_frames, run.n_samples):
+        frames = sample_frames(run_path, run, by_sample=len(table) == run.n_samples)
+        after = frame_figures(out, run.cell, frames, table, featured, animate)
+    return before, after
+
+
+def statistics_outputs(out: Path, stats):
+    """Figs. 6-9 and the appendix (with at least MIN_EVENTS events), the ranking and the
+    verdict; writes epoch.csv, rise.csv and verdict.csv. Returns (figures, rise, verdict)."""
+    figures = statistics_figures(out, stats) if stats.n_used >= MIN_EVENTS else []
+    rise = ranking(stats)
+    verdict = verdict_table(stats)
     stats.to_csv(out / "epoch.csv")
     rise.to_csv(out / "rise.csv")
-    page = out / "index.html"
-    page.write_text(
-        render_page(summary, figures, rise, stats, forecast_section(out)), encoding="utf-8"
-    )
-    return page
+    verdict.to_csv(out / "verdict.csv")
+    return figures, rise, verdict
 
 
 def forecast_section(out: Path) -> str:
@@ -476,26 +543,35 @@ tr.local td{background:#fff4ec}tr.global td{background:#eef4fb}tr.wall td{backgr
 figure{margin:1.5em 0}figure img{max-width:100%;border:1px solid #eee}
 figcaption{font-size:.92em;color:#333}.note{background:#fff8d6;padding:.6em 1em;
 border-left:4px solid #e0b000}.muted{color:#666;font-size:.9em}
+td.agrees{color:#1b7a2e}td.disagrees{color:#b0300b}td.inconclusive{color:#777}
+td.wrap{white-space:normal;min-width:16em}tr.failed td{background:#fde8e8}
 """
 
 
-def render_page(
-    summary: dict, figures: list[Figure], rise: pd.DataFrame, stats, forecast: str = ""
-) -> str:
-    """The whole index.html as a string."""
+def render_page(title: str, summary: dict, figures: list[Figure], rise: pd.DataFrame, stats,
+                forecast: str = "", verdict: pd.DataFrame | None = None,
+                extra: str = "") -> str:  # fmt: skip
+    """The whole index.html as a string; title is HTML, extra (HTML) follows the summary."""
+    files = ('<a href="verdict.csv">verdict.csv</a> (the verdict above), '
+             '<a href="events.csv">events.csv</a> (one row per slip), '
+             '<a href="epoch.csv">epoch.csv</a> (mean and standard error of every measure '
+             'at each Δt), <a href="rise.csv">rise.csv</a> (the ranking below)')  # fmt: skip
+    if extra:
+        files += ', <a href="realizations.csv">realizations.csv</a>'
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
-        f"<title>stickslip report: {html.escape(str(summary['Run file']))}</title>",
+        f"<title>stickslip report: {title}</title>",
         f"<style>{CSS}</style></head><body>",
-        f"<h1>Stick-slip report: {html.escape(str(summary['Run file']))}</h1>",
+        f"<h1>Stick-slip report: {title}</h1>",
+        "<h2>Does it reproduce the paper?</h2>",
+        verdict_section(verdict),
         "<h2>Run</h2>",
         _summary_table(summary),
-        '<p class="muted">Files: <a href="events.csv">events.csv</a> (one row per slip), '
-        '<a href="epoch.csv">epoch.csv</a> (mean and standard error of every measure at each '
-        'Δt), <a href="rise.csv">rise.csv</a> (the ranking below). PDFs of the figures are '
-        'in <a href="pdf/">pdf/</a>.</p>',
+        extra,
+        f'<p class="muted">Files: {files}. PDFs of the figures are in <a href="pdf/">pdf/'
+        "</a>.</p>",
         "<h2>What changes before a slip</h2>",
         _ranking_section(rise, stats),
         "<h2>Figures</h2>",
@@ -506,11 +582,92 @@ def render_page(
     return "\n".join(parts) + "\n"
 
 
+def verdict_section(verdict: pd.DataFrame | None) -> str:
+    """The verdict table: per measure, the paper's statement, our numbers, the verdict."""
+    if verdict is None or verdict.empty:
+        return '<p class="note">No measure of the paper in the table.</p>'
+    counts = verdict["verdict"].value_counts()
+    lead = ", ".join(f"{int(counts.get(v, 0))} {v}" for v in VERDICTS)
+    head = ("<tr><th class='l'>measure</th><th class='l'>paper</th><th>ratio −0.2 / −20"
+            "</th><th>departs at</th><th>rise above minimum (from)</th><th class='l'>shape"
+            "</th><th>events</th><th class='l'>verdict</th><th class='l'>why</th>"
+            "</tr>")  # fmt: skip
+    rows = [_verdict_row(m, r) for m, r in verdict.iterrows()]
+    return (f"<p><b>{lead}</b> of {len(verdict)} measures (criterion: docs/events.md, "
+            "section 3; Δt in τ<sub>c</sub>, errors are standard errors over events).</p>"
+            f"<table>{head}{''.join(rows)}</table>")  # fmt: skip
+
+
+VERDICTS = ("agrees", "disagrees", "inconclusive")
+
+
+def _verdict_row(measure: str, r) -> str:
+    group = plots.GROUPS.get(measure, "")
+    if np.isfinite(float(r["ratio"])):
+        ratio = f"{_fmt(r['ratio'])} ± {_fmt(r['ratio_sem'])}"
+    else:
+        ratio = f"change {_fmt(r['change_z'])} SE (no ratio)"
+    rise = f"{_fmt(r['rise'])} ± {_fmt(r['rise_sem'])} ({_fmt(r['rise_from'])})"
+    cells = [
+        f'<td class="l">{html.escape(measure)}</td>',
+        f'<td class="l">{html.escape(str(r["paper"]))}</td>',
+        f"<td>{ratio}</td>",
+        f"<td>{_fmt(r['departs_at']) if np.isfinite(float(r['departs_at'])) else 'no'}</td>",
+        f"<td>{rise}</td>",
+        f'<td class="l">{html.escape(str(r["shape"]))}</td>',
+        f"<td>{int(r['n_events'])}</td>",
+        f'<td class="l {r["verdict"]}"><b>{r["verdict"]}</b></td>',
+        f'<td class="l wrap">{html.escape(str(r["reason"]))}</td>',
+    ]
+    return f'<tr class="{group}">{"".join(cells)}</tr>'
+
+
+def ensemble_summary(realizations: pd.DataFrame, events: pd.DataFrame, stats) -> dict:
+    """The headline numbers of an ensemble's page."""
+    ok = realizations[realizations["status"] != "failed"]
+    seeds = realizations["seed"]
+    return {
+        "Realizations": f"{len(realizations)} (seeds {seeds.min()} to {seeds.max()}; "
+                        f"{len(realizations) - len(ok)} failed)",
+        "Production time": _num(ok["duration"].sum(), "τ<sub>c</sub> in all"),
+        "Slip events": f"{len(events)} ({stats.n_used} used for the averages{_excluded(stats)})",
+        "Mean interval": _num(events["interval"].mean(), "τ<sub>c</sub>"),
+        "Mean spring-force drop": _num(events["force_drop"].mean(), "m d/τ<sub>c</sub>²"),
+        "Mean slip duration": _num(events["duration"].mean(), "τ<sub>c</sub>"),
+    }  # fmt: skip
+
+
+def realizations_section(realizations: pd.DataFrame, note: str = "") -> str:
+    """The table of the realizations: seed, slips, rate, v_f, mean drop, status."""
+    head = ("<tr><th>#</th><th>seed</th><th>slips</th><th>used</th><th>rate (per 10³ "
+            "τ<sub>c</sub>)</th><th>v<sub>f</sub></th><th>mean drop</th><th class='l'>"
+            "status</th></tr>")  # fmt: skip
+    rows = []
+    for r in realizations.itertuples(index=False):
+        status = html.escape(r.status + (f": {r.error}" if r.status == "failed" else ""))
+        cells = [f"r{r.realization:03d}", str(r.seed), _count(r.slips), _count(r.used),
+                 _fmt(r.rate), _fmt(r.v_f), _fmt(r.mean_drop)]  # fmt: skip
+        tds = "".join(f"<td>{c}</td>" for c in cells)
+        cls = ' class="failed"' if r.status == "failed" else ""
+        rows.append(f'<tr{cls}>{tds}<td class="l wrap">{status}</td></tr>')
+    failed = realizations[realizations["status"] == "failed"]
+    warn = ""
+    if len(failed):
+        which = ", ".join(f"r{i:03d}" for i in failed["realization"])
+        warn = (f'<p class="note">Failed: {which} (reason in the table); the statistics '
+                "pool the other realizations.</p>")  # fmt: skip
+    return (f"<h2>Realizations</h2>{warn}<table>{head}{''.join(rows)}</table>"
+            f'<p class="muted">{html.escape(note)}</p>')  # fmt: skip
+
+
+def _count(value) -> str:
+    return str(int(value)) if pd.notna(value) else "n/a"
+
+
 def _summary_table(summary: dict) -> str:
     rows = "".join(
         f'<tr><th class="l">{html.escape(k)}</th><td class="l">{v}</td></tr>'
         for k, v in summary.items()
-        if k != "Run file"
     )
     return f"<table>{rows}</table>"
 

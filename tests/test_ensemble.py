@@ -1,0 +1,261 @@
+"""Ensembles of realizations (stickslip.ensemble), pooling and the verdict (stickslip.verdict)."""
+
+import io
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from stickslip.analysis import measure_windows, run_events
+from stickslip.cli import main
+from stickslip.config import apply_overrides, load_preset
+from stickslip.ensemble import checkpoint_meta, realization_dir
+from stickslip.events import epoch_average, pool_epochs
+from stickslip.job import WINDOW
+from stickslip.report import run_stats, with_derived
+from stickslip.run import checkpoint_path, simulate
+from stickslip.store import open_run
+from stickslip.verdict import CLAIMS, MIN_EVENTS, verdict_table
+
+DT = 0.2
+
+# a 60-disk cell with a stiff spring: about ten slips in 6000 samples, in seconds
+SLIPPY = ["n_particles=60", "box_width=8.0", "top_wall_particles=7", "prepare_steps=2000",
+          "samples=6000", "frame_every=100", "checkpoint_every=500", "relax_ratio=1e-3",
+          "k_s=0.1"]  # fmt: skip
+SETS = [arg for kv in SLIPPY for arg in ("--set", kv)]
+REPORT_TABLES = ("events.csv", "epoch.csv", "rise.csv", "verdict.csv")
+
+
+def slippy_config():
+    return apply_overrides(load_preset("demo"), SLIPPY)
+
+
+# ----------------------------------------------------------------------------- synthetic
+
+
+def curves(shapes, n_events=60, seed=5, noise=0.05):
+    """A table of events 200 samples apart: column m holds scale * shape(Delta t) + noise in
+    each event's window (scale ~ 1 +- 0.2 per event)."""
+    rng = np.random.default_rng(seed)
+    onsets = 150 + 200 * np.arange(n_events)
+    dts = np.arange(-100, 1) * DT
+    cols = {}
+    for name, shape in shapes.items():
+        col = np.zeros(onsets[-1] + 10)
+        for o in onsets:
+            scale = 1 + 0.2 * rng.standard_normal()
+            col[o - 100 : o + 1] = scale * shape(dts) + noise * rng.standard_normal(101)
+        cols[name] = col
+    table = pd.DataFrame({"time": np.arange(onsets[-1] + 10) * DT, **cols})
+    return epoch_average(table, onsets)
+
+
+def line(d):
+    return 2 + 0.1 * (d + 20)
+
+
+def steepens_at_minus_5(d):
+    return 1 + 0.05 * np.maximum(d + 5, 0) ** 2
+
+
+def relaxes_then_rises(d):  # falls to a minimum at -3.3, then rises: late / early = 0.57
+    return 3 - 0.1 * (d + 20) + 0.03 * np.maximum(d + 5, 0) ** 2
+
+
+def test_verdict_on_known_curves():
+    shapes = {"TP0": line, "W2B0": steepens_at_minus_5, "W2B1": relaxes_then_rises,
+              "v_mean": line, "Z": steepens_at_minus_5, "f_plr": lambda d: 1 + 0 * d,
+              "RMN": lambda d: 1 + 0 * d}  # fmt: skip
+    table = verdict_table(curves(shapes))
+    assert list(table.index) == [m for m in CLAIMS if m in shapes]
+    verdict = table["verdict"].to_dict()
+    assert verdict["TP0"] == "agrees"  # a straight line for a "linear" measure
+    assert verdict["RMN"] == "agrees"  # flat within errors: no sign of the slip
+    assert verdict["W2B0"] == "agrees"  # steepens from -5 for a "rises sharply" measure
+    assert verdict["W2B1"] == "agrees"  # slow decrease, then the rise: still the paper's
+    assert verdict["Z"] == "disagrees"  # a global measure that bends from -5
+    assert verdict["v_mean"] == "disagrees"  # rises, but along a straight line
+    assert verdict["f_plr"] == "disagrees"  # no rise at all
+    assert table.loc["W2B0", "departs_at"] == pytest.approx(-4.5, abs=1.0)
+    assert table.loc["W2B1", "rise_from"] == pytest.approx(-3.3, abs=1.0)
+    assert table.loc["W2B1", "ratio"] < 1  # the ratio alone would call it a fall
+    assert np.isnan(table.loc["TP0", "departs_at"])
+    assert (table["n_events"] == 60).all()
+
+
+def test_verdict_inconclusive_with_few_events_or_much_noise():
+    shapes = {"TP0": line, "W2B0": steepens_at_minus_5}
+    few = verdict_table(curves(shapes, n_events=MIN_EVENTS - 1))
+    assert set(few["verdict"]) == {"inconclusive"}
+    assert all("too few events" in r for r in few["reason"])
+    noisy = verdict_table(curves({"W2B0": steepens_at_minus_5}, noise=5.0))
+    assert noisy.loc["W2B0", "verdict"] == "inconclusive"
+
+
+def test_ratio_replaced_by_change_near_zero():
+    stats = curves({"wall_vx": lambda d: 0.3 * np.maximum(d + 5, 0)})
+    row = verdict_table(stats).loc["wall_vx"]
+    assert np.isnan(row["ratio"]) and row["change_z"] > 10
+    assert "ratio undefined" in row["reason"] and row["verdict"] == "agrees"
+
+
+def test_pool_epochs_is_the_concatenation():
+    a = curves({"TP0": line}, n_events=5, seed=1)
+    b = curves({"TP0": line}, n_events=7, seed=2)
+    pooled = pool_epochs([(3, a), (4, b)])
+    np.testing.assert_array_equal(pooled.values, np.concatenate([a.values, b.values]))
+    assert pooled.realization.tolist() == [3] * 5 + [4] * 7
+    values = pooled.values[:, :, 0]
+    np.testing.assert_allclose(pooled.mean("TP0"), values.mean(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(pooled.sem("TP0"), values.std(axis=0, ddof=1) / np.sqrt(12),
+                               rtol=1e-12)  # fmt: skip
+    with pytest.raises(ValueError, match="realization 9"):
+        pool_epochs([(3, a), (9, epoch_average(pd.DataFrame({"time": np.arange(300) * DT,
+                                                             "Z": 0.0}), [150]))])  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- bad input
+
+
+@pytest.mark.parametrize(("args", "words"), [
+    (["--realizations", "0"], "--realizations must be >= 1"),
+    (["--realizations", "2", "--workers", "0"], "--workers must be >= 1"),
+])  # fmt: skip
+def test_bad_counts(tmp_path, capsys, args, words):
+    assert main(["run", "-o", str(tmp_path / "e"), "-q", *args]) == 2
+    err = capsys.readouterr().err
+    assert words in err and err.count("\n") == 1
+
+
+def test_unreachable_scheduler(tmp_path, capsys):
+    pytest.importorskip("distributed")  # its defaults first: the override below is restored
+    import dask
+
+    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}):
+        code = main(["run", "-o", str(tmp_path / "e"), "-q", "--realizations", "2",
+                     "--scheduler", "tcp://127.0.0.1:9", *SETS])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in err
+    assert err.count("\n") == 1
+
+
+def test_another_config_is_refused(tmp_path, capsys):
+    from stickslip.ensemble import check_ensemble_config
+
+    out = tmp_path / "e"
+    out.mkdir()
+    check_ensemble_config(slippy_config(), out)
+    code = main(["run", "-o", str(out), "-q", "--realizations", "2", *SETS, "--set", "mu=0.5"])
+    err = capsys.readouterr().err
+    assert code == 2 and f"{out}: holds an ensemble of another config" in err
+
+
+# ----------------------------------------------------------------------------- ensembles
+
+
+@pytest.fixture(scope="module")
+def ensemble(tmp_path_factory):
+    """The interface: `stickslip run demo --realizations 2 --workers 2 -o DIR`."""
+    out = tmp_path_factory.mktemp("ensemble") / "e"
+    assert main(["run", "demo", "--realizations", "2", "--workers", "2", "-o", str(out), "-q",
+                 *SETS]) == 0  # fmt: skip
+    return out
+
+
+def test_ensemble_layout_and_report(ensemble, capsys):
+    for k in (0, 1):
+        assert (ensemble / "realizations" / f"r{k:03d}" / "run.h5").exists()
+    report = ensemble / "report"
+    events = pd.read_csv(report / "events.csv")
+    assert set(events["realization"]) <= {0, 1} and len(events) > 0
+    verdict = pd.read_csv(report / "verdict.csv")
+    for column in ("measure", "paper", "ratio", "departs_at", "shape", "n_events", "verdict"):
+        assert column in verdict.columns
+    assert set(verdict["verdict"]) <= {"agrees", "disagrees", "inconclusive"}
+    assert set(verdict["measure"]) == set(CLAIMS)
+    table = pd.read_csv(report / "realizations.csv")
+    assert table["seed"].tolist() == [1, 2] and set(table["status"]) == {"ran"}
+    page = (report / "index.html").read_text()
+    assert page.index("Does it reproduce the paper?") < page.index("Realizations")
+    assert page.index("Realizations") < page.index("What changes before a slip")
+
+
+def test_pooled_events_are_the_single_runs(ensemble, tmp_path):
+    """Each realization is the run of its seed alone, bit for bit, and so are its events
+    and the windows before them."""
+    pooled = pd.read_csv(ensemble / "report" / "events.csv")
+    seen = []
+    for k in (0, 1):
+        alone = simulate(slippy_config().replace(seed=1 + k), tmp_path / f"{k}.h5",
+                         progress=False)  # fmt: skip
+        with open_run(realization_dir(ensemble, k) / "run.h5") as a, open_run(alone) as b:
+            for key in ("time", "x", "y", "vx", "spring_force"):
+                np.testing.assert_array_equal(a.wall[key], b.wall[key])
+            time_ = b.wall["time"]
+        events = run_events(alone)
+        own = pooled[pooled["realization"] == k].drop(columns=["realization", "event"])
+        pd.testing.assert_frame_equal(own.reset_index(drop=True), events.table)
+        table = with_derived(measure_windows(alone, events.onsets, WINDOW))
+        seen.append(run_stats(table, events, time_))
+    epoch = pd.read_csv(ensemble / "report" / "epoch.csv", index_col="delta_t")
+    expected = pool_epochs(enumerate(seen)).frame
+    assert sum(s.n_used for s in seen) > 0
+    pd.testing.assert_frame_equal(epoch, expected, check_exact=True)
+
+
+def _tables(out):
+    return {name: (out / "report" / name).read_bytes() for name in REPORT_TABLES}
+
+
+def test_kill_9_then_rerun_gives_the_same_tables(ensemble, tmp_path):
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "stickslip.cli", "run", "demo", "--realizations", "2",
+           "--workers", "2", "-o", str(out), "-q", *SETS]  # fmt: skip
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)  # fmt: skip
+    ckpt = checkpoint_path(realization_dir(out, 0) / "run.h5")
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        meta = checkpoint_meta(ckpt)
+        if meta is not None and meta["phase"] == 3 and meta["samples"] >= 1000:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the ensemble ended before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert ckpt.exists() and not (out / "report" / "verdict.csv").exists()
+    assert main(["run", "demo", "--realizations", "2", "--workers", "2", "-o", str(out), "-q",
+                 *SETS]) == 0  # fmt: skip
+    assert _tables(out) == _tables(ensemble)
+    status = pd.read_csv(out / "report" / "realizations.csv")["status"].tolist()
+    assert status[0] == "resumed"
+
+
+def test_failed_realization_is_reported_and_the_rest_pooled(ensemble, tmp_path, capsys):
+    out = tmp_path / "copy"
+    shutil.copytree(ensemble, out)
+    r0, r1 = (realization_dir(out, k) for k in (0, 1))
+    (r1 / "run.h5").unlink()
+    checkpoint_path(r1 / "run.h5").write_bytes(b"not a checkpoint")
+    cached = (r0 / "measures.parquet").read_bytes()
+    (r0 / "measures.parquet").write_bytes(b"damaged")  # recomputed, not trusted
+    assert main(["run", "demo", "--realizations", "2", "-o", str(out), "--workers", "1",
+                 *SETS]) == 0  # fmt: skip
+    printed = capsys.readouterr()
+    assert "r001 (seed 2): failed: CheckpointError" in printed.err + printed.out
+    table = pd.read_csv(out / "report" / "realizations.csv")
+    assert table["status"].tolist() == ["reused", "failed"]
+    assert "not a readable checkpoint" in table["error"][1]
+    events = pd.read_csv(out / "report" / "events.csv")
+    assert set(events["realization"]) == {0}
+    pd.testing.assert_frame_equal(pd.read_parquet(r0 / "measures.parquet"),
+                                  pd.read_parquet(io.BytesIO(cached)))  # fmt: skip
+    page = (out / "report" / "index.html").read_text()
+    assert "Failed: r001" in page and "CheckpointError" in page
