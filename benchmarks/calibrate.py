@@ -8,6 +8,7 @@ studies run the same trials). Prints JSON lines: seconds, worker seconds per tri
 trials per hour, speed-up and efficiency (speed-up / W; the goal is >= 0.85).
 
     python benchmarks/calibrate.py [--trials 6] [--workers 2] [--shear 1000] [--count 2000]
+                                   [--repeats 1]
 """
 
 from __future__ import annotations
@@ -47,10 +48,9 @@ def _warm(tmp: str) -> None:
 
 def spec_for(tmp: Path, trials: int, shear: float, count: float):
     path = tmp / "spec.toml"
-    text = example_text().replace("shear = 3000.0", f"shear = {shear}")
-    path.write_text(text.replace("count = 8000.0", f"count = {count}"))
-    spec = load_spec(path)
-    return dataclasses.replace(spec, trials=trials, startup=trials)
+    path.write_text(example_text())
+    return dataclasses.replace(load_spec(path), shear=shear, count=count, trials=trials,
+                               startup=trials)  # fmt: skip
 
 
 def bare_trial(spec, tmp: Path) -> float:
@@ -62,6 +62,7 @@ def bare_trial(spec, tmp: Path) -> float:
 
 def study_seconds(spec, tmp: Path, workers: int) -> tuple[float, float]:
     """(wall seconds of the study, mean worker seconds per trial) on `workers` workers."""
+    tmp.mkdir(parents=True, exist_ok=True)
     with dask_client(workers=workers) as client:
         client.wait_for_workers(workers)
         client.run(_warm, str(tmp))
@@ -77,6 +78,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--shear", type=float, default=1000.0, help="tau_c before counting")
     parser.add_argument("--count", type=float, default=2000.0, help="tau_c counted")
+    parser.add_argument("--repeats", type=int, default=1, help="interleaved 1- and W-worker pairs")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as name:
         tmp = Path(name)
@@ -85,17 +87,18 @@ def main() -> None:
         bare = bare_trial(spec, tmp)
         print(json.dumps({"bench": "trial_bare", "shear": args.shear, "count": args.count,
                           "seconds": round(bare, 2)}))  # fmt: skip
-        base = None
-        for workers in sorted({1, args.workers}):
-            seconds, per_trial = study_seconds(spec, tmp, workers)
-            base = base or seconds
-            print(json.dumps({"bench": "study", "workers": workers, "trials": args.trials,
-                              "seconds": round(seconds, 2),
-                              "worker_s_per_trial": round(per_trial, 2),
-                              "trials_per_hour": round(3600 * args.trials / seconds, 1),
-                              "speedup": round(base / seconds, 3),
-                              "efficiency": round(base / seconds / workers, 3),
-                              "load": round(os.getloadavg()[0], 2)}))  # fmt: skip
+        for repeat in range(args.repeats):  # interleaved: a change of load hits both
+            base = None
+            for workers in sorted({1, args.workers}):
+                seconds, per_trial = study_seconds(spec, tmp / f"r{repeat}", workers)
+                base = base or seconds
+                print(json.dumps({"bench": "study", "workers": workers, "trials": args.trials,
+                                  "repeat": repeat, "seconds": round(seconds, 2),
+                                  "worker_s_per_trial": round(per_trial, 2),
+                                  "trials_per_hour": round(3600 * args.trials / seconds, 1),
+                                  "speedup": round(base / seconds, 3),
+                                  "efficiency": round(base / seconds / workers, 3),
+                                  "load": round(os.getloadavg()[0], 2)}))  # fmt: skip
 
 
 if __name__ == "__main__":
