@@ -9,10 +9,16 @@ import pytest
 from stickslip.config import Config
 from stickslip.forecast import (
     FEATURE_SETS,
+    MIN_TEST_SLIPS,
     SETS,
     forecast_html,
     forecast_run,
+    forecast_runs,
     forecast_table,
+    forecast_tables,
+    headline_lines,
+    pool,
+    realization_split,
     split_leaks,
     stick_labels,
     time_split,
@@ -23,7 +29,7 @@ from stickslip.run import simulate
 SLIP = 4.0  # tau_c, duration of every synthetic slip
 
 
-def synthetic(n_cycles=60, ramp=True, seed=0):
+def synthetic(n_cycles=60, ramp=True, seed=0, ttf=False):
     """A measure table (one row per tau_c, noise everywhere) and its slip cycles; with
     `ramp`, W2B0 rises linearly over the 3 tau_c before every onset."""
     rng = np.random.default_rng(seed)
@@ -34,9 +40,11 @@ def synthetic(n_cycles=60, ramp=True, seed=0):
     time = np.arange(0.0, onsets[-1] + 20.0)
     table = pd.DataFrame(rng.normal(size=(time.size, len(COLUMNS))), columns=COLUMNS)
     table["time"] = time
+    to_onset = onsets[np.minimum(np.searchsorted(onsets, time, "right"), n_cycles - 1)] - time
     if ramp:
-        to_onset = onsets[np.minimum(np.searchsorted(onsets, time, "right"), n_cycles - 1)] - time
         table["W2B0"] += 5.0 * np.clip(4.0 - to_onset, 0.0, None)
+    if ttf:  # a measure that is the time to failure itself
+        table["Z"] = to_onset
     return table, cycles
 
 
@@ -118,7 +126,73 @@ def test_forecast_run_end_to_end_on_a_tiny_run(tmp_path):
     result = forecast_run(path, tmp_path / "fc", stride=5)
     data = json.loads((tmp_path / "fc" / "forecast.json").read_text())
     assert set(data["horizons"]) == {"1", "2", "5"}
+    pooled = forecast_runs([path, path], tmp_path / "two", stride=5, progress=False)
+    data = json.loads((tmp_path / "two" / "forecast.json").read_text())
+    assert data["n_realizations"] == 2 and data["run"] == ["run.h5", "run.h5"]
+    csv = pd.read_csv(tmp_path / "two" / "forecast_measures.csv")
+    assert csv["realization"].tolist() == [0] * (len(csv) // 2) + [1] * (len(csv) // 2)
+    assert isinstance(headline_lines(pooled), list)
     assert all({"auc", "ap"} <= set(e) for e in data["horizons"]["2"].values())
     assert data["status"] in ("ok", "too_few_slips", "no_positives")
     assert len(pd.read_csv(tmp_path / "fc" / "forecast_measures.csv")) == 600
     assert "<section" in forecast_html(result)
+
+
+def test_realization_split_never_shares_a_realization():
+    for k in range(2, 9):
+        train, test = realization_split(k)
+        assert train and test and not set(train) & set(test)
+        assert sorted(train + test) == list(range(k))
+    assert realization_split(1) is None
+
+
+def test_forecast_by_realization_trains_and_tests_on_different_runs():
+    runs = [synthetic(n_cycles=25, seed=s) for s in range(3)]
+    tables, cycles = [t for t, _ in runs], [c for _, c in runs]
+    result = forecast_tables(tables, cycles, [0.0] * 3, horizons=(2,), importance=False)
+    assert result["split_kind"] == "realization" and result["status"] == "ok"
+    split = result["split"]
+    assert split["train_realizations"] == [0] and split["test_realizations"] == [1, 2]
+    labels = pool(tables, cycles, [0.0] * 3).labels
+    real_of = labels.groupby("cycle")["realization"].first()
+    assert set(real_of[split["train_events"]]) == {0}
+    assert set(real_of[split["test_events"]]) == {1, 2}
+    assert result["horizons"]["2"]["local"]["auc"] > 0.95  # the planted precursor
+    assert result["counts"]["2"]["test_slips"] >= MIN_TEST_SLIPS
+    time = result["other_splits"]["time"]  # kept beside it, within each realization
+    assert time["split"]["kind"] == "time" and time["status"] == "ok"
+    assert not set(time["split"]["train_events"]) & set(time["split"]["test_events"])
+    lines = headline_lines(result)
+    assert any("split by realization" in line and "test slips" in line and "[" in line
+               for line in lines)  # fmt: skip
+    assert any("split by time" in line for line in lines)
+    assert "Split by time" in forecast_html(result)
+
+
+def test_time_to_failure_regression_finds_it_and_not_noise():
+    table, cycles = synthetic(n_cycles=40, ramp=False, seed=3, ttf=True)
+    found = forecast_table(table, cycles, horizons=(2,), importance=False)["ttf"]
+    assert found["status"] == "ok" and found["test_slips"] >= MIN_TEST_SLIPS
+    assert found["sets"]["global"]["r2"] > 0.9  # Z is the time to failure
+    assert found["sets"]["all"]["r2"] > 0.9
+    lo, hi = found["sets"]["global"]["r2_ci"]
+    assert lo <= found["sets"]["global"]["r2"] <= hi
+    table, cycles = synthetic(n_cycles=80, ramp=False, seed=4)  # enough slips not to overfit
+    noise = forecast_table(table, cycles, horizons=(2,), importance=False)["ttf"]
+    for name in FEATURE_SETS:
+        assert abs(noise["sets"][name]["r2"]) < 0.1
+
+
+def test_too_few_test_slips_gives_no_number():
+    table, cycles = synthetic(n_cycles=16, seed=5)  # about 5 test slips
+    result = forecast_table(table, cycles, horizons=(1, 2), importance=False)
+    assert result["status"] == "too_few_test_slips"
+    for h in ("1", "2"):
+        assert result["horizon_status"][h].startswith("too few test slips")
+        assert 0 < result["counts"][h]["test_slips"] < MIN_TEST_SLIPS
+        assert result["horizons"][h]["all"]["auc"] is None
+    assert result["ttf"]["status"] == "too_few_test_slips"
+    lines = headline_lines(result)
+    assert lines and all("too few test slips" in line for line in lines)
+    assert not any("AUC" in line for line in lines)
+    assert "too few test slips" in forecast_html(result)

@@ -248,6 +248,34 @@ def split_leaks(labels: pd.DataFrame, split: Split, cycles: pd.DataFrame,
     return problems
 
 
+def time_split_rows(labels: pd.DataFrame, rows: np.ndarray, train_fraction: float,
+                    min_gap: float) -> tuple[np.ndarray, np.ndarray] | None:  # fmt: skip
+    """(train, test) positions among `rows` of pooled labels (see `pool`): a `time_split`
+    within each realization, the pooled train and test sides; None if no realization can
+    be split."""
+    sub = labels.iloc[rows]
+    train, test = [], []
+    for _, idx in sub.groupby("realization").indices.items():
+        part = sub.iloc[idx]
+        split = time_split(part, train_fraction, min_gap)
+        if split is not None:
+            cyc = part["cycle"].to_numpy()
+            train.append(rows[idx[np.isin(cyc, split.train)]])
+            test.append(rows[idx[np.isin(cyc, split.test)]])
+    if not train:
+        return None
+    return np.concatenate(train), np.concatenate(test)
+
+
+def realization_split(n_realizations: int, train_fraction: float = 0.6):
+    """(train, test) realization numbers: the first `train_fraction` (at least one) train,
+    the others (at least one) test; None with fewer than two realizations."""
+    if n_realizations < 2:
+        return None
+    n_train = min(max(1, int(np.floor(train_fraction * n_realizations))), n_realizations - 1)
+    return tuple(range(n_train)), tuple(range(n_train, n_realizations))
+
+
 # ----------------------------------------------------------------------------- models
 
 
@@ -298,14 +326,12 @@ def _auc_ap(y: np.ndarray, score: np.ndarray) -> dict:
 
 def _choose_model(X, y, labels, train_rows, min_gap) -> tuple[str, dict]:
     """The model with the better AUC on the last training cycles (an inner time split of
-    the training rows, itself with a gap); 'logistic' when that split has no positives."""
-    inner_labels = labels.iloc[train_rows]
-    inner = time_split(inner_labels, 0.7, min_gap)
+    each realization's training rows, itself with a gap); 'logistic' when that split has
+    no positives."""
+    inner = time_split_rows(labels, train_rows, 0.7, min_gap)
     if inner is None:
         return "logistic", {}
-    cyc = inner_labels["cycle"].to_numpy()
-    fit_rows = train_rows[np.isin(cyc, inner.train)]
-    val_rows = train_rows[np.isin(cyc, inner.test)]
+    fit_rows, val_rows = inner
     if y[fit_rows].min() == y[fit_rows].max() or y[val_rows].min() == y[val_rows].max():
         return "logistic", {}
     scores = {k: _auc_ap(y[val_rows], _fit_score(k, X, y, fit_rows, val_rows)[1])["auc"]
@@ -316,13 +342,31 @@ def _choose_model(X, y, labels, train_rows, min_gap) -> tuple[str, dict]:
 # ----------------------------------------------------------------------------- evaluation
 
 
+MIN_TEST_SLIPS = 10  # below this many test slips a score is not reported (docs/forecast.md)
+
+
+@dataclass(frozen=True)
+class Pooled:
+    """The stick rows of every realization and their features, one table.
+
+    labels: `stick_labels` columns, plus realization and run_cycle (the slip's number in
+    its run); cycle numbers every slip of every realization uniquely, in time order
+    within each realization. features: per set, one row per labels row.
+    """
+
+    labels: pd.DataFrame
+    features: dict[str, pd.DataFrame]
+    cycles: list[pd.DataFrame]  # per realization (`slip_cycles`)
+    realization_labels: list[pd.DataFrame]  # per realization (`stick_labels`)
+
+
 @dataclass(frozen=True)
 class Setup:
     """What every horizon's evaluation shares: the stick rows, their features, the split."""
 
     labels: pd.DataFrame
     features: dict[str, pd.DataFrame]
-    split: Split
+    split: dict  # the split's description (forecast.json "split")
     train_rows: np.ndarray
     test_rows: np.ndarray
     min_gap: float
@@ -439,10 +483,15 @@ def evaluate_horizon(setup: Setup, horizon: float, *, importance: bool = True) -
     y = horizon_labels(setup.labels, horizon)
     tr, te = setup.train_rows, setup.test_rows
     counts = {"train": int(tr.size), "train_positive": int(y[tr].sum()),
-              "test": int(te.size), "test_positive": int(y[te].sum())}  # fmt: skip
+              "test": int(te.size), "test_positive": int(y[te].sum()),
+              "train_slips": _slips(setup.labels, tr, y),
+              "test_slips": _slips(setup.labels, te, y)}  # fmt: skip
     if min(counts["train_positive"], counts["test_positive"]) == 0 or y[te].all():
         reason = "no positive (or no negative) samples in the training or test rows"
         return {"status": "no_positives", "message": reason, "counts": counts}
+    if counts["test_slips"] < MIN_TEST_SLIPS:
+        reason = f"too few test slips ({counts['test_slips']} < {MIN_TEST_SLIPS})"
+        return {"status": "too_few_test_slips", "message": reason, "counts": counts}
     fits = {name: _evaluate_set(setup, X, y) for name, X in setup.features.items()}
     scores = {name: f["score"] for name, f in fits.items()}
     cycle = setup.labels["cycle"].to_numpy()[te]
@@ -480,42 +529,218 @@ def _mark_winners(sets: dict) -> None:
         )
 
 
-def forecast_table(table: pd.DataFrame, cycles: pd.DataFrame, *, horizons=(1, 2, 5),
-                   delay: float = 0.0, train_fraction: float = 0.6,
-                   false_alarm: float = 0.05, min_events: int = 6,
-                   importance: bool = True) -> dict:  # fmt: skip
-    """Forecast the slips of `cycles` (see `slip_cycles`) from a strided measure table.
+def _slips(labels: pd.DataFrame, rows: np.ndarray, y: np.ndarray) -> int:
+    """How many slips have a positive row among `rows` (the slips a horizon can score)."""
+    return int(np.unique(labels["cycle"].to_numpy()[rows][y[rows] == 1]).size)
 
-    table: a row per measured sample with `time` (tau_c) and the measure columns, rows
-    evenly spaced in time. delay: how long after its time a row is known (tau_c).
-    Returns the result dict written as forecast.json (docs/forecast.md): status,
-    message, split, features, and per horizon (keys str(H)): horizons[H][set] = {auc, ap,
-    model, auc_ci, p_beats_baselines, beats_baselines, ...}; counts, models, lead_times,
-    roc and importance[H][set].
+
+TTF_MODELS = ("mean", "ridge", "boosted")
+
+
+def make_regressor(kind: str):
+    """Median imputation, then the training mean (no skill), a ridge regression
+    (standardised features) or boosted trees (the classifier's settings)."""
+    from sklearn.dummy import DummyRegressor
+    from sklearn.ensemble import HistGradientBoostingRegressor
+    from sklearn.impute import SimpleImputer
+    from sklearn.linear_model import Ridge
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    imputer = SimpleImputer(strategy="median", keep_empty_features=True)
+    if kind == "mean":
+        return make_pipeline(imputer, DummyRegressor())
+    if kind == "ridge":
+        return make_pipeline(imputer, StandardScaler(), Ridge(alpha=1.0))
+    if kind == "boosted":
+        return make_pipeline(imputer, HistGradientBoostingRegressor(
+            learning_rate=0.1, max_iter=100, max_leaf_nodes=15, min_samples_leaf=40,
+            l2_regularization=1.0, early_stopping=False, random_state=0))  # fmt: skip
+    raise ValueError(f"unknown regressor {kind!r}: use one of {TTF_MODELS}")
+
+
+def _fit_predict(kind, X, y, train, test) -> np.ndarray:
+    with _one_thread():
+        return make_regressor(kind).fit(X.iloc[train], y[train]).predict(X.iloc[test])
+
+
+def evaluate_ttf(setup: Setup) -> dict:
+    """Time-to-failure regression: per set, the time to the next onset (tau_c) of each
+    stick row, fitted on the training rows by the regressor (TTF_MODELS) with the better
+    R^2 on an inner time split of them; R^2 on the test rows with its 95 % interval over
+    resampled test slips."""
+    target = setup.labels["to_onset"].to_numpy(float)
+    tr, te = setup.train_rows, setup.test_rows
+    cycle = setup.labels["cycle"].to_numpy()[te]
+    n_slips = int(np.unique(cycle).size)
+    out = {"target": "time to the next onset (tau_c)", "test": int(te.size),
+           "test_slips": n_slips}  # fmt: skip
+    if n_slips < MIN_TEST_SLIPS:
+        return {**out, "status": "too_few_test_slips",
+                "message": f"too few test slips ({n_slips} < {MIN_TEST_SLIPS})", "sets": {}}
+    inner = time_split_rows(setup.labels, tr, 0.7, setup.min_gap)
+    sets = {}
+    for name, X in setup.features.items():
+        validation = {}
+        if inner is not None and len(inner[1]):
+            validation = {k: _r2(target[inner[1]], _fit_predict(k, X, target, *inner))
+                          for k in TTF_MODELS}  # fmt: skip
+        chosen = max(validation, key=lambda k: validation[k] or -np.inf) if validation \
+            else "boosted"
+        pred = _fit_predict(chosen, X, target, tr, te)
+        sets[name] = {"r2": _r2(target[te], pred), "r2_ci": _r2_interval(target[te], pred, cycle),
+                      "model": chosen, "validation_r2": validation}  # fmt: skip
+    return {**out, "status": "ok", "message": "", "sets": sets}
+
+
+def _r2(y: np.ndarray, pred: np.ndarray) -> float | None:
+    ss = float(np.sum((y - y.mean()) ** 2))
+    return 1.0 - float(np.sum((y - pred) ** 2)) / ss if ss > 0 else None
+
+
+def _r2_interval(y, pred, cycle, n: int = 200, seed: int = 0) -> list[float] | None:
+    """95 % interval of R^2 over test slips resampled with replacement."""
+    rng = np.random.default_rng(seed)
+    groups = list(pd.Series(np.arange(y.size)).groupby(cycle).indices.values())
+    draws = []
+    for _ in range(n):
+        idx = np.concatenate([groups[i] for i in rng.integers(0, len(groups), len(groups))])
+        r2 = _r2(y[idx], pred[idx])
+        if r2 is not None:
+            draws.append(r2)
+    return np.quantile(draws, [0.025, 0.975]).tolist() if draws else None
+
+
+def pool(tables, cycles, delays) -> Pooled:
+    """The stick rows and features of every realization (tables: strided measure tables
+    with `time`; cycles: `slip_cycles` tables; delays: tau_c), in one `Pooled`."""
+    labels, feats, per = [], [], []
+    offset = 0
+    for r, (table, cyc, delay) in enumerate(zip(tables, cycles, delays, strict=True)):
+        lab = stick_labels(table, cyc, delay)
+        per.append(lab)
+        if len(lab) == 0:
+            continue
+        feats.append(feature_matrices(table, lab))
+        labels.append(lab.assign(realization=r, run_cycle=lab["cycle"],
+                                 cycle=lab["cycle"] + offset))  # fmt: skip
+        offset += len(cyc)
+    if not labels:
+        return Pooled(pd.DataFrame(columns=["cycle", "time", "realization"]), {}, list(cycles),
+                      per)  # fmt: skip
+    pooled = pd.concat(labels, ignore_index=True)
+    features = {k: pd.concat([f[k] for f in feats], ignore_index=True) for k in feats[0]}
+    return Pooled(pooled, features, list(cycles), per)
+
+
+def forecast_table(table: pd.DataFrame, cycles: pd.DataFrame, *, horizons=(1, 2, 5),
+                   delay: float = 0.0, **options) -> dict:  # fmt: skip
+    """`forecast_tables` of one realization (so the time split only)."""
+    return forecast_tables([table], [cycles], [delay], horizons=horizons, **options)
+
+
+def forecast_tables(tables, cycles, delays, *, horizons=(1, 2, 5), train_fraction: float = 0.6,
+                    false_alarm: float = 0.05, min_events: int = 6,
+                    importance: bool = True) -> dict:  # fmt: skip
+    """Forecast the slips of one or more realizations from their strided measure tables.
+
+    tables: per realization, a row per measured sample with `time` (tau_c) and the measure
+    columns, evenly spaced in time; cycles: per realization, `slip_cycles`; delays: per
+    realization, how long after its time a row is known (tau_c). Two splits: by time
+    within each realization, and (two or more realizations) by realization. The result
+    (forecast.json, docs/forecast.md) holds the primary split's results at the top level
+    (by realization when there is one, else by time): status, message, split, features,
+    horizons[H][set] = {auc, ap, model, auc_ci, p_beats_baselines, beats_baselines, ...},
+    counts, models, lead_times, roc, importance, ttf; the other split's in other_splits.
     """
-    labels = stick_labels(table, cycles, delay)
+    data = pool(tables, cycles, delays)
     gap = max(TRAILING) + max(horizons)
-    n_cycles = int(labels["cycle"].nunique())
-    split = time_split(labels, train_fraction, gap) if n_cycles >= min_events else None
-    if split is None:
-        return _too_few(horizons, n_cycles, min_events)
-    leaks = split_leaks(labels, split, cycles, gap)
-    if leaks:
-        raise RuntimeError(f"time split leaks: {leaks}")
+    opts = dict(horizons=horizons, false_alarm=false_alarm, importance=importance)
+    results = {"time": _time_result(data, train_fraction, gap, min_events, opts)}
+    if len(tables) > 1:
+        results["realization"] = _realization_result(data, train_fraction, gap, opts)
+    primary = "realization" if "realization" in results else "time"
+    result = results.pop(primary)
+    result.update(split_kind=primary, other_splits=results, n_realizations=len(tables),
+                  false_alarm=false_alarm, train_fraction=train_fraction)  # fmt: skip
+    n_cycles = int(data.labels["cycle"].nunique()) if len(data.labels) else 0
+    result["n_events"] = n_cycles
+    if len(data.labels):
+        spacing = [row_spacing(t) for t in tables if len(t) >= 2]
+        result["features"] = {
+            "lag_rows": list(lag_rows(spacing[0])), "row_spacing": spacing[0],
+            "delay": float(delays[0]),
+            "sets": {n: list(X.columns) for n, X in data.features.items()},
+        }  # fmt: skip
+    return result
+
+
+def _time_result(data: Pooled, train_fraction, gap, min_events, opts) -> dict:
+    """The forecast with a time split in each realization (cycles: train | gap | test)."""
+    labels = data.labels
+    n_cycles = int(labels["cycle"].nunique()) if len(labels) else 0
+    rows = np.arange(len(labels))
+    sides = time_split_rows(labels, rows, train_fraction, gap) if len(labels) else None
+    if n_cycles < min_events or sides is None or len(sides[1]) == 0:
+        return _too_few(opts["horizons"], n_cycles, min_events)
+    splits = []
+    for lab, cyc in zip(data.realization_labels, data.cycles, strict=True):
+        split = time_split(lab, train_fraction, gap) if len(lab) else None
+        if split is not None:
+            leaks = split_leaks(lab, split, cyc, gap)
+            if leaks:
+                raise RuntimeError(f"time split leaks: {leaks}")
+        splits.append(split)
+    return _evaluate(data, sides, _time_description(labels, sides, splits), gap, opts)
+
+
+def _time_description(labels: pd.DataFrame, sides, splits) -> dict:
+    """forecast.json "split" of a time split: its slips (pooled numbers) and gaps."""
     cyc = labels["cycle"].to_numpy()
-    setup = Setup(labels, feature_matrices(table, labels), split,
-                  np.flatnonzero(np.isin(cyc, split.train)),
-                  np.flatnonzero(np.isin(cyc, split.test)), gap, false_alarm)  # fmt: skip
-    per = {_key(h): evaluate_horizon(setup, h, importance=importance) for h in horizons}
-    result = _assemble(per, horizons)
-    result["split"] = split.as_dict()
-    result["features"] = {
-        "lag_rows": list(lag_rows(row_spacing(table))),
-        "row_spacing": row_spacing(table),
-        "delay": delay,
-        "sets": {n: list(X.columns) for n, X in setup.features.items()},
-    }
-    result.update(n_events=n_cycles, false_alarm=false_alarm, train_fraction=train_fraction)
+    done = [s for s in splits if s is not None]
+    desc = {"kind": "time",
+            "train_events": np.unique(cyc[sides[0]]).tolist(),
+            "test_events": np.unique(cyc[sides[1]]).tolist(),
+            "gap_events": int(sum(len(s.gap) for s in done)),
+            "gap_time": float(min(s.test_start - s.train_end for s in done))}  # fmt: skip
+    if len(splits) == 1:  # one realization: its own slip numbers, as before
+        desc.update(splits[0].as_dict())
+    else:
+        desc["per_realization"] = [None if s is None else s.as_dict() for s in splits]
+    return desc
+
+
+def _realization_result(data: Pooled, train_fraction, gap, opts) -> dict:
+    """The forecast trained on the first realizations, tested on the others."""
+    labels = data.labels
+    n = len(data.cycles)
+    train_r, test_r = realization_split(n, train_fraction)
+    real = labels["realization"].to_numpy() if len(labels) else np.empty(0, int)
+    sides = np.flatnonzero(np.isin(real, train_r)), np.flatnonzero(np.isin(real, test_r))
+    cyc = labels["cycle"].to_numpy() if len(labels) else np.empty(0, int)
+    n_train, n_test = np.unique(cyc[sides[0]]).size, np.unique(cyc[sides[1]]).size
+    if min(n_train, n_test) < 2:
+        out = _too_few(opts["horizons"], int(n_train + n_test), 2)
+        out["message"] = (f"the split by realization needs at least two slip cycles on each "
+                          f"side: {n_train} in training, {n_test} in test")  # fmt: skip
+        return out
+    if set(real[sides[0]]) & set(real[sides[1]]):
+        raise RuntimeError("realization split leaks: a realization is on both sides")
+    desc = {"kind": "realization", "train_realizations": list(train_r),
+            "test_realizations": list(test_r),
+            "train_events": np.unique(cyc[sides[0]]).tolist(),
+            "test_events": np.unique(cyc[sides[1]]).tolist()}  # fmt: skip
+    return _evaluate(data, sides, desc, gap, opts)
+
+
+def _evaluate(data: Pooled, sides, desc: dict, gap: float, opts: dict) -> dict:
+    """Every horizon and the time-to-failure regression on one split."""
+    setup = Setup(data.labels, data.features, desc, np.sort(sides[0]), np.sort(sides[1]), gap,
+                  opts["false_alarm"])  # fmt: skip
+    per = {_key(h): evaluate_horizon(setup, h, importance=opts["importance"])
+           for h in opts["horizons"]}  # fmt: skip
+    result = _assemble(per, opts["horizons"])
+    result.update(split=desc, ttf=evaluate_ttf(setup), false_alarm=opts["false_alarm"])
     return result
 
 
@@ -527,8 +752,10 @@ def _assemble(per: dict, horizons) -> dict:
     result["horizons"] = {h: r.get("sets") or _empty_sets() for h, r in per.items()}
     result["horizon_status"] = {h: r.get("message", "ok") for h, r in per.items()}
     if all(r["status"] != "ok" for r in per.values()):
-        result["status"] = "no_positives"
-        result["message"] = "no horizon has positive and negative samples on both sides"
+        too_few = any(r["status"] == "too_few_test_slips" for r in per.values())
+        result["status"] = "too_few_test_slips" if too_few else "no_positives"
+        result["message"] = ("too few test slips at every horizon" if too_few else
+                             "no horizon has positive and negative samples on both sides")
     return result
 
 
@@ -560,28 +787,53 @@ LEAD_PNG = "forecast_lead_times.png"
 
 def forecast_run(run_path, out_dir, *, horizons=(1, 2, 5), stride: int = 5,
                  progress: bool = False, table: pd.DataFrame | None = None) -> dict:  # fmt: skip
-    """Forecast the slips of a run; write forecast.json, the strided measures as CSV and
-    the figures into `out_dir`; return the result (see `forecast_table`).
+    """Forecast the slips of one run: `forecast_runs` of one realization.
 
     stride: samples between measured rows (5 = 1 tau_c at the paper's spacing);
     table: an already measured `strided_measures` table to reuse instead.
     """
+    return forecast_runs([run_path], out_dir, stride=stride, horizons=horizons,
+                         progress=progress, tables=None if table is None else [table])  # fmt: skip
+
+
+def forecast_runs(run_paths, out_dir, *, stride: int = 10, horizons=(1, 2, 5),
+                  progress: bool = True, tables=None) -> dict:  # fmt: skip
+    """Forecast the slips of one or more realizations (run files, index = realization);
+    write forecast.json, the strided measures as CSV (with a `realization` column) and
+    the figures into `out_dir`; return the result (see `forecast_tables`).
+
+    tables: the realizations' `strided_measures(run_path, stride)` tables, if already
+    measured (else measured here, or read from what the run measured in production).
+    """
+    paths = [Path(p) for p in run_paths]
+    if not paths:
+        raise ValueError("forecast_runs needs at least one run file")
+    if tables is not None and len(tables) != len(paths):
+        raise ValueError(f"{len(tables)} measure tables for {len(paths)} run files")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if table is None:
-        table = strided_measures(run_path, stride, progress=progress)
-    table.to_csv(out / MEASURES_CSV, index=False)
-    events = run_events(run_path)
-    with open_run(run_path) as run:
-        time = run.wall["time"]
-    dt = float(np.median(np.diff(time))) if time.size > 1 else 0.0
-    cycles = slip_cycles(events, time)
-    if len(table) >= 2:
-        result = forecast_table(table, cycles, horizons=horizons, delay=dt)
+    if tables is None:
+        tables = [strided_measures(p, stride, progress=progress) for p in paths]
+    cycles, delays, n_slips = [], [], []
+    for path in paths:
+        events = run_events(path)
+        with open_run(path) as run:
+            time = run.wall["time"]
+        delays.append(float(np.median(np.diff(time))) if time.size > 1 else 0.0)
+        cycles.append(slip_cycles(events, time))
+        n_slips.append(len(events))
+    pd.concat([t.assign(realization=r) for r, t in enumerate(tables)]).to_csv(
+        out / MEASURES_CSV, index=False)  # fmt: skip
+    usable = [len(t) >= 2 for t in tables]
+    if any(usable):
+        keep = [r for r, ok in enumerate(usable) if ok]
+        result = forecast_tables([tables[r] for r in keep], [cycles[r] for r in keep],
+                                 [delays[r] for r in keep], horizons=horizons)  # fmt: skip
     else:
         result = _too_few(horizons, 0, 6)
-    result.update(run=Path(run_path).name, stride=int(stride), sample_spacing=dt,
-                  n_slips=len(events), measures_csv=MEASURES_CSV)  # fmt: skip
+    result.update(run=paths[0].name if len(paths) == 1 else [p.name for p in paths],
+                  stride=int(stride), sample_spacing=delays[0], n_slips=int(sum(n_slips)),
+                  measures_csv=MEASURES_CSV)  # fmt: skip
     result["figures"] = _figures(result, out)
     tmp = out / "forecast.json.tmp"  # whole or absent, even if killed while writing
     tmp.write_text(json.dumps(_jsonable(result), indent=1) + "\n")
@@ -589,36 +841,58 @@ def forecast_run(run_path, out_dir, *, horizons=(1, 2, 5), stride: int = 5,
     return result
 
 
-def forecast_runs(run_paths, out_dir, *, stride: int = 10, horizons=(1, 2, 5),
-                  progress: bool = True, tables=None) -> dict:  # fmt: skip
-    """Forecast the slips of one or more realizations (run files, index = realization);
-    write forecast.json and the figures into `out_dir`; return the result.
-
-    tables: the realizations' `strided_measures(run_path, stride)` tables, if already
-    measured (else measured here).
-    """
-    paths = [Path(p) for p in run_paths]
-    if not paths:
-        raise ValueError("forecast_runs needs at least one run file")
-    if tables is not None and len(tables) != len(paths):
-        raise ValueError(f"{len(tables)} measure tables for {len(paths)} run files")
-    if len(paths) > 1:
-        raise NotImplementedError("the forecast of several realizations is not built yet")
-    table = None if tables is None else tables[0]
-    return forecast_run(paths[0], out_dir, horizons=horizons, stride=stride,
-                        progress=progress, table=table)  # fmt: skip
+HEADLINE_SETS = ("all", "local", "spring_force")
 
 
 def headline_lines(result: dict | None) -> list[str]:
-    """The forecast's lines of the job's headline: per horizon, the test AUC of all
-    measures, the local ones and the spring-force baseline."""
-    out = []
-    for h, sets in (result or {}).get("horizons", {}).items():
-        auc = {k: (sets.get(k) or {}).get("auc") for k in ("all", "local", "spring_force")}
-        if all(isinstance(v, float) for v in auc.values()):
-            out.append(f"forecast H = {h} tau_c: test AUC all {auc['all']:.2f}, local "
-                       f"{auc['local']:.2f}, spring force {auc['spring_force']:.2f}")  # fmt: skip
-    return out
+    """The forecast's lines of the job's headline: per split and horizon, the test AUC
+    [95 % interval] of all measures, the local ones and the spring-force baseline, with
+    the number of test slips ("too few test slips" below MIN_TEST_SLIPS); then the
+    time-to-failure R^2 of the same sets."""
+    if not result:
+        return []
+    if result.get("status") == "too_few_slips":
+        return [f"forecast: {result.get('message', 'too few slips')}"]
+    splits = {result.get("split_kind", "time"): result, **result.get("other_splits", {})}
+    lines = []
+    for kind, res in splits.items():
+        lines += _split_lines(kind, res)
+    return lines
+
+
+def _split_lines(kind: str, res: dict) -> list[str]:
+    name = f"split by {kind}"
+    if res.get("status") == "too_few_slips":
+        return [f"forecast ({name}): {res.get('message', '')}"]
+    lines = []
+    for h, sets in res.get("horizons", {}).items():
+        counts = res.get("counts", {}).get(h, {})
+        head = f"forecast ({name}) H = {h} tau_c"
+        status = res.get("horizon_status", {}).get(h, "ok")
+        if status != "ok":
+            lines.append(f"{head}: {status}")
+            continue
+        cells = [f"{k.replace('_', ' ')} {_with_interval(sets.get(k, {}), 'auc')}"
+                 for k in HEADLINE_SETS]  # fmt: skip
+        lines.append(f"{head}, {counts.get('test_slips')} test slips: test AUC "
+                     + ", ".join(cells))  # fmt: skip
+    ttf = res.get("ttf") or {}
+    if ttf.get("status") == "ok":
+        cells = [f"{k.replace('_', ' ')} {_with_interval(ttf['sets'].get(k, {}), 'r2')}"
+                 for k in HEADLINE_SETS]  # fmt: skip
+        lines.append(f"time to failure ({name}), {ttf['test_slips']} test slips: R^2 "
+                     + ", ".join(cells))  # fmt: skip
+    elif ttf:
+        lines.append(f"time to failure ({name}): {ttf.get('message', '')}")
+    return lines
+
+
+def _with_interval(entry: dict, key: str) -> str:
+    """'0.85 [0.71, 0.95]', or 'n/a' without a value."""
+    value, ci = entry.get(key), entry.get(f"{key}_ci")
+    if value is None:
+        return "n/a"
+    return f"{value:.2f}" + (f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci else "")
 
 
 def _jsonable(value):
@@ -686,45 +960,82 @@ def _plot_leads(ax, result: dict, h: str) -> None:
 
 
 def forecast_html(result: dict) -> str:
-    """An HTML section for the run report: AUC / AP per set and horizon (sets that beat
-    both baselines in bold, with a check mark), lead times, importances, the figures."""
+    """An HTML section for the run report: per split, AUC / AP per set and horizon with
+    intervals and test-slip counts (sets that beat both baselines in bold, with a check
+    mark), the time-to-failure R^2, lead times, importances; the figures."""
     parts = ['<section id="forecast">', "<h2>Forecasting slips</h2>"]
-    if result.get("status") != "ok":
-        parts.append(f'<p class="note">{html.escape(result.get("message", ""))}</p>')
-        return "\n".join([*parts, "</section>"]) + "\n"
-    split = result["split"]
-    parts.append(
-        f"<p>Trained on {len(split['train_events'])} earlier slip cycles, tested on "
-        f"{len(split['test_events'])} later ones ({len(split['gap_events'])} left out in "
-        f"between, a gap of {split['gap_time']:.4g} τ<sub>c</sub>). Label: a slip starts "
-        "within the next H τ<sub>c</sub>. Cells: test ROC AUC [95 % interval over "
-        "resampled test slips] / average precision; <b>bold ✓</b>: beats both "
-        "baselines (time since the previous slip, spring force) in AUC and AP.</p>"
-    )
-    parts += [_score_table(result), _lead_table(result), _importance_table(result)]
-    for name, caption in (("roc", "ROC curves on the test slips (AUC in brackets)."),
-                          ("lead_times", "Sustained warning lead times of the test slips "
-                           "at the training threshold.")):  # fmt: skip
-        src = result.get("figures", {}).get(name)
-        if src:
-            parts.append(f'<figure><img src="{src}" alt="{name}">'
-                         f"<figcaption>{caption}</figcaption></figure>")  # fmt: skip
+    parts += _split_html(result)
+    for res in result.get("other_splits", {}).values():
+        parts += [f"<h3>Split by {html.escape(res.get('split', {}).get('kind', ''))}</h3>",
+                  *_split_html(res)]  # fmt: skip
+    if result.get("status") == "ok":
+        for name, caption in (("roc", "ROC curves on the test slips (AUC in brackets)."),
+                              ("lead_times", "Sustained warning lead times of the test "
+                               "slips at the training threshold.")):  # fmt: skip
+            src = result.get("figures", {}).get(name)
+            if src:
+                parts.append(f'<figure><img src="{src}" alt="{name}">'
+                             f"<figcaption>{caption}</figcaption></figure>")  # fmt: skip
     return "\n".join([*parts, "</section>"]) + "\n"
+
+
+def _split_html(res: dict) -> list[str]:
+    """The tables of one split's results (a note if it has none)."""
+    if res.get("status") != "ok":
+        return [f'<p class="note">{html.escape(res.get("message", ""))}</p>']
+    return [f"<p>{_split_text(res['split'])} Label: a slip starts within the next H "
+            "τ<sub>c</sub>. Cells: test ROC AUC [95 % interval over resampled test "
+            "slips] / average precision; <b>bold ✓</b>: beats both baselines (time since "
+            "the previous slip, spring force) in AUC and AP. Below "
+            f"{MIN_TEST_SLIPS} test slips no score is given.</p>",
+            _score_table(res), _ttf_table(res), _lead_table(res), _importance_table(res)]
+
+
+def _split_text(split: dict) -> str:
+    n_train, n_test = len(split["train_events"]), len(split["test_events"])
+    if split.get("kind") == "realization":
+        return (f"Trained on the {n_train} slip cycles of realizations "
+                f"{_numbers(split['train_realizations'])}, tested on the {n_test} of "
+                f"realizations {_numbers(split['test_realizations'])}.")  # fmt: skip
+    gaps = split["gap_events"]
+    n_gap = len(gaps) if isinstance(gaps, list) else gaps
+    return (f"Trained on {n_train} earlier slip cycles, tested on {n_test} later ones "
+            f"({n_gap} left out in between, a gap of at least {split['gap_time']:.4g} "
+            "τ<sub>c</sub>, within each realization).")  # fmt: skip
+
+
+def _numbers(values) -> str:
+    return ", ".join(str(v) for v in values)
 
 
 def _score_table(result: dict) -> str:
     hs = list(result["horizons"])
-    head = "".join(f"<th>H = {h} τ<sub>c</sub></th>" for h in hs)
+    counts = result.get("counts", {})
+    head = "".join(f"<th>H = {h} τ<sub>c</sub> ({counts.get(h, {}).get('test_slips', '?')} "
+                   "test slips)</th>" for h in hs)  # fmt: skip
     rows = [f'<tr><th class="l">set</th>{head}</tr>']
+    status = result.get("horizon_status", {})
     for name in SETS:
-        cells = "".join(_score_cell(result["horizons"][h].get(name, {})) for h in hs)
+        cells = "".join(_score_cell(result["horizons"][h].get(name, {}), status.get(h, "ok"))
+                        for h in hs)  # fmt: skip
         rows.append(f'<tr><td class="l">{name}</td>{cells}</tr>')
     return f"<table>{''.join(rows)}</table>"
 
 
-def _score_cell(entry: dict) -> str:
+def _ttf_table(result: dict) -> str:
+    ttf = result.get("ttf") or {}
+    if ttf.get("status") != "ok":
+        return f'<p class="note">Time to failure: {html.escape(ttf.get("message", ""))}</p>'
+    rows = ['<tr><th class="l">set</th><th>R<sup>2</sup> [95 % interval]</th></tr>']
+    for name, entry in ttf["sets"].items():
+        rows.append(f'<tr><td class="l">{name}</td><td>{_with_interval(entry, "r2")}</td></tr>')
+    return (f"<p>Time to failure (the time to the next onset, boosted-tree regression) on "
+            f"{ttf['test_slips']} test slips:</p><table>{''.join(rows)}</table>")
+
+
+def _score_cell(entry: dict, status: str = "ok") -> str:
     if entry.get("auc") is None:
-        return "<td>n/a</td>"
+        return f"<td>{'n/a' if status == 'ok' else html.escape(status)}</td>"
     ci = entry.get("auc_ci")
     ci_text = f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci else ""
     text = f"{entry['auc']:.3f}{ci_text} / {entry['ap']:.3f} ({entry['model']})"
