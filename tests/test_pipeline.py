@@ -148,3 +148,9 @@ def test_frame_and_pair_functions_equal_table_rows(run, table):
 def test_progress_bar_gives_same_table(run, table):
     cell, frames = run
     pd.testing.assert_frame_equal(measure_table(cell, frames, progress=True), table)
+
+
+def test_warm_up_measures_a_tiny_frame_pair():
+    from stickslip.measures.pipeline import warm_up
+
+    warm_up()  # compiles every measure kernel; must not depend on a simulation

@@ -37,6 +37,7 @@ from stickslip.config import Config, from_dict
 from stickslip.dem.system import System
 from stickslip.errors import StickslipError
 from stickslip.frame import Frame
+from stickslip.measures.pipeline import warm_up
 from stickslip.measures.strided import RowRecorder, identity
 from stickslip.store import RunFileError, RunWriter, open_run
 
@@ -231,6 +232,8 @@ class Simulation:
         cfg = self.cfg
         self.system.drive_speed = cfg.v_s
         in_place = isinstance(self.system, System) and not self.observers
+        if self.rows is not None:
+            warm_up()  # compile the measures before the bar starts timing
         with self._bar(cfg.samples * cfg.sample_every) as bar:
             while self.at.samples < cfg.samples:
                 n = min(RECORD_CHUNK, cfg.samples - self.at.samples,

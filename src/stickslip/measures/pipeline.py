@@ -258,3 +258,22 @@ def write_table(df: pd.DataFrame, path) -> Path:
     else:
         raise ValueError(f"unknown table format {suffix!r}: use .parquet or .csv")
     return path
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every measure kernel on a tiny frame pair, so
+    that a progress bar started afterwards times measuring, not compiling."""
+    from ..frame import BOTTOM, SYSTEM, TOP, Contacts, Wall
+
+    kind = np.array([SYSTEM] * 4 + [BOTTOM, TOP], dtype=np.int8)
+    radii = np.full(6, 0.5)
+    cell = Cell(radii, np.ones(6), kind, 4.0, 0.7, 2.0, 1.0)
+    pos = np.array([[0.5, 1.0], [1.4, 1.0], [0.9, 1.8], [1.9, 1.8], [0.6, 0.1], [1.2, 2.7]])
+    i = np.array([0, 0, 1, 1, 2, 0, 2], np.int32)
+    j = np.array([1, 2, 2, 3, 3, 4, 5], np.int32)
+    fn = np.array([1.0, 0.8, 0.6, 0.5, 0.7, 0.3, 0.2])
+    contacts = Contacts(i, j, fn, 0.1 * fn, kind[j] != SYSTEM)
+    wall = Wall(1.2, 2.7, 0.0, 0.0, 0.0, 0.0, 0.1, 1.3)
+    frames = [Frame(k, 0.2 * k, pos + 0.01 * k, np.full((6, 2), 1e-3), np.zeros(6), contacts,
+                    wall) for k in range(2)]  # fmt: skip
+    measure_table(cell, frames)
