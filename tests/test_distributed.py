@@ -10,6 +10,7 @@ from stickslip.config import Config  # noqa: E402
 from stickslip.distributed import (  # noqa: E402
     dask_client,
     frame_chunks,
+    gather_tasks,
     load_sweep,
     measure_table_dask,
     plot_regime_map,
@@ -159,3 +160,39 @@ def test_regime_map_figure(tmp_path):
                                        "steady sliding"]})  # fmt: skip
     out = plot_regime_map(summary, ["pressure", "v_s"], tmp_path / "map.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _square_or_fail(x):
+    if x == 2:
+        raise ValueError("two is refused")
+    return x * x
+
+
+def test_gather_tasks_keeps_order_and_returns_errors(scheduler):
+    ended, polled = [], []
+
+    def poll(finished):
+        polled.append(finished)
+        return 10 * len(finished), f"{len(finished)} done"
+
+    with dask_client(scheduler=scheduler) as client:
+        futures = [client.submit(_square_or_fail, x, pure=False) for x in range(4)]
+        out = gather_tasks(futures, progress=True, total=40, poll=poll, interval=0.1,
+                           on_done=lambda k, r, e: ended.append((k, e)), errors="return")
+        assert [out[k] for k in (0, 1, 3)] == [0, 1, 9]
+        assert isinstance(out[2], ValueError) and "two is refused" in str(out[2])
+        assert sorted(k for k, _ in ended) == [0, 1, 2, 3]
+        assert [k for k, e in ended if e is not None] == [2]
+        assert polled[-1] == frozenset(range(4))
+        with pytest.raises(ValueError, match="two is refused"):
+            gather_tasks([client.submit(_square_or_fail, 2, pure=False)])
+
+
+def test_unreachable_scheduler_is_one_line():
+    import dask
+
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        with pytest.raises(StickslipError) as err, dask_client(scheduler="tcp://127.0.0.1:9"):
+            pass
+    assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in str(err.value)
+    assert "\n" not in str(err.value)

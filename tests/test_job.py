@@ -1,5 +1,8 @@
 """The main job end to end on a tiny cell, and on the demo preset (slow)."""
 
+import json
+
+import pandas as pd
 import pytest
 
 from stickslip.cli import main
@@ -20,11 +23,16 @@ def test_main_job_writes_report_and_reuses_finished_stages(tmp_path, capsys):
     assert f"report: {out / 'report' / 'index.html'}" in printed
     assert "slips:" in printed
     for name in ("run.h5", "events.csv", "measures.parquet", "report/index.html",
-                 "report/forecast/forecast.json"):  # fmt: skip
+                 "report/verdict.csv", "report/forecast/forecast.json"):  # fmt: skip
         assert (out / name).exists(), name
     stamp = (out / "run.h5").stat().st_mtime_ns
+    table = pd.read_parquet(out / "measures.parquet")
+    (out / "measures.parquet").write_bytes(b"PAR1 damaged")  # recomputed, not trusted
+    (out / "report" / "forecast" / "forecast.json").write_text("{")
     assert main(["run", "-o", str(out), "-q", *TINY]) == 0  # second run: nothing redone
     assert (out / "run.h5").stat().st_mtime_ns == stamp
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "measures.parquet"), table)
+    assert json.loads((out / "report" / "forecast" / "forecast.json").read_text())
 
 
 def test_main_job_refuses_a_folder_of_another_config(tmp_path, capsys):

@@ -210,6 +210,11 @@ def test_csv_tables(report):
     assert rise.loc["W2B0", "shape"] == "accelerating"
     assert rise.loc["TP0", "shape"] == "linear"
     assert rise.loc["W2B0", "rank"] < rise.loc["TP0", "rank"]
+    verdict = pd.read_csv(out / "verdict.csv", index_col="measure")
+    assert {"paper", "ratio", "departs_at", "shape", "n_events", "verdict"} <= set(verdict)
+    assert (verdict["n_events"] <= len(ONSETS)).all()
+    assert set(verdict["verdict"]) == {"inconclusive"}  # 5 slips: too few to tell
+    assert all("too few events" in reason for reason in verdict["reason"])
 
 
 def test_page_links_exist_and_are_relative(report):
@@ -221,6 +226,7 @@ def test_page_links_exist_and_are_relative(report):
         assert (out / target).exists(), target
     for word in ("System disks N", "Slip events", "Mean interval", "accelerating", "slip.gif"):
         assert word in text
+    assert text.index("Does it reproduce the paper?") < text.index("<h2>Run</h2>")
 
 
 def test_page_in_headless_chromium(report, tmp_path):

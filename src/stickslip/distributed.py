@@ -57,7 +57,8 @@ def dask_client(workers: int = 2, scheduler: str | None = None, *, connect_timeo
     dd = _distributed()
     if scheduler is not None:
         try:
-            client = dd.Client(scheduler, timeout=connect_timeout)
+            wait = {} if connect_timeout is None else {"timeout": connect_timeout}
+            client = dd.Client(scheduler, **wait)
         except (OSError, TimeoutError, ValueError) as exc:
             message = " ".join(str(exc).split())
             raise StickslipError(f"cannot reach the Dask scheduler at {scheduler}: "
@@ -75,14 +76,15 @@ def dask_client(workers: int = 2, scheduler: str | None = None, *, connect_timeo
 
 def gather_tasks(futures: list, *, progress: bool = False, desc: str = "tasks",
                  total: float | None = None, poll=None, on_done=None,
-                 errors: str = "raise", interval: float = 1.0) -> list:  # fmt: skip
+                 errors: str = "raise", interval: float = 1.0,
+                 unit: str = "task") -> list:  # fmt: skip
     """Results of ``futures`` in their order, with one progress bar as they run.
 
     The bar counts finished tasks, or with ``poll`` it shows ``poll(finished)`` (the set
-    of finished indices -> (units done, postfix text)) out of ``total`` units, polled
-    every ``interval`` seconds. ``on_done(index, result, error)`` runs on the caller as
-    each task ends (error None, or the exception). errors: 'raise' (the first error) or
-    'return' (the exception in place of a failed task's result).
+    of finished indices -> (units done, postfix text)) out of ``total`` units (named
+    ``unit``), polled every ``interval`` seconds. ``on_done(index, result, error)`` runs
+    on the caller as each task ends (error None, or the exception). errors: 'raise' (the
+    first error) or 'return' (the exception in place of a failed task's result).
     """
     from tqdm import tqdm
 
@@ -91,7 +93,7 @@ def gather_tasks(futures: list, *, progress: bool = False, desc: str = "tasks",
     index = {f.key: k for k, f in enumerate(futures)}
     remaining, finished = set(futures), set()
     bar = tqdm(total=len(futures) if total is None else total, desc=desc, disable=not progress,
-               dynamic_ncols=True, unit_scale=total is not None)  # fmt: skip
+               dynamic_ncols=True, unit=unit, unit_scale=total is not None)  # fmt: skip
     with bar:
         while remaining:
             try:

@@ -281,7 +281,8 @@ def _run_tasks(cfgs, dirs, workers, scheduler, progress, forecast) -> list:
         futures = [client.submit(run_realization, c, str(d), k, forecast, pure=False)
                    for k, (c, d) in enumerate(zip(cfgs, dirs, strict=True))]  # fmt: skip
         return gather_tasks(futures, progress=progress, desc="ensemble", total=tracker.total,
-                            poll=tracker, on_done=report, errors="return")  # fmt: skip
+                            poll=tracker, on_done=report, errors="return",
+                            unit="step")  # fmt: skip
 
 
 def pool(out: Path, cfgs: list[Config], outcomes: list, *, progress: bool = True,
