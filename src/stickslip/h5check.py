@@ -9,12 +9,19 @@
   sleeping 1, 2, 4, ... ns in between: on a damaged or cut-short file that is 2^100 ns,
   a hang. `READ_ATTEMPTS` tries take at most 2^24 ns (17 ms) for one damaged object,
   and still let a reader ride over a live writer's half-written metadata.
+- `header_reads_finish` reads every attribute and string dataset of a file in a
+  subprocess, with a time limit. The one part of a file HDF5 does not checksum is its
+  global heap (variable-length strings), and a damaged one can loop HDF5 forever.
 """
 
 from __future__ import annotations
 
 import ctypes
 import os
+import queue
+import subprocess
+import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -163,3 +170,67 @@ def open_file(path, *, swmr: bool, cache: dict | None = None) -> h5py.File:
         raise OSError("cannot limit HDF5's metadata read attempts")
     flags = h5py.h5f.ACC_RDONLY | (h5py.h5f.ACC_SWMR_READ if swmr else 0)
     return h5py.File(h5py.h5f.open(os.fsencode(path), flags, fapl=fapl))
+
+
+_PROBE = """
+import importlib.util, sys
+import h5py
+spec = importlib.util.spec_from_file_location("h5check", sys.argv[1])
+check = sys.modules["h5check"] = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(check)
+print("ready", flush=True)
+
+def read(name, obj):
+    for key in obj.attrs:
+        obj.attrs[key]
+    if isinstance(obj, h5py.Dataset) and h5py.check_string_dtype(obj.dtype) and obj.size < 99:
+        obj[()]
+
+try:
+    with check.open_file(sys.argv[2], swmr=sys.argv[3] == "1") as h5:
+        read("/", h5)
+        h5.visititems(read)
+except Exception:
+    pass  # the caller meets the same error at once
+print("finished")
+"""
+_PROBED: set[tuple] = set()
+
+
+def header_reads_finish(path, *, swmr: bool, timeout: float = 5.0) -> bool:
+    """False if reading every attribute and string dataset of the file does not finish
+    within ``timeout`` seconds (in a subprocess, timed from when it has imported h5py; a
+    success is remembered while the file is unchanged). A read that fails quickly counts
+    as finishing: the caller meets the same error at once. RuntimeError if the
+    subprocess cannot run."""
+    st = os.stat(path)
+    key = (os.fspath(path), st.st_ino, st.st_size, st.st_mtime_ns, swmr)
+    if key in _PROBED:
+        return True
+    argv = [sys.executable, "-c", _PROBE, __file__, os.fspath(path), str(int(swmr))]
+    with subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as child:
+        lines: queue.Queue = queue.Queue()
+        threading.Thread(target=_read_lines, args=(child.stdout, lines), daemon=True).start()
+        try:
+            ready, finished = lines.get(timeout=120), _get(lines, timeout)
+        finally:
+            child.kill()
+        if ready != "ready":
+            raise RuntimeError(f"the HDF5 probe failed: {child.stderr.read().strip()[-300:]}")
+    if finished != "finished":
+        return False
+    _PROBED.add(key)
+    return True
+
+
+def _read_lines(stream, lines: queue.Queue) -> None:
+    for line in stream:
+        lines.put(line.strip())
+    lines.put(None)
+
+
+def _get(lines: queue.Queue, timeout: float):
+    try:
+        return lines.get(timeout=timeout)
+    except queue.Empty:
+        return None

@@ -42,10 +42,17 @@ from stickslip.checkpoint import atomic_replace
 from stickslip.dem import record
 from stickslip.errors import StickslipError
 from stickslip.frame import Cell, Contacts, Frame, Wall
-from stickslip.h5check import HDF5FileError, Superblock, bounded_retries, open_file, read_superblock
+from stickslip.h5check import (
+    HDF5FileError,
+    Superblock,
+    bounded_retries,
+    header_reads_finish,
+    open_file,
+    read_superblock,
+)
 
 FORMAT = "stickslip-run"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: text as fixed-length strings, Fletcher-32 checksums, text_crc32
 # Oldest file-format features SWMR needs; files stay readable by HDF5 >= 1.10.
 LIBVER = ("v110", "v110")
 
@@ -136,16 +143,25 @@ def _series(group, name: str, dtype, row_shape=(), compression="light"):
         dcpl=_filters((rows, *row_shape), name, compression),
     )
     if name in UNITS:
-        ds.attrs["unit"] = UNITS[name]
+        ds.attrs["unit"] = _text(UNITS[name])
     return ds
+
+
+def _text(value) -> np.ndarray:
+    """A str (or a list of them) as fixed-length UTF-8: kept in its object header, which
+    HDF5 checksums, not in HDF5's global heap, which it does not (and whose damage can
+    send HDF5 into an endless loop)."""
+    data = [v.encode() for v in value] if isinstance(value, list | tuple) else value.encode()
+    longest = max(map(len, data), default=1) if isinstance(data, list) else len(data)
+    return np.array(data, dtype=h5py.string_dtype("utf-8", max(1, longest)))
 
 
 def _attr_value(value):
     """A config value as something h5py stores as an attribute."""
     if isinstance(value, str):
-        return value
+        return _text(value)
     if isinstance(value, list | tuple) and any(isinstance(v, str) for v in value):
-        return np.array([str(v) for v in value], dtype=h5py.string_dtype())
+        return _text([str(v) for v in value])
     return np.asarray(value)
 
 
@@ -175,19 +191,19 @@ def _versions(engine: str | None = None) -> dict[str, str]:
 
 
 def _write_header(h5, cell: Cell, config_toml, config_flat, seed, frame_every, engine) -> None:
-    h5.attrs["format"] = FORMAT
+    h5.attrs["format"] = _text(FORMAT)
     h5.attrs["format_version"] = FORMAT_VERSION
     par = h5.create_group("parameters")
-    par.attrs["seed"] = np.int64(seed) if -(2**63) <= seed < 2**63 else str(seed)
-    par.attrs["created"] = datetime.now(UTC).isoformat(timespec="seconds")
+    par.attrs["seed"] = np.int64(seed) if -(2**63) <= seed < 2**63 else _text(str(seed))
+    par.attrs["created"] = _text(datetime.now(UTC).isoformat(timespec="seconds"))
     par.attrs["frame_every"] = np.int64(frame_every)
-    par.create_dataset("config_toml", data=config_toml, dtype=h5py.string_dtype())
+    par.create_dataset("config_toml", data=_text(config_toml))
     cfg = par.create_group("config")
     for key, value in config_flat.items():
         cfg.attrs[key] = _attr_value(value)
     ver = par.create_group("versions")
     for key, value in _versions(engine).items():
-        ver.attrs[key] = value
+        ver.attrs[key] = _text(value)
     par.create_dataset("phases", (0,), PHASE_DTYPE, maxshape=(None,), chunks=(64,),
                        fletcher32=True)  # fmt: skip
     _write_cell(h5.create_group("cell"), cell)
@@ -199,7 +215,7 @@ def _write_cell(group, cell: Cell) -> None:
         data = np.asarray(getattr(cell, name), dtype=dtype)
         ds = group.create_dataset(name, data=data, chunks=data.shape, fletcher32=True)
         if name in UNITS:
-            ds.attrs["unit"] = UNITS[name]
+            ds.attrs["unit"] = _text(UNITS[name])
     for name in ("box_width", "mu", "mu_wall", "k_n"):
         group.attrs[name] = float(getattr(cell, name))
 
@@ -215,6 +231,13 @@ def _text_crc(h5) -> int:
             if isinstance(value, str) or (isinstance(value, list) and str in map(type, value)):
                 crc = zlib.crc32(f"{name}/{key}={value!r}\n".encode(), crc)
     return zlib.crc32(par["config_toml"].asstr()[()].encode(), crc)
+
+
+def _heap_free(h5) -> bool:
+    """True for a file of format version 2 or later, whose text `_text` keeps out of
+    HDF5's global heap (files of version 1 keep it there: reading them is tried in a
+    subprocess first)."""
+    return int(h5.attrs.get("format_version", 0)) >= 2
 
 
 def _seal_text(h5) -> None:
@@ -265,7 +288,7 @@ def _datasets(h5) -> dict[str, h5py.Dataset]:
 
 def _check_format(h5, path) -> None:
     """Refuse a file that is not a stickslip run, or lacks a dataset the format needs."""
-    fmt = h5.attrs.get("format")
+    fmt = _python_value(h5.attrs.get("format"))
     if fmt != FORMAT:
         raise RunFileError(f"{path}: an HDF5 file but not a stickslip run (format={fmt!r})")
     version = int(h5.attrs.get("format_version", 0))
@@ -313,8 +336,9 @@ def _counts(ds: Mapping[str, h5py.Dataset], rows: Mapping[str, int] | None = Non
     return n_samples, n_frames
 
 
-# HDF5 errors as h5py raises them (KeyError: an object that cannot be opened)
-_HDF5_ERRORS = (OSError, RuntimeError, KeyError)
+# HDF5 errors as h5py raises them (KeyError: an object that cannot be opened;
+# UnicodeDecodeError: damaged text)
+_HDF5_ERRORS = (OSError, RuntimeError, KeyError, UnicodeDecodeError)
 _RETRY_PAUSES = (0.001, 0.004, 0.016, 0.064)  # seconds, in a file a writer has open
 
 
@@ -925,6 +949,10 @@ class Run:
         self._size = block.size
         problem = f"cut short at {block.size:,} of {block.eof:,} bytes" if block.cut_short else ""
         try:
+            if not _heap_free(self._h5) and not header_reads_finish(
+                self.path, swmr=self._h5.swmr_mode
+            ):
+                raise OSError("reading its header does not finish: HDF5's global heap")
             _check_format(self._h5, self.path)
             _check_shapes(self._h5, self.path)
             self._ds = _datasets(self._h5)
@@ -944,8 +972,8 @@ class Run:
 
     def _read_header(self) -> None:
         par, cell = self._h5["parameters"], self._h5["cell"]
-        self.seed = int(par.attrs["seed"])
-        self.created = str(par.attrs["created"])
+        self.seed = int(_python_value(par.attrs["seed"]))
+        self.created = _python_value(par.attrs["created"])
         self.frame_every = int(par.attrs["frame_every"])
         self.config_toml = par["config_toml"].asstr()[()]
         self.config = {k: _python_value(v) for k, v in par["config"].attrs.items()}
@@ -1102,11 +1130,11 @@ class Run:
         """Write this run's header and its samples, frames and snapshots into ``h5``."""
         _write_header(h5, self.cell, self.config_toml, self.config, self.seed,
                       self.frame_every, self.versions.get("engine"))  # fmt: skip
-        h5["parameters"].attrs["created"] = self.created
+        h5["parameters"].attrs["created"] = _text(self.created)
         versions = h5["parameters/versions"].attrs
         for key in list(versions):
             del versions[key]
-        versions.update(self.versions)
+        versions.update({k: _text(str(v)) for k, v in self.versions.items()})
         _seal_text(h5)
         _create_series(h5, len(self.cell.radii), _compression(self._ds))
         n_contacts = int(self._ds["contacts/offsets"][self.n_frames])
