@@ -16,6 +16,7 @@ import select
 import subprocess
 import sys
 import time
+import zipfile
 from collections import Counter
 from pathlib import Path
 
@@ -27,7 +28,7 @@ import pytest
 from stickslip.cli import main
 from stickslip.config import Config
 from stickslip.run import simulate
-from stickslip.store import DamagedRunError, RunFileError, open_run, salvage
+from stickslip.store import DamagedRunError, RunFileError, open_run
 
 TESTS = Path(__file__).resolve().parent
 LIMIT = 20.0  # seconds a command may take on a damaged file
@@ -208,3 +209,171 @@ def test_damaged_files_never_hang_and_are_refused_or_read_right(run_file, tmp_pa
            strict=True)) if o not in ("correct", "refused")]  # fmt: skip
     assert not bad, bad
     assert counts["refused"] >= len(cases) // 2  # most damage is found, not read around
+
+
+# ----------------------------------------------------------------------------- what is intact
+
+
+def _long_run(path: Path, n: int = 2000) -> Path:
+    """A synthetic run of n samples, each a frame: frames/position spans 4 chunks, the
+    datasets of one chunk (wall, per-frame, contacts) are all written before its second."""
+    from test_store import create, write_samples
+
+    with create(path, frame_every=1, block_frames=256, block_samples=256) as w:
+        write_samples(w, 0, n, frame_every=1)
+    return path
+
+
+def _chunk(path: Path, name: str, row: int) -> tuple[int, int]:
+    with h5py.File(path, "r") as h5:
+        ds = h5[name]
+        info = ds.id.get_chunk_info_by_coord((row,) + (0,) * (ds.ndim - 1))
+        return info.byte_offset, ds.chunks[0]
+
+
+def test_cut_short_run_says_what_is_intact_and_salvage_copies_it(tmp_path, capsys):
+    from test_store import assert_frame_equal, assert_wall_equal
+
+    whole = _long_run(tmp_path / "whole.h5")
+    offset, rows = _chunk(whole, "frames/position", 1024)  # the third chunk of frames
+    cut = tmp_path / "cut.h5"
+    cut.write_bytes(whole.read_bytes()[: offset + 1000])
+    for command in ("info", "measures"):
+        assert main([command, str(cut), "-q"][: 2 if command == "info" else 3]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err == (f"stickslip: error: {cut}: cut short at {offset + 1000:,} of "
+                       f"{whole.stat().st_size:,} bytes; intact: the wall series up to sample "
+                       f"1,999 of 2,000 and frames 0-1,023 of 2,000 (stickslip salvage {cut} "
+                       "-o OUT.h5 copies them)")  # fmt: skip
+    with open_run(cut, salvage=True) as run:
+        assert (run.n_samples, run.n_frames) == (2000, 2 * rows)
+    out = tmp_path / "salvaged.h5"
+    assert main(["salvage", str(cut), "-o", str(out)]) == 0
+    assert capsys.readouterr().out == f"wrote {out} (2000 samples, 1024 frames)\n"
+    with open_run(out) as run:
+        assert run.n_frames == 1024 and [p["name"] for p in run.phases] == []
+        assert_wall_equal(run, 2000)
+        for k, frame in enumerate(run.frames()):
+            assert_frame_equal(frame, k)
+    assert main(["salvage", str(cut), "-o", str(out)]) == 2  # no overwriting by default
+    assert "already exists" in capsys.readouterr().err
+
+
+def test_flipped_bytes_in_a_chunk_name_the_frame_and_salvage_keeps_those_before(
+    tmp_path, capsys
+):
+    from test_store import assert_frame_equal
+
+    path = _long_run(tmp_path / "flipped.h5")
+    offset, rows = _chunk(path, "frames/velocity", 1500)
+    first = 1500 // rows * rows  # the damaged chunk's first frame
+    data = bytearray(path.read_bytes())
+    data[offset + 64] ^= 0x10  # one bit of one velocity
+    path.write_bytes(bytes(data))
+    assert main(["info", str(path)]) == 0  # info reads no frame
+    capsys.readouterr()
+    assert main(["export", str(path), "--to", "lammps", "-o", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"stickslip: error: {path}: damaged (a data chunk fails its "
+                          f"checksum); cannot read frame {first};")  # fmt: skip
+    with open_run(path, salvage=True) as run:
+        assert (run.n_samples, run.n_frames) == (2000, first)
+        frames = list(run.frames(first - 2))
+        assert_frame_equal(frames[-1], first - 1)
+    with open_run(path) as run, pytest.raises(DamagedRunError, match=f"frame {first}"):
+        for k, frame in enumerate(run.frames(first - 3)):  # those before come first
+            assert_frame_equal(frame, first - 3 + k)
+
+
+def test_damaged_superblock_and_not_hdf5(tmp_path):
+    path = _long_run(tmp_path / "run.h5", n=10)
+    good = path.read_bytes()
+    for at, message in ((28, "damaged HDF5 superblock (checksum mismatch); nothing can be "
+                         "read"), (0, "not an HDF5 file")):  # fmt: skip
+        data = bytearray(good)
+        data[at] ^= 0xFF
+        path.write_bytes(bytes(data))
+        with pytest.raises(RunFileError) as err:
+            open_run(path)
+        assert str(err.value) == f"{path}: {message}"
+
+
+def test_endless_global_heap_of_a_version_1_file_is_refused_in_time(tmp_path):
+    """Files of format version 1 keep their text in HDF5's global heap; a zeroed object
+    there sends HDF5 into an endless loop, which the subprocess probe cuts short."""
+    path = _long_run(tmp_path / "v1.h5", n=10)
+    with h5py.File(path, "r+") as h5:
+        h5.attrs["format_version"] = 1
+        del h5.attrs["format"]
+        h5.attrs["format"] = "stickslip-run"  # variable length: in the global heap
+    data = bytearray(path.read_bytes())
+    with open_run(path) as run:  # still readable as it is
+        assert run.n_frames == 10
+    heap = data.find(b"GCOL")
+    data[heap + 16 : heap + 32] = bytes(16)  # the first object: index 0, size 0
+    path.write_bytes(bytes(data))
+    started = time.monotonic()
+    with pytest.raises(DamagedRunError, match="reading its header does not finish"):
+        open_run(path)
+    assert time.monotonic() - started < LIMIT
+
+
+# ----------------------------------------------------------------------------- other input
+
+
+def test_negative_normal_force_names_file_frame_and_contact(tmp_path, capsys):
+    from test_store import create, make_frame, sample
+
+    path = tmp_path / "negative.h5"
+    with create(path, frame_every=1) as w:
+        for s in range(6):
+            frame = make_frame(s)
+            if s == 4:
+                frame.contacts.fn[2] = -3e-5
+            w.append_sample(*sample(s))
+            w.append_frame(frame)
+    c = make_frame(4).contacts
+    assert main(["measures", str(path), "-q", "-o", str(tmp_path / "m.csv")]) == 2
+    assert capsys.readouterr().err == (
+        f"stickslip: error: {path}: frame 4 (step 40): contact 2 (particles {c.i[2]} and "
+        f"{c.j[2]}) has fn = -3e-05, ft = {c.ft[2]:.4g}: force-network weights must be "
+        "finite and >= 0\n"
+    )
+
+
+def test_override_of_an_unknown_group_names_the_key(capsys):
+    for key, words in (("nonsense.samples=7", "unknown group 'nonsense'"),
+                       ("drive.samples=7", "'samples' is in [protocol], not [drive]")):  # fmt: skip
+        assert main(["config", "demo", "--set", key]) == 2
+        err = capsys.readouterr().err
+        assert err == f"stickslip: error: --set '{key}': {words}" + err[err.index(words) +
+                                                                        len(words):]  # fmt: skip
+        assert err.count("\n") == 1
+    assert main(["config", "demo", "--set", "protocol.samples=7"]) == 0
+    assert "samples = 7\n" in capsys.readouterr().out
+
+
+def test_damaged_checkpoint_is_refused_at_resume(tmp_path, capsys):
+    cfg = Config(**(TINY | {"samples": 60, "checkpoint_every": 20}))
+    path, calls = tmp_path / "run.h5", []
+
+    def stop(frame):
+        calls.append(frame)
+        if len(calls) == 45:
+            raise KeyboardInterrupt  # as if interrupted after a checkpoint
+
+    with pytest.raises(KeyboardInterrupt):
+        simulate(cfg, path, progress=False, observers=(stop,))
+    checkpoint = path.with_name(path.name + ".ckpt")
+    assert checkpoint.is_file()
+    member = zipfile.ZipFile(checkpoint).infolist()[0]  # flip a bit in its data
+    at = member.header_offset + 30 + len(member.filename) + member.compress_size // 2
+    data = bytearray(checkpoint.read_bytes())
+    data[at] ^= 0x01
+    checkpoint.write_bytes(bytes(data))
+    config_file = tmp_path / "tiny.toml"
+    config_file.write_text(cfg.to_toml())
+    assert main(["simulate", str(config_file), "-o", str(path), "--resume", "-q"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"stickslip: error: {checkpoint}: not a readable checkpoint (")
+    assert err.count("\n") == 1

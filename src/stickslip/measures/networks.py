@@ -104,6 +104,11 @@ def system_contacts(cell: Cell, frame: Frame) -> SystemContacts:
     if not np.all(keys[1:] > keys[:-1]):  # engine lists usually come sorted
         order = np.argsort(keys, kind="stable")
         keys, i, j, fn, ft = keys[order], i[order], j[order], fn[order], ft[order]
+        if np.any(same := keys[1:] == keys[:-1]):
+            k = int(np.flatnonzero(same)[0])
+            rows = np.flatnonzero(m)[order[k : k + 2]]
+            raise MeasureError(f"contacts {rows[0]} and {rows[1]} both join particles "
+                               f"{i[k]} and {j[k]}")  # fmt: skip
     normal, dist = contact_geometry(cell, frame.positions, i, j)
     return SystemContacts(
         keys, i, j, fn.astype(np.float64), ft.astype(np.float64), normal, dist,
