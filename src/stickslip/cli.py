@@ -250,11 +250,13 @@ def parser() -> argparse.ArgumentParser:
     )
     run_dask = p.add_mutually_exclusive_group()
     run_dask.add_argument(
-        "--workers", type=int, default=None, help="local Dask workers (default: one per core)"
-    )
+        "--workers", type=int, default=None,
+        help="local Dask workers for K > 1 (default: one per core, at most K)",
+    )  # fmt: skip
     run_dask.add_argument(
-        "--scheduler", default=None, metavar="ADDRESS", help="an existing Dask scheduler"
-    )
+        "--scheduler", default=None, metavar="ADDRESS",
+        help="an existing Dask scheduler for K > 1 (workers must see DIR)",
+    )  # fmt: skip
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(
