@@ -11,9 +11,13 @@ policy, with and without the background writer thread, it reports
   1.43 ms = 10 steps at 7000 steps/s); file bytes per frame;
 - ``read``: frames/s and MB/s iterating the file with ``Run.frames``.
 
-CPU times (not wall times) make the per-frame costs robust on a shared machine.
+Each case runs with the chunks' Fletcher-32 checksums (``checksums``: true, the default
+of run files) and without, back to back, so that their cost is measured against a run
+made moments before. CPU times (not wall times) make the per-frame costs robust on a
+shared machine.
 
     python benchmarks/store.py [--frames 1024] [--sample-ms 1.43] [--dir DIR]
+                               [--compression light ...] [--repeats 1]
 """
 
 from __future__ import annotations
@@ -90,9 +94,9 @@ def emit(**row) -> None:
     print(json.dumps({"bench": "store", "n": N, "contacts": M} | row), flush=True)
 
 
-def run_case(path, frames, args, compression: str, background: bool) -> None:
+def run_case(path, frames, args, compression: str, background: bool, checksums: bool) -> None:
     n, mb = args.frames, frame_bytes(frames[0]) / 1e6
-    opts = {"compression": compression, "background": background}
+    opts = {"compression": compression, "background": background, "checksums": checksums}
     t = write(path, frames, n, **opts)
     size = path.stat().st_size
     main_ms = 1e3 * t["main_s"] / n
@@ -124,12 +128,16 @@ def main() -> None:
     parser.add_argument("--sample-ms", type=float, default=10 / 7000 * 1e3)
     parser.add_argument("--dir", type=Path, default=None, help="where to write (default: tmp)")
     parser.add_argument("--compression", nargs="*", default=list(COMPRESSIONS))
+    parser.add_argument("--repeats", type=int, default=1)
     args = parser.parse_args()
     frames = synthetic_frames()
     with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
-        for compression in args.compression:
-            for background in (True, False):
-                run_case(Path(tmp) / "bench.h5", frames, args, compression, background)
+        for _ in range(args.repeats):
+            for compression in args.compression:
+                for background in (True, False):
+                    for checksums in (True, False):
+                        run_case(Path(tmp) / "bench.h5", frames, args, compression,
+                                 background, checksums)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -311,3 +311,23 @@ def test_create_refuses_existing_or_unwritable_path(tmp_path):
     create(path, overwrite=True).close()
     with pytest.raises(RunFileError, match="cannot create"):
         create(tmp_path / "no-such-dir" / "run.h5")
+
+
+def _checksummed(path) -> dict[str, bool]:
+    """Whether each chunked dataset of a file has the Fletcher-32 filter."""
+    found = {}
+    with h5py.File(path, "r") as h5:
+        h5.visititems(lambda name, obj: found.update({name: obj.fletcher32})
+                      if isinstance(obj, h5py.Dataset) and obj.chunks else None)  # fmt: skip
+    return found
+
+
+def test_every_chunk_carries_a_checksum(tmp_path):
+    for checksums in (True, False):
+        path = tmp_path / f"checksums-{checksums}.h5"
+        create(path, checksums=checksums).close()
+        found = _checksummed(path)
+        series = {k: v for k, v in found.items() if k.startswith(("wall", "frames", "snap"))}
+        assert len(series) == 25 and set(series.values()) == {checksums}
+        assert all(found[k] for k in ("cell/radii", "cell/masses", "cell/kind",
+                                      "parameters/phases"))  # fmt: skip

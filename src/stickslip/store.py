@@ -98,7 +98,7 @@ class DamagedRunError(RunFileError):
 # ----------------------------------------------------------------------------- layout
 
 
-def _filters(chunks: tuple, name: str, compression: str) -> h5py.h5p.PropDCID:
+def _filters(chunks: tuple, name: str, compression: str, checksums: bool = True):
     """Chunked layout and HDF5 filters of the dataset ``name`` under a compression policy.
 
     Every chunk ends with a Fletcher-32 checksum (the last filter, so it covers the bytes
@@ -121,7 +121,8 @@ def _filters(chunks: tuple, name: str, compression: str) -> h5py.h5p.PropDCID:
             dcpl.set_deflate(4)
         else:
             dcpl.set_filter(h5py.h5z.FILTER_LZF, h5py.h5z.FLAG_OPTIONAL)
-    dcpl.set_fletcher32()
+    if checksums:
+        dcpl.set_fletcher32()
     return dcpl
 
 
@@ -130,7 +131,7 @@ def _chunk_rows(row_bytes: int) -> int:
     return 2 ** max(0, int(math.log2(max(1, _CHUNK_BYTES // row_bytes))))
 
 
-def _series(group, name: str, dtype, row_shape=(), compression="light"):
+def _series(group, name: str, dtype, row_shape=(), compression="light", checksums=True):
     """Create an empty, resizable, chunked dataset whose first axis is time."""
     dtype = np.dtype(dtype)
     rows = _chunk_rows(dtype.itemsize * math.prod(row_shape))
@@ -140,7 +141,7 @@ def _series(group, name: str, dtype, row_shape=(), compression="light"):
         maxshape=(None, *row_shape),
         dtype=dtype,
         chunks=(rows, *row_shape),
-        dcpl=_filters((rows, *row_shape), name, compression),
+        dcpl=_filters((rows, *row_shape), name, compression, checksums),
     )
     if name in UNITS:
         ds.attrs["unit"] = _text(UNITS[name])
@@ -245,26 +246,29 @@ def _seal_text(h5) -> None:
     h5["parameters"].attrs["text_crc32"] = np.int64(_text_crc(h5))
 
 
-def _create_series(h5, n: int, compression: str) -> None:
+def _create_series(h5, n: int, compression: str, checksums: bool = True) -> None:
+    def series(group, name, dtype, row_shape=(), policy=compression):
+        return _series(group, name, dtype, row_shape, policy, checksums)
+
     wall = h5.create_group("wall")
     for name in WALL_COLUMNS:
-        _series(wall, name, WALL_DTYPE[name], compression=compression)
+        series(wall, name, WALL_DTYPE[name])
     frames = h5.create_group("frames")
     for name, dtype in (("step", "<i8"), ("time", "<f8"), ("sample", "<i8")):
-        _series(frames, name, dtype, compression=compression)
-    _series(frames, "position", "<f8", (n, 2), compression)  # overlaps need full precision
-    _series(frames, "velocity", "<f4", (n, 2), compression)
-    _series(frames, "omega", "<f4", (n,), compression)
+        series(frames, name, dtype)
+    series(frames, "position", "<f8", (n, 2))  # overlaps need full precision
+    series(frames, "velocity", "<f4", (n, 2))
+    series(frames, "omega", "<f4", (n,))
     contacts = frames.create_group("contacts")
     for name, dtype in CONTACT_DTYPES.items():
-        _series(contacts, name, dtype, compression=compression)
-    offsets = _series(contacts, "offsets", "<i8", compression=compression)
+        series(contacts, name, dtype)
+    offsets = series(contacts, "offsets", "<i8")
     offsets.resize(1, axis=0)
     offsets[0] = 0
     snaps = h5.create_group("snapshots")
-    _series(snaps, "sample", "<i8", compression="none")
-    _series(snaps, "bytes", "u1", compression="none")
-    snap_offsets = _series(snaps, "offsets", "<i8", compression="none")
+    series(snaps, "sample", "<i8", policy="none")
+    series(snaps, "bytes", "u1", policy="none")
+    snap_offsets = series(snaps, "offsets", "<i8", policy="none")
     snap_offsets.resize(1, axis=0)
     snap_offsets[0] = 0
 
@@ -538,6 +542,7 @@ class RunWriter:
         compression: str = "light",
         overwrite: bool = False,
         engine: str | None = None,
+        checksums: bool = True,
         **options,
     ) -> RunWriter:
         """Create a new run file (refuses an existing one unless ``overwrite``).
@@ -547,6 +552,8 @@ class RunWriter:
         columns), ``lzf`` (lzf + shuffle on all), ``none``. ``config_flat`` maps dotted
         keys to scalars or lists. ``engine`` is recorded as the ``engine`` version
         (default: this build of stickslip.dem, whose runs replay exactly).
+        ``checksums=False`` stores chunks without their Fletcher-32 checksum (damaged
+        bytes are then read as data; for measuring what the checksums cost).
         """
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {COMPRESSIONS}, not {compression!r}")
@@ -559,7 +566,7 @@ class RunWriter:
             raise RunFileError(f"{path}: cannot create ({_reason(exc)})") from exc
         try:
             _write_header(h5, cell, config_toml, config_flat, seed, frame_every, engine)
-            _create_series(h5, len(cell.radii), compression)
+            _create_series(h5, len(cell.radii), compression, checksums)
             return cls(h5, **options)
         except BaseException:
             h5.close()
