@@ -777,6 +777,8 @@ _PLAIN = {
 
 def _reason(exc: BaseException) -> str:
     """The first line of an error's message, without h5py's wrapping."""
+    if isinstance(exc, UnicodeDecodeError):
+        return "text that is not UTF-8"
     text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
     text = text.splitlines()[0] if text.strip() else type(exc).__name__
     inner = re.fullmatch(r"(?:Unable to|Can't) [^(]*\((.*)\)", text)
