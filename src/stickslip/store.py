@@ -234,6 +234,9 @@ def _text_crc(h5) -> int:
     return zlib.crc32(par["config_toml"].asstr()[()].encode(), crc)
 
 
+_ENDLESS = "reading its header does not finish: HDF5's global heap"
+
+
 def _heap_free(h5) -> bool:
     """True for a file of format version 2 or later, whose text `_text` keeps out of
     HDF5's global heap (files of version 1 keep it there: reading them is tried in a
@@ -802,6 +805,10 @@ def _open_for_append(path: Path) -> h5py.File:
             f"{path}: cut short at {block.size:,} of {block.eof:,} bytes; cannot resume "
             "(stickslip salvage copies what is intact)"
         )
+    with _open_for_read(path, block) as h5, _damage(path, "cannot resume"):
+        swmr, heap_free = h5.swmr_mode, _heap_free(h5)
+    if not heap_free and not header_reads_finish(path, swmr=swmr):
+        raise DamagedRunError(f"{path}: damaged ({_ENDLESS}); cannot resume")
     try:
         return h5py.File(path, "r+", libver=LIBVER, **_WRITE_CACHE)
     except OSError as exc:
@@ -961,7 +968,7 @@ class Run:
             if not _heap_free(self._h5) and not header_reads_finish(
                 self.path, swmr=self._h5.swmr_mode
             ):
-                raise OSError("reading its header does not finish: HDF5's global heap")
+                raise OSError(_ENDLESS)
             _check_format(self._h5, self.path)
             _check_shapes(self._h5, self.path)
             self._ds = _datasets(self._h5)
