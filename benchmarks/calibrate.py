@@ -5,7 +5,8 @@ with a shorter protocol, times one trial's run in this process (no Dask: the bar
 then the same N trials as a study on a LocalCluster of 1 and of W workers (workers warmed
 first, cluster start-up not counted; every trial is a random start-up proposal, so both
 studies run the same trials). Prints JSON lines: seconds, worker seconds per trial,
-trials per hour, speed-up and efficiency (speed-up / W; the goal is >= 0.85).
+trials per hour, speed-up, efficiency (speed-up / W; the goal is >= 0.85) and the
+workers' occupancy (the share of the study's time they ran trials).
 
     python benchmarks/calibrate.py [--trials 6] [--workers 2] [--shear 1000] [--count 2000]
                                    [--repeats 1]
@@ -61,7 +62,11 @@ def bare_trial(spec, tmp: Path) -> float:
 
 
 def study_seconds(spec, tmp: Path, workers: int) -> tuple[float, float]:
-    """(wall seconds of the study, mean worker seconds per trial) on `workers` workers."""
+    """(wall seconds of the study, mean worker seconds per trial) on `workers` workers.
+    trials x per-trial / (workers x seconds) is the workers' occupancy: the share of the
+    study's time they spent in trial tasks (1 - occupancy is what the study loop,
+    Dask and Optuna cost), which a loaded machine does not distort the way it does the
+    speed-up."""
     tmp.mkdir(parents=True, exist_ok=True)
     with dask_client(workers=workers) as client:
         client.wait_for_workers(workers)
@@ -98,6 +103,8 @@ def main() -> None:
                                   "trials_per_hour": round(3600 * args.trials / seconds, 1),
                                   "speedup": round(base / seconds, 3),
                                   "efficiency": round(base / seconds / workers, 3),
+                                  "occupancy": round(args.trials * per_trial
+                                                     / (workers * seconds), 3),
                                   "load": round(os.getloadavg()[0], 2)}))  # fmt: skip
 
 

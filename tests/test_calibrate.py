@@ -104,6 +104,12 @@ def test_trial_config_maps_protocol_and_scales(tmp_path):
     assert cfg.samples == 200 and cfg.frame_every == 200 and spec.seeds == (4, 5)
 
 
+def test_scale_of_an_integer_key_is_rounded(tmp_path):
+    body = PROTOCOL + SEARCH + "[params.n_particles]\nscale = [0.9, 1.2]\n" + TARGETS
+    spec = load_spec(_write_spec(tmp_path, body))
+    assert trial_config(spec, {"n_particles": 1.11}, 1).n_particles == round(1.11 * 60)
+
+
 def test_top_wall_spacing_is_derived(tmp_path):
     body = (PROTOCOL + SEARCH + "[set]\ntop_wall_spacing = 1.1\n"
             + "[params.box_width]\nbounds = [8.0, 10.0]\n" + TARGETS)  # fmt: skip
@@ -139,6 +145,7 @@ def _p(entry):
         (_p("[params.mu]\nkind = 'log-float'\nbounds = [0.0, 1.0]\n"), "must be positive"),
         (_p("[params.mu]\nkind = 'int'\nbounds = [0, 1]\n"), "[params.mu] is a float key"),
         (_p("[params.top_wall_particles]\nbounds = [6.0, 7.0]\n"), "is a int key"),
+        (_p("[params.top_wall_particles]\nkind = 'int'\nscale = [1, 2]\n"), "is a int key"),
         (_p("[params.integrator]\nbounds = [0.0, 1.0]\n"), "[params.integrator] is a str key"),
         (_p("[params.mu]\nchoices = [0.5]\nbounds = [0.5, 1.0]\n"), "'bounds' cannot go with"),
         (_p("[params.mu]\nbounds = [0.5, 1.0]\nscale = [1.0, 2.0]\n"), "exactly one of"),
@@ -321,10 +328,14 @@ def test_study_writes_outputs(reference):
     assert set(ranks["parameter"]) == {"k_s", "pressure"} and set(ranks["method"]) == {"Spearman"}
 
 
-def test_finished_study_runs_nothing_and_other_spec_is_refused(reference, client):
+def test_finished_study_runs_nothing_and_other_spec_is_refused(reference, client, capsys):
     spec, out, table = reference
     again = run_study(spec, out, client=client, plots=False)
     pd.testing.assert_frame_equal(again, table)
+    assert main(["calibrate", str(spec.path), "-o", str(out), "-q", "--workers", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "6 of 6 trials complete" in printed and "best: trial" in printed
+    assert set(pd.read_csv(out / "runs.csv")["run_status"]) == {"ran"}  # nothing re-run
     more = load_spec(_write_spec(out.parent, None, name="other.toml"))
     other = type(more)(**{**more.__dict__, "seed": 9})
     with pytest.raises(SpecError, match="another spec"):

@@ -116,9 +116,13 @@ def cmd_calibrate(args) -> int:
         return 0
     if args.spec is None or args.output is None:
         raise StickslipError("calibrate needs SPEC.toml and -o DIR (or --example)")
-    table = run_study(load_spec(args.spec), args.output, trials=args.trials,
-                      workers=args.workers, scheduler=args.scheduler,
-                      progress=not args.quiet)  # fmt: skip
+    try:
+        table = run_study(load_spec(args.spec), args.output, trials=args.trials,
+                          workers=args.workers, scheduler=args.scheduler,
+                          progress=not args.quiet)  # fmt: skip
+    except KeyboardInterrupt:
+        print("stickslip: interrupted (the same command resumes the study)", file=sys.stderr)
+        return 130
     done = table[table["status"] == "complete"] if len(table) else table
     print(f"{len(done)} of {len(table)} trials complete in {args.output}/ "
           "(trials.csv, runs.csv, plots)")  # fmt: skip

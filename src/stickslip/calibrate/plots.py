@@ -38,9 +38,14 @@ def importance(study, spec: Spec, table: pd.DataFrame) -> tuple[pd.Series, str]:
         import optuna
 
         evaluator = optuna.importance.FanovaImportanceEvaluator(seed=spec.seed)
-        scores = optuna.importance.get_param_importances(study, evaluator=evaluator,
-                                                         params=names)  # fmt: skip
-        return pd.Series(scores, dtype=float).reindex(names).sort_values(ascending=False), "fANOVA"
+        try:
+            scores = optuna.importance.get_param_importances(study, evaluator=evaluator,
+                                                             params=names)  # fmt: skip
+        except (ValueError, RuntimeError):  # e.g. every objective equal: rank instead
+            scores = None
+        if scores is not None:
+            ranked = pd.Series(scores, dtype=float).reindex(names).fillna(0.0)
+            return ranked.sort_values(ascending=False, kind="stable"), "fANOVA"
     scores = {}
     for p in spec.params:
         x, y = _coordinate(p, done[p.name]) if len(done) else [], done.get("objective", [])

@@ -249,8 +249,10 @@ def _param(path, name: str, entry, base: Config, fixed_derived: dict) -> Param:
         ends = [{name: c} for c in choices]
     else:
         ftype = _field_type(name)
-        if ftype == "str" or (kind == "int") != (ftype == "int"):
-            need = {"str": "'choices'", "int": "kind 'int'"}.get(ftype, "kind 'float'/'log-float'")
+        relative = "scale" in entry
+        if ftype == "str" or (kind == "int") != (ftype == "int" and not relative):
+            need = {"str": "'choices'", "int": "kind 'int' (or a 'scale', a float kind)"}.get(
+                ftype, "kind 'float'/'log-float'")  # fmt: skip
             raise _fail(path, f"[params.{name}] is a {ftype} key: use {need}")
         form, (low, high) = _bounds(path, name, entry, kind)
         param = Param(name, kind, low, high, relative=form == "scale")
@@ -398,7 +400,8 @@ def example_text() -> str:
 
 def resolve_value(param: Param, value, cfg: Config):
     """The config value of a proposal: itself, or (scale form) the multiplier times the
-    key's value in ``cfg``; top_wall_mass = 0 there means the sum of its disks' masses."""
+    key's value in ``cfg``, rounded for an integer key; top_wall_mass = 0 there means the
+    sum of its disks' masses."""
     if not param.relative:
         return value
     reference = getattr(cfg, param.name)
@@ -407,7 +410,7 @@ def resolve_value(param: Param, value, cfg: Config):
     if reference == 0:
         raise ConfigError(f"'{param.name}': scale: the base value is 0, so a multiple of it "
                           "means nothing; use 'bounds'")  # fmt: skip
-    return value * reference
+    return round(value * reference) if _field_type(param.name) == "int" else value * reference
 
 
 def apply_values(cfg: Config, values: Mapping) -> Config:
