@@ -64,12 +64,20 @@ def _pyplot():
 
 
 def _axis(ax, param: Param, which: str) -> None:
-    """Log scale for log-float parameters, the choices' names as ticks for a choice."""
+    """The parameter's search range (log scale for log-float), or the choices' names as
+    ticks for a choice."""
+    if param.kind != "choice":
+        low, high = (np.log(param.low), np.log(param.high)) if param.log else (param.low,
+                                                                                 param.high)
+        pad = 0.04 * (high - low)
+        limits = (low - pad, high + pad)
+        getattr(ax, f"set_{which}lim")(np.exp(limits) if param.log else limits)
     if param.log:
-        from matplotlib.ticker import FuncFormatter, NullFormatter
+        from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
         getattr(ax, f"set_{which}scale")("log")
         axis = getattr(ax, f"{which}axis")
+        axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
         axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         axis.set_minor_formatter(NullFormatter())
     if param.kind == "choice":
@@ -90,6 +98,7 @@ def plot_objective(table: pd.DataFrame, path) -> Path:
     top = done["objective"].max() if len(done) else 1.0
     ax.plot(failed["number"], np.full(len(failed), top), "x", color="tab:red", label="failed")
     ax.set(xlabel="trial", ylabel="objective", ylim=(0, None))
+    ax.xaxis.get_major_locator().set_params(integer=True)
     ax.legend(frameon=False)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
