@@ -72,12 +72,13 @@ def relaxes_then_rises(d):  # falls to a minimum at -3.3, then rises: late / ear
 def test_verdict_on_known_curves():
     shapes = {"TP0": line, "W2B0": steepens_at_minus_5, "W2B1": relaxes_then_rises,
               "v_mean": line, "Z": steepens_at_minus_5, "f_plr": lambda d: 1 + 0 * d,
-              "RMN": lambda d: 1 + 0 * d}  # fmt: skip
+              "RMN": lambda d: 1 + 0 * d, "TP1": lambda d: 1 + 0 * d}  # fmt: skip
     table = verdict_table(curves(shapes))
     assert list(table.index) == [m for m in CLAIMS if m in shapes]
     verdict = table["verdict"].to_dict()
     assert verdict["TP0"] == "agrees"  # a straight line for a "linear" measure
-    assert verdict["RMN"] == "agrees"  # flat within errors: no sign of the slip
+    assert verdict["TP1"] == "agrees"  # flat within errors: no sign of the slip
+    assert verdict["RMN"] == "inconclusive"  # flat, but the paper says it increases
     assert verdict["W2B0"] == "agrees"  # steepens from -5 for a "rises sharply" measure
     assert verdict["W2B1"] == "agrees"  # slow decrease, then the rise: still the paper's
     assert verdict["Z"] == "disagrees"  # a global measure that bends from -5

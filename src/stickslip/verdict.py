@@ -199,7 +199,10 @@ def _judge_linear(claim: Claim, s: dict) -> tuple[str, str]:
     if claim.direction and np.sign(z) == -claim.direction and abs(z) >= Z_MIN:
         return "disagrees", f"changes the other way ({z:+.1f} SE over the window)"
     if not abs(z) >= Z_MIN:
-        return "agrees", f"flat within errors ({z:+.1f} SE over the window), no departure"
+        flat = f"flat within errors ({z:+.1f} SE over the window), no departure"
+        if claim.direction:
+            return "inconclusive", f"{flat}, but the paper's trend is not resolved"
+        return "agrees", flat
     bound = abs(s["dep_before_last"]) + 2 * s["dep_before_last_sem"]
     part = bound / abs(s["change"])
     if part <= LINEAR_TOL:
