@@ -331,11 +331,7 @@ def _forecast(realizations: list[Realization], out: Path, progress: bool) -> dic
     if done is not None and read_json(marker, newest) == inputs:
         return done
     tables = [pd.read_parquet(r.forecast_table) for r in realizations]
-    try:
-        result = forecast_runs(runs, out, stride=FORECAST_STRIDE, progress=progress,
-                               tables=tables)  # fmt: skip
-    except NotImplementedError as exc:
-        return {"status": "not_available", "message": str(exc)}
+    result = forecast_runs(runs, out, stride=FORECAST_STRIDE, progress=progress, tables=tables)
     tmp = marker.with_name(marker.name + ".tmp")
     tmp.write_text(json.dumps(inputs))
     atomic_replace(tmp, marker)
@@ -360,6 +356,4 @@ def headline(result: EnsembleResult) -> str:
     counts = result.verdict["verdict"].value_counts()
     kinds = ("agrees", "disagrees", "inconclusive")
     lines.append("verdict: " + ", ".join(f"{int(counts.get(v, 0))} {v}" for v in kinds))
-    if result.forecast is not None and result.forecast.get("status") == "not_available":
-        lines.append(f"forecast: {result.forecast['message']}")
     return "\n".join(lines + headline_lines(result.forecast))
