@@ -104,6 +104,22 @@ def test_trial_config_maps_protocol_and_scales(tmp_path):
     assert cfg.samples == 200 and cfg.frame_every == 200 and spec.seeds == (4, 5)
 
 
+def test_stable_dt_lowers_dt_where_the_damping_needs_it(tmp_path):
+    """dt = "stable": trials of strong damping run at the largest stable dt (e = 0.1:
+    Gear is stable up to 0.00853, docs/physics.md), the others at the base dt."""
+    body = (PROTOCOL.replace("seeds", 'dt = "stable"\nseeds') + SEARCH
+            + "[params.restitution]\nbounds = [0.1, 0.9]\n" + TARGETS)  # fmt: skip
+    spec = load_spec(_write_spec(tmp_path, body))
+    strong, weak = (trial_config(spec, {"restitution": e}, 1) for e in (0.1, 0.8))
+    assert strong.dt == pytest.approx(0.00853, rel=1e-3) and weak.dt == 0.02
+    assert strong.prepare_steps == round(6.0 / strong.dt)
+    # at the base dt, the spec's lower bound is refused when the spec is read
+    with pytest.raises(SpecError, match=r"\[params.restitution\]: 'dt' = 0.02 is too large"):
+        load_spec(_write_spec(tmp_path, body.replace('dt = "stable"\n', "")))
+    with pytest.raises(SpecError, match="'dt' must be"):
+        load_spec(_write_spec(tmp_path, body.replace('"stable"', '"fast"')))
+
+
 def test_scale_of_an_integer_key_is_rounded(tmp_path):
     body = PROTOCOL + SEARCH + "[params.n_particles]\nscale = [0.9, 1.2]\n" + TARGETS
     spec = load_spec(_write_spec(tmp_path, body))

@@ -15,15 +15,16 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from stickslip.config import Config, from_dict
+from stickslip.config import Config, damped_mode, from_dict
 from stickslip.config import load as load_config
+from stickslip.dem.damping import stable_dt
 from stickslip.errors import ConfigError, StickslipError
 from stickslip.events import SlipDetection
 
 SPEC_KEYS = ("base", "name", "set", "params", "targets", "protocol", "search", "detection")
 PARAM_KEYS = ("kind", "bounds", "scale", "choices")
 KINDS = ("float", "log-float", "int")
-PROTOCOL_KEYS = ("shear", "count", "seeds")
+PROTOCOL_KEYS = ("shear", "count", "seeds", "dt")
 SEARCH_KEYS = ("trials", "sampler", "seed", "startup", "schedule")
 SAMPLERS = ("tpe", "cmaes")
 SCHEDULES = ("ordered", "as-completed")
@@ -37,6 +38,7 @@ DERIVED = ("top_wall_spacing",)
 # config keys a trial's protocol sets: neither searched nor fixed in [set]
 PROTOCOL_CONFIG = ("prepare_steps", "discard_steps", "samples", "frame_every", "threads", "seed")
 CONFIG_KEYS = tuple(f.name for f in dataclasses.fields(Config))
+STABLE_PROBE_DT = 1e-4  # tau_c: stable for any damping a spec can ask for
 
 
 class SpecError(StickslipError, ValueError):
@@ -104,6 +106,7 @@ class Spec:
     shear: float  # tau_c of shearing before counting
     count: float  # tau_c counted
     seeds: tuple[int, ...]
+    stable_dt: bool  # [protocol] dt = "stable": the base dt, or the largest stable one
     trials: int
     sampler: str
     seed: int
@@ -311,8 +314,10 @@ def _targets(path, data: dict) -> tuple[Target, ...]:
     return tuple(targets)
 
 
-def _protocol(path, data: dict, base: Config) -> tuple[float, float, tuple[int, ...]]:
+def _protocol(path, data: dict, base: Config) -> tuple[float, float, tuple[int, ...], bool]:
     table = _table(path, data, "protocol", PROTOCOL_KEYS)
+    if table.get("dt", "base") not in ("base", "stable"):
+        raise _fail(path, "[protocol] 'dt' must be \"base\" or \"stable\"")
     for key in ("shear", "count"):
         if key not in table:
             raise _fail(path, f"[protocol] '{key}' is missing (tau_c)")
@@ -326,7 +331,7 @@ def _protocol(path, data: dict, base: Config) -> tuple[float, float, tuple[int, 
     seeds = [_number(path, "[protocol] 'seeds'", s, integer=True) for s in seeds]
     if len(set(seeds)) != len(seeds):
         raise _fail(path, "[protocol] 'seeds' repeat a value")
-    return float(shear), float(count), tuple(seeds)
+    return float(shear), float(count), tuple(seeds), table.get("dt") == "stable"
 
 
 def _search(path, data: dict, params: tuple[Param, ...]) -> dict:
@@ -368,12 +373,14 @@ def load_spec(spec_toml) -> Spec:
     path = Path(spec_toml)
     data = _read(path)
     base, fixed_derived = _base(path, data)
-    params = _params(path, data, base, fixed_derived)
-    shear, count, seeds = _protocol(path, data, base)
+    shear, count, seeds, stable = _protocol(path, data, base)
+    checked_on = base.replace(dt=STABLE_PROBE_DT) if stable else base  # dt set per trial
+    params = _params(path, data, checked_on, fixed_derived)
     search = _search(path, data, params)
     spec = Spec(path=path, name=str(data.get("name", path.stem)), base=base,
                 fixed_derived=fixed_derived, params=params, targets=_targets(path, data),
-                shear=shear, count=count, seeds=seeds, detection=_detection(path, data),
+                shear=shear, count=count, seeds=seeds, stable_dt=stable,
+                detection=_detection(path, data),
                 **search)  # fmt: skip
     for seed in seeds:  # the protocol itself must give a valid config
         try:
@@ -427,14 +434,20 @@ def apply_values(cfg: Config, values: Mapping) -> Config:
 def trial_config(spec: Spec, proposal: Mapping, seed: int) -> Config:
     """The config of one run of a trial: the base with [set], the proposal's plain and
     derived values, then its scale-form values (relative to the config so far), then the
-    protocol (prepare_steps = shear / dt, no discard, samples = count / (dt sample_every),
-    one stored frame, threads = 1, the seed). ConfigError if the combination is invalid."""
+    protocol (with dt = "stable", dt = min(base dt, the largest dt the integrator is
+    stable at with the trial's damping); prepare_steps = shear / dt, no discard,
+    samples = count / (dt sample_every), one stored frame, threads = 1, the seed).
+    ConfigError if the combination is invalid."""
     by_name = {p.name: p for p in spec.params}
     direct = {k: v for k, v in proposal.items() if not by_name[k].relative}
-    cfg = apply_values(spec.base, spec.fixed_derived | direct)
+    # with a stable dt, the values are checked at a dt that any damping allows first
+    base = spec.base.replace(dt=STABLE_PROBE_DT) if spec.stable_dt else spec.base
+    cfg = apply_values(base, spec.fixed_derived | direct)
     scaled = {k: resolve_value(by_name[k], v, cfg) for k, v in proposal.items()
               if by_name[k].relative}  # fmt: skip
     cfg = apply_values(cfg, scaled)
+    if spec.stable_dt:
+        cfg = cfg.replace(dt=min(spec.base.dt, stable_dt(cfg.integrator, damped_mode(cfg))))
     samples = max(1, round(spec.count / (cfg.dt * cfg.sample_every)))
     return cfg.replace(prepare_steps=round(spec.shear / cfg.dt), discard_steps=0,
                        samples=samples, frame_every=samples, threads=1, seed=seed)  # fmt: skip
