@@ -209,6 +209,24 @@ def load(spec: str | Path) -> Config:
     return from_dict(data, source=str(path))
 
 
+def read_study_file(path: Path, what: str, keys: tuple[str, ...], error=ConfigError) -> dict:
+    """The tables of a TOML file that builds on a config (a sweep, a calibration spec):
+    its keys among `keys` and 'base' naming a preset or a config file; raises `error`
+    with one line naming the file otherwise."""
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise error(f"{path}: no such {what} file") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise error(f"{path}: cannot read: {exc}") from None
+    for key in data:
+        if key not in keys:
+            raise error(f"{path}: unknown key '{key}' (known: {', '.join(keys)})")
+    if not isinstance(data.get("base"), str):
+        raise error(f"{path}: 'base' must name a preset or a config TOML file")
+    return data
+
+
 def estimated_height(cfg: Config) -> float:
     """Bed height (units d) of N disks at a packing fraction of 0.84 over width Lx."""
     mean_area = (

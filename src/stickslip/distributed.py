@@ -18,14 +18,13 @@ import asyncio
 import contextlib
 import itertools
 import logging
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from stickslip.config import Config, from_dict
+from stickslip.config import Config, from_dict, read_study_file
 from stickslip.config import load as load_config
 from stickslip.errors import StickslipError
 from stickslip.events import SlipDetection, detect_slips
@@ -221,17 +220,7 @@ def _sweep_error(path, message: str) -> StickslipError:
 
 
 def _read_sweep(path: Path) -> dict:
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise _sweep_error(path, "no such sweep file") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise _sweep_error(path, f"cannot read: {exc}") from None
-    for key in data:
-        if key not in SWEEP_KEYS:
-            raise _sweep_error(path, f"unknown key '{key}' (known: {', '.join(SWEEP_KEYS)})")
-    if not isinstance(data.get("base"), str):
-        raise _sweep_error(path, "'base' must name a preset or a config TOML file")
+    data = read_study_file(path, "sweep", SWEEP_KEYS, StickslipError)
     for table in ("set", "grid", "detection"):
         if not isinstance(data.get(table, {}), dict):
             raise _sweep_error(path, f"'{table}' must be a table")

@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from stickslip.config import Config, damped_mode, from_dict
+from stickslip.config import Config, damped_mode, from_dict, read_study_file
 from stickslip.config import load as load_config
 from stickslip.dem.damping import stable_dt
 from stickslip.errors import ConfigError, StickslipError
@@ -145,18 +144,7 @@ def _table(path, data: Mapping, key: str, known: tuple | None = None) -> dict:
 
 
 def _read(path: Path) -> dict:
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise _fail(path, "no such spec file") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise _fail(path, f"cannot read: {exc}") from None
-    for key in data:
-        if key not in SPEC_KEYS:
-            raise _fail(path, f"unknown key '{key}' (known: {', '.join(SPEC_KEYS)})")
-    if not isinstance(data.get("base"), str):
-        raise _fail(path, "'base' must name a preset or a config TOML file")
-    return data
+    return read_study_file(path, "spec", SPEC_KEYS, SpecError)
 
 
 def _number(path, where: str, value, integer: bool = False):
