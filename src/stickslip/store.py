@@ -222,8 +222,8 @@ def _write_cell(group, cell: Cell) -> None:
 
 
 def _text_crc(h5) -> int:
-    """CRC-32 of the text in /parameters (string attributes and config_toml): HDF5 keeps
-    it in its global heap, which has no checksum of its own."""
+    """CRC-32 of the text in /parameters (string attributes and config_toml, whose bytes
+    are raw data: HDF5 checksums object headers, not contiguous data)."""
     par, crc = h5["parameters"], 0
     for name in ("", "config", "versions"):
         attrs = (par[name] if name else par).attrs
@@ -405,10 +405,10 @@ def _readable(path, intact: tuple[int, int], totals: tuple[int, int] | None) -> 
     n_samples, n_frames = intact
     if not n_samples and not n_frames:
         return "nothing can be read"
-    of = [f" of {t:,}" if totals else "" for t in (totals or (0, 0))]
-    frames = f"frames 0-{n_frames - 1:,}{of[1]}" if n_frames else "no frame"
-    return (f"intact: the wall series up to sample {n_samples - 1:,}{of[0]} and {frames} "
-            f"(stickslip salvage {path} -o OUT.h5 copies them)")  # fmt: skip
+    of_samples, of_frames = (f" of {t:,}" for t in totals) if totals else ("", "")
+    frames = f"frames 0-{n_frames - 1:,}{of_frames}" if n_frames else "no frame"
+    return (f"intact: the wall series up to sample {n_samples - 1:,}{of_samples} and "
+            f"{frames} (stickslip salvage {path} -o OUT.h5 copies them)")  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- writer
