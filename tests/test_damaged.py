@@ -259,9 +259,7 @@ def test_cut_short_run_says_what_is_intact_and_salvage_copies_it(tmp_path, capsy
     assert "already exists" in capsys.readouterr().err
 
 
-def test_flipped_bytes_in_a_chunk_name_the_frame_and_salvage_keeps_those_before(
-    tmp_path, capsys
-):
+def test_flipped_bit_in_a_chunk_names_the_frame_salvage_keeps_those_before(tmp_path, capsys):
     from test_store import assert_frame_equal
 
     path = _long_run(tmp_path / "flipped.h5")
