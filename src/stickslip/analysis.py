@@ -16,7 +16,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from stickslip.events import SlipDetection, SlipEvents, detect_slips
-from stickslip.measures.pipeline import COLUMNS, MeasureAccumulator
+from stickslip.measures.pipeline import COLUMNS, MeasureAccumulator, warm_up
 from stickslip.replay import frame_source
 from stickslip.store import open_run
 
@@ -65,6 +65,8 @@ def measure_windows(path, onsets, window: int = 100, *, progress: bool = False,
     with open_run(path) as run:
         cell = run.cell
     spans = windows(onsets, window, len(table))
+    if progress and spans:
+        warm_up()  # compile the measures first: the bar's rate is then the real one
     bar = tqdm(total=sum(b - a for a, b in spans), desc="  measures", unit="frame",
                disable=not progress, mininterval=1.0)  # fmt: skip
     for a, b in spans:

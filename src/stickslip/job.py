@@ -26,11 +26,11 @@ from stickslip.config import Config, from_dict
 from stickslip.errors import StickslipError
 from stickslip.events import SlipEvents
 from stickslip.measures.pipeline import COLUMNS
-from stickslip.run import checkpoint_path, is_complete, simulate
+from stickslip.run import MEASURE_EVERY, checkpoint_path, is_complete, simulate
 from stickslip.store import open_run
 
 WINDOW = 100  # samples before each onset (20 tau_c at the paper's sampling)
-FORECAST_STRIDE = 10  # samples between the forecast's measured rows (2 tau_c)
+FORECAST_STRIDE = MEASURE_EVERY  # samples between the forecast's rows, made in production
 
 
 @dataclass(frozen=True)
