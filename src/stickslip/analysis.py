@@ -70,7 +70,7 @@ def measure_windows(path, onsets, window: int = 100, *, progress: bool = False,
     bar = tqdm(total=sum(b - a for a, b in spans), desc="  measures", unit="frame",
                disable=not progress, mininterval=1.0)  # fmt: skip
     for a, b in spans:
-        acc = MeasureAccumulator(cell, triangles=triangles)
+        acc = MeasureAccumulator(cell, triangles=triangles, source=path, first=a)
         for frame in frames(a, b):
             acc.add(frame)
             bar.update(1)

@@ -144,7 +144,8 @@ def measure_chunk(run_path, a: int, b: int, triangles: bool = True) -> pd.DataFr
     for the pair measures of row b-1 unless b is the last frame)."""
     with open_run(run_path) as run:
         stop = min(b + 1, run.n_frames)
-        table = measure_table(run.cell, run.frames(a, stop), triangles=triangles)
+        table = measure_table(run.cell, run.frames(a, stop), triangles=triangles,
+                              source=run_path, first=a)  # fmt: skip
     return table.iloc[: b - a]
 
 

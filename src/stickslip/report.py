@@ -60,7 +60,7 @@ def report_main(run_path, out_dir=None, table_path=None) -> Path:
         if table is None:
             from .measures.pipeline import measure_table
 
-            table = measure_table(run.cell, run.frames())
+            table = measure_table(run.cell, run.frames(), source=run_path)
         events = wall_events(run.wall)
     return write_report(run_path, out_dir, table=table, events=events)
 
@@ -92,7 +92,7 @@ def write_report(run_path, out_dir, *, table=None, events=None, animate=True) ->
         if table is None:
             from .measures.pipeline import measure_table
 
-            table = measure_table(run.cell, run.frames())
+            table = measure_table(run.cell, run.frames(), source=run_path)
         events = wall_events(wall) if events is None else events
         table = with_derived(table)
         stats = run_stats(table, events, wall["time"])
