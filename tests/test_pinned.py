@@ -1,0 +1,86 @@
+"""Behaviour pinned across refactors: a short run's file and measures table hash to the
+digests recorded before the refactor (tests/data/pinned.json).
+
+IEEE arithmetic without fast-math gives the same bits on every x86-64 processor, but the
+maths library and the compilers may differ between platforms: the digests are compared
+where they were recorded (same numpy and numba versions, same architecture) and the test
+skips elsewhere, saying why. `python tests/test_pinned.py --record` rewrites the file; do
+that only for a change of results that is a documented decision of its own.
+"""
+
+import hashlib
+import json
+import platform
+import sys
+from pathlib import Path
+
+import h5py
+import numba
+import numpy as np
+import pytest
+
+from stickslip.config import Config
+from stickslip.measures.pipeline import measure_table
+from stickslip.run import simulate
+from stickslip.store import open_run
+
+PINNED = Path(__file__).parent / "data" / "pinned.json"
+CONFIG = dict(
+    n_particles=60,
+    box_width=8.0,
+    top_wall_particles=7,
+    relax_ratio=1e-2,
+    relax_max_steps=20000,
+    prepare_steps=300,
+    discard_steps=100,
+    samples=40,
+    checkpoint_every=20,
+    threads=1,
+)
+
+
+def platform_key() -> str:
+    return f"{platform.machine()} numpy {np.__version__} numba {numba.__version__}"
+
+
+def run_digests(tmp: Path) -> dict[str, str]:
+    """sha256 of every dataset of the run file (not the versions, times and names that
+    describe where it ran) and of every column of the measures table."""
+    path = simulate(Config(**CONFIG), tmp / "run.h5", progress=False)
+    out = {}
+    with h5py.File(path, "r") as h5:
+
+        def grab(name, obj):
+            if isinstance(obj, h5py.Dataset) and not name.startswith("parameters"):
+                out[f"file/{name}"] = _digest(obj[()])
+
+        h5.visititems(grab)
+    with open_run(path) as run:
+        table = measure_table(run.cell, run.frames())
+    for column in table.columns:
+        out[f"measures/{column}"] = _digest(table[column].to_numpy())
+    return out
+
+
+def _digest(values) -> str:
+    array = np.ascontiguousarray(values)
+    return hashlib.sha256(str(array.dtype).encode() + array.tobytes()).hexdigest()[:20]
+
+
+def test_short_run_is_bitwise_the_pinned_one(tmp_path):
+    pinned = json.loads(PINNED.read_text())
+    if pinned["platform"] != platform_key():
+        pytest.skip(f"digests recorded on {pinned['platform']}, this is {platform_key()}")
+    got = run_digests(tmp_path)
+    assert sorted(got) == sorted(pinned["digests"])
+    changed = [k for k in got if got[k] != pinned["digests"][k]]
+    assert not changed, f"results changed: {changed}"
+
+
+if __name__ == "__main__" and sys.argv[1:] == ["--record"]:
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        digests = run_digests(Path(tmp))
+    PINNED.write_text(json.dumps({"platform": platform_key(), "digests": digests}, indent=1))
+    print(f"recorded {len(digests)} digests in {PINNED}")
