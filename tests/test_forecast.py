@@ -7,6 +7,7 @@ import pandas as pd
 import pytest
 
 from stickslip.config import Config
+from stickslip.events import detect_slips
 from stickslip.forecast import (
     FEATURE_SETS,
     MIN_TEST_SLIPS,
@@ -19,12 +20,15 @@ from stickslip.forecast import (
     headline_lines,
     pool,
     realization_split,
+    slip_cycles,
     split_leaks,
     stick_labels,
+    strided_measures,
     time_split,
 )
 from stickslip.measures.pipeline import COLUMNS
 from stickslip.run import simulate
+from stickslip.store import open_run
 
 SLIP = 4.0  # tau_c, duration of every synthetic slip
 
@@ -126,16 +130,43 @@ def test_forecast_run_end_to_end_on_a_tiny_run(tmp_path):
     result = forecast_run(path, tmp_path / "fc", stride=5)
     data = json.loads((tmp_path / "fc" / "forecast.json").read_text())
     assert set(data["horizons"]) == {"1", "2", "5"}
+    # the same forecast made step by step from the run's own wall series and measures
+    with open_run(path) as run:
+        wall = run.wall
+        time, n_samples = np.asarray(wall["time"]), run.n_samples
+        events = detect_slips(time, wall["vx"], x=wall["x"], y=wall["y"],
+                              spring_force=wall["spring_force"])  # fmt: skip
+    table = strided_measures(path, 5)
+    assert table["sample"].tolist() == list(range(0, n_samples - 1, 5))
+    by_hand = forecast_table(table, slip_cycles(events, time), horizons=(1, 2, 5),
+                             delay=float(np.median(np.diff(time))))  # fmt: skip
+    assert data["n_slips"] == result["n_slips"] == len(events)
+    assert data["status"] == result["status"] == by_hand["status"]
+    assert data["n_events"] == by_hand["n_events"]
+    assert data.get("message", "") == by_hand.get("message", "")
+    if data["status"] == "too_few_slips":  # the tiny cell slips rarely, if at all
+        assert data["n_events"] < 6
+        assert headline_lines(result) == [f"forecast: {data['message']}"]
+        assert data["message"] in forecast_html(result)
+    measured = pd.read_csv(tmp_path / "fc" / "forecast_measures.csv")
+    assert measured["sample"].tolist() == table["sample"].tolist()
+    np.testing.assert_allclose(measured[list(COLUMNS)].to_numpy(float),
+                               table[list(COLUMNS)].to_numpy(float), rtol=1e-12)  # fmt: skip
+    assert (measured["realization"] == 0).all()
+
     pooled = forecast_runs([path, path], tmp_path / "two", stride=5, progress=False)
     data = json.loads((tmp_path / "two" / "forecast.json").read_text())
     assert data["n_realizations"] == 2 and data["run"] == ["run.h5", "run.h5"]
+    assert data["n_slips"] == pooled["n_slips"] == 2 * len(events)
+    cycles = slip_cycles(events, time)
+    delay = float(np.median(np.diff(time)))
+    twice = forecast_tables([table, table], [cycles, cycles], [delay, delay],
+                            horizons=(1, 2, 5))  # fmt: skip
+    assert data["status"] == pooled["status"] == twice["status"]
+    assert data["split_kind"] == "realization"
     csv = pd.read_csv(tmp_path / "two" / "forecast_measures.csv")
-    assert csv["realization"].tolist() == [0] * (len(csv) // 2) + [1] * (len(csv) // 2)
-    assert isinstance(headline_lines(pooled), list)
+    assert csv["realization"].tolist() == [0] * len(table) + [1] * len(table)
     assert all({"auc", "ap"} <= set(e) for e in data["horizons"]["2"].values())
-    assert data["status"] in ("ok", "too_few_slips", "no_positives")
-    assert len(pd.read_csv(tmp_path / "fc" / "forecast_measures.csv")) == 600
-    assert "<section" in forecast_html(result)
 
 
 def test_realization_split_never_shares_a_realization():
