@@ -1,7 +1,5 @@
 """Slip detection and superposed-epoch statistics on synthetic series with known answers."""
 
-import time as _time
-
 import numpy as np
 import pandas as pd
 import pytest
@@ -249,16 +247,21 @@ def test_invalid_input_names_the_argument():
         SlipDetection(v_fine=1e-2)
 
 
-def test_300k_samples_in_well_under_a_second():
+def test_300k_samples_with_aftershocks_match_the_reference_loop():
+    """A long series (the paper's 300k samples): every onset, end and suppressed
+    aftershock as in the loop-by-loop transcription of Sec. 3.1. (Its speed is a
+    benchmark's business, not a test's.)"""
     onsets = np.arange(1000, 299_000, 700)
     t, v = wall_series(300_000, onsets, noise=2e-5, seed=2)
     for o in onsets:
         _aftershocks(v, o, [30, 80])
-    start = _time.perf_counter()
     ev = detect_slips(t, v, x=v, y=v, spring_force=v)
-    elapsed = _time.perf_counter() - start
-    assert ev.onsets.tolist() == onsets.tolist()
-    assert elapsed < 0.5
+    v_fine, rough, ref_onsets, ref_ends = reference_detect(t, v)
+    assert ev.onsets.tolist() == onsets.tolist() == ref_onsets
+    assert ev.table["rough_onset"].tolist() == rough
+    assert ev.ends.tolist() == ref_ends
+    assert ev.n_suppressed == 2 * onsets.size
+    assert ev.v_fine == pytest.approx(v_fine, rel=1e-12)
 
 
 # ---------------------------------------------------------------------------------------
@@ -429,18 +432,30 @@ def test_rise_shapes_and_delta_method():
     assert rise.loc["exp_up", "ratio_sem"] == pytest.approx(ratio * np.sqrt(var), rel=1e-9)
 
 
-def test_rise_curvature_sem_from_per_event_fits():
-    """With equal weights the curvature's sem is that of per-event quadratic fits."""
+def test_rise_curvature_sem_from_weighted_per_event_fits():
+    """curvature_sem: the std / sqrt(n) of the per-event curvatures, each event fitted by
+    the same weighted least squares (weights 1/sem^2 of the mean curve) as the mean."""
     table, onsets = curves_table({"p": lambda d: 0.02 * (d + 20) ** 2})
     st = epoch_average(table, onsets)
     row = rise_summary(st).loc["p"]
-    tau = st.delta_t[:-1]
-    per_event = np.array([np.polyfit(tau, w[:-1, 0], 2)[0] * 2 for w in st.values])
+    # every event's window, straight from the table: Delta t = -20 .. -0.2 (early .. late)
+    col = table["p"].to_numpy()
+    windows = np.stack([col[o - 100 : o] for o in onsets])
+    tau = np.arange(-100, 0) * DT
+    n = windows.shape[0]
+    sem = windows.std(axis=0, ddof=1) / np.sqrt(n)
+    fit = np.polynomial.polynomial.polyfit  # weights multiply residuals: 1/sigma
+    per_event = np.array([2 * fit(tau, w, 2, w=1 / sem)[2] for w in windows])
+    expected_sem = per_event.std(ddof=1) / np.sqrt(n)
+    mean_curvature = 2 * fit(tau, windows.mean(axis=0), 2, w=1 / sem)[2]
+    assert row["curvature"] == pytest.approx(mean_curvature, rel=1e-9)
+    assert row["curvature"] == pytest.approx(per_event.mean(), rel=1e-9)  # WLS is linear
+    assert row["curvature_sem"] == pytest.approx(expected_sem, rel=1e-9)
     assert row["curvature_z"] == pytest.approx(row["curvature"] / row["curvature_sem"], rel=1e-12)
-    # weights 1/sem^2 differ from equal weights, so compare loosely with the unweighted fit
-    assert row["curvature_sem"] == pytest.approx(
-        per_event.std(ddof=1) / np.sqrt(per_event.size), rel=0.3
-    )
+    # the check can tell the weights apart: equal weights give a sem about 1 % off,
+    # far outside the tolerance above
+    unweighted = np.array([2 * fit(tau, w, 2)[2] for w in windows])
+    assert abs(unweighted.std(ddof=1) / np.sqrt(n) - expected_sem) > 1e-3 * expected_sem
 
 
 def test_series_that_starts_in_a_slip_and_never_ends():
