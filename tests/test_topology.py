@@ -9,7 +9,11 @@ from scipy.spatial import cKDTree
 
 from stickslip.measures.topology import persistence, total_persistence, wasserstein
 
-gudhi = pytest.importorskip("gudhi")
+
+@pytest.fixture(scope="module")
+def gudhi():
+    """GUDHI, for the cross-checks only (the hand-computed cases run without it)."""
+    return pytest.importorskip("gudhi")
 
 
 def _sorted(pd):
@@ -108,7 +112,7 @@ def test_total_persistence():
 # -------------------------------------------------------------------- GUDHI cross-check
 
 
-def _gudhi_persistence(n, edges, w, flag):
+def _gudhi_persistence(gudhi, n, edges, w, flag):
     st = gudhi.SimplexTree()
     for (u, v), x in zip(np.asarray(edges).tolist(), np.asarray(w).tolist(), strict=True):
         st.insert([u, v], -x)
@@ -152,24 +156,24 @@ def _contact_graph(rng, nx=12, ny=12, jitter=0.12, cut=1.1):
 
 
 @pytest.mark.parametrize("flag", [True, False])
-def test_equals_gudhi_on_random_graphs(flag):
+def test_equals_gudhi_on_random_graphs(gudhi, flag):
     rng = np.random.default_rng(1)
     for t in range(120):
         n = int(rng.integers(2, 22))
         edges, w = _random_graph(rng, n, rng.uniform(0.1, 0.8), integer_weights=t % 2 == 0)
         got = persistence(n, edges, w, triangles=flag)
-        ref = _gudhi_persistence(n, edges, w, flag)
+        ref = _gudhi_persistence(gudhi, n, edges, w, flag)
         for k in (0, 1):
             _assert_pd(got[k], ref[k])
 
 
 @pytest.mark.parametrize("flag", [True, False])
-def test_equals_gudhi_on_contact_like_graphs(flag):
+def test_equals_gudhi_on_contact_like_graphs(gudhi, flag):
     rng = np.random.default_rng(2)
     for _ in range(4):
         n, edges, w = _contact_graph(rng)
         got = persistence(n, edges, w, triangles=flag)
-        ref = _gudhi_persistence(n, edges, w, flag)
+        ref = _gudhi_persistence(gudhi, n, edges, w, flag)
         assert len(ref[1]) > 0
         for k in (0, 1):
             _assert_pd(got[k], ref[k])
