@@ -5,11 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from stickslip.config import Config
+from stickslip.config import Config, collision_time
 from stickslip.dem.damping import gamma_coefficients
+from stickslip.dem.neighbors import MAX_HALF_NEIGHBORS
 from stickslip.dem.packing import random_placement
 from stickslip.dem.system import System
-from stickslip.errors import ConfigError
+from stickslip.errors import ConfigError, InstabilityError, StickslipError
 from stickslip.frame import BOTTOM, SYSTEM, TOP
 
 LX = 20.0
@@ -63,17 +64,26 @@ def test_binary_collision_restitution_and_duration(damping, radii):
     m = (2 * np.asarray(radii)) ** 2
     m_eff = m[0] * m[1] / m.sum()
     k = s.cfg.k_n
-    gamma = s.par[2] + s.par[3] * math.sqrt(k / m_eff)
-    e_exact, t_exact = clipped_dashpot(k, m_eff, gamma, 0.2)
+    g0, g1 = gamma_coefficients(s.cfg.damping, s.cfg.restitution, collision_time(s.cfg))
+    e_exact, t_exact = clipped_dashpot(k, m_eff, g0 + g1 * math.sqrt(k / m_eff), 0.2)
     assert e == pytest.approx(e_exact, rel=1e-2)
     assert duration == pytest.approx(t_exact, rel=1e-2)
 
 
-def test_kondic_damping_is_two_ln_e_over_tau_c():
-    s = pair_system([[5.0, 5.0], [7.0, 5.0]], np.zeros((2, 2)), damping="kondic")
-    assert s.par[2] == pytest.approx(-2 * math.log(0.5))
+@pytest.mark.parametrize("radii", [(0.5, 0.5), (0.5, 0.625)])
+def test_kondic_damping_is_two_ln_e_over_tau_c(radii):
+    """One gamma_n = -2 ln(e) / tau_c for every pair, whatever its effective mass."""
+    cfg = Config(box_width=LX, threads=1, damping="kondic")
     # two small disks: undamped contact lasts exactly tau_c = 1
-    assert math.pi / math.sqrt(s.cfg.k_n / 0.5) == pytest.approx(1.0)
+    assert collision_time(cfg) == pytest.approx(1.0)
+    assert math.pi / math.sqrt(cfg.k_n / 0.5) == pytest.approx(1.0)
+    e, duration, s = collide("kondic", radii)
+    m = (2 * np.asarray(radii)) ** 2
+    m_eff = m[0] * m[1] / m.sum()
+    gamma = -2 * math.log(s.cfg.restitution) / 1.0
+    e_exact, t_exact = clipped_dashpot(s.cfg.k_n, m_eff, gamma, 0.2)
+    assert e == pytest.approx(e_exact, rel=1e-2)
+    assert duration == pytest.approx(t_exact, rel=1e-2)
 
 
 def test_elastic_collision_duration_is_tau_c():
@@ -250,6 +260,34 @@ def test_pair_list_matches_brute_force():
     touching = set(zip(*np.nonzero(overlap), strict=True))
     assert touching <= listed  # every touching pair is in the list
     assert len(listed) <= len(i) + 50  # and the list is no wider than the skin allows
+
+
+def clump(n, seed=0):
+    """n small disks in a 0.3 d square: every pair within the list cutoff."""
+    rng = np.random.default_rng(seed)
+    pos = 10.0 + 0.3 * rng.random((n, 2))
+    return pair_system(pos, np.zeros((n, 2)), omega=np.zeros(n), radii=np.full(n, 0.5),
+                       kinds=np.full(n, SYSTEM))  # fmt: skip
+
+
+def test_neighbour_list_full_to_the_limit_lists_every_pair():
+    """Disk 0 of a clump of MAX_HALF_NEIGHBORS + 1 has exactly that many partners of a
+    larger index: the list is full, not overflowing, and holds every pair."""
+    n = MAX_HALF_NEIGHBORS + 1
+    s = clump(n)
+    assert s.max_contacts == n * (n - 1) // 2
+    assert len(s.contacts()) == n * (n - 1) // 2  # all of them overlap
+
+
+@pytest.mark.parametrize("extra", [1, 5])
+def test_neighbour_list_overflow_is_an_instability_naming_how_many(extra):
+    """With MAX_HALF_NEIGHBORS + 1 + extra disks in a clump, disks 0 .. extra - 1 have
+    more partners of a larger index than the list holds: refused, counted, one line."""
+    with pytest.raises(InstabilityError) as err:
+        clump(MAX_HALF_NEIGHBORS + 1 + extra)
+    message = str(err.value)
+    assert f"step 0: {extra} particles have too many neighbours" in message
+    assert isinstance(err.value, StickslipError) and "\n" not in message
 
 
 def oscillator_error(dt, integrator):
