@@ -1,6 +1,8 @@
 """Compiled production (dem.record): the same file as sample by sample, through any
 buffer sizes; touching flags equal to the geometry; the vectorised state check."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -125,6 +127,7 @@ def test_a_blowup_inside_a_compiled_call_leaves_the_file_consistent(tmp_path):
     cfg = tiny(frame_every=2)
     system = sheared(cfg)
     path = tmp_path / "run.h5"
+    first = system.step_count
     with RunWriter.create(path, system.cell, cfg.to_toml(), cfg.to_dict(), cfg.seed,
                           frame_every=2, block_frames=2, block_samples=3) as writer:  # fmt: skip
         writer.record_from(system, 5, cfg.sample_every)
@@ -132,10 +135,15 @@ def test_a_blowup_inside_a_compiled_call_leaves_the_file_consistent(tmp_path):
         system.g[:, 23, 1] = (system.limits[step.Y_LOW] + 0.5, -0.5 / 25, 0.0, 0.0, 0.0)
         with pytest.raises(InstabilityError, match=r"left the cell \(particle 23\)"):
             writer.record_from(system, 5, cfg.sample_every)
-        counts = writer.n_samples, writer.n_frames, writer._last_step
+        counts = writer.n_samples, writer.n_frames
+        last = first + 7 * cfg.sample_every  # the step of the 7th and last sample kept
+        # the writer knows that sample as its last: a frame of any other step is refused
+        frame = system.frame()
+        with pytest.raises(ValueError, match=rf"\(last sample step {last}\)"):
+            writer.append_frame(dataclasses.replace(frame, step=last + 1))
     with open_run(path) as run:
-        assert counts == (7, 4, run.wall["step"][-1]) == (run.n_samples, run.n_frames,
-                                                          run.wall["step"][-1])  # fmt: skip
+        assert counts == (7, 4) == (run.n_samples, run.n_frames)
+        assert run.wall["step"][-1] == last
         assert np.all(np.diff(run.wall["step"]) == cfg.sample_every)
 
 
