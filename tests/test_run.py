@@ -1,8 +1,10 @@
 """The run protocol: phases, checkpoints, bitwise resume after kill -9, bad input."""
 
+import re
 import subprocess
 import sys
 import textwrap
+import tomllib
 
 import h5py
 import numpy as np
@@ -11,9 +13,9 @@ import pytest
 
 from stickslip.checkpoint import load_checkpoint
 from stickslip.cli import main
-from stickslip.config import Config
+from stickslip.config import Config, apply_overrides, from_dict, load_preset
 from stickslip.dem.system import System
-from stickslip.errors import InstabilityError
+from stickslip.errors import InstabilityError, StickslipError
 from stickslip.forecast import strided_measures
 from stickslip.measures.strided import rows_path
 from stickslip.run import checkpoint_path, simulate
@@ -89,7 +91,7 @@ def all_datasets(path):
 
 KILLER = """
 import os, sys
-from stickslip.config import Config
+from stickslip.config import Config, apply_overrides, from_dict, load_preset
 from stickslip.dem.system import System
 from stickslip.run import simulate
 cfg = Config(**{cfg!r})
@@ -170,22 +172,96 @@ def test_rows_of_another_run_are_not_used(tmp_path):
                                   check_exact=True)  # fmt: skip
 
 
+def _sets(values: dict) -> list[str]:
+    return [arg for key, value in values.items() for arg in ("--set", f"{key}={value!r}")]
+
+
 def test_refuses_to_overwrite_and_force_replaces(tmp_path, capsys):
     path = tmp_path / "run.h5"
     path.write_bytes(b"precious")
-    args = ["simulate", "demo", "-o", str(path), "-q", "--set", "samples=1"]
+    args = ["simulate", "demo", "-o", str(path), "-q", *_sets(TINY)]
     assert main(args) == 2
     assert "already exists" in capsys.readouterr().err
     assert path.read_bytes() == b"precious"
+    checkpoint_path(path).write_bytes(b"stale")  # a checkpoint alone also stops a fresh run
+    path.unlink()
+    assert main(args) == 2
+    assert "already exists" in capsys.readouterr().err and not path.exists()
+    path.write_bytes(b"precious")
+    assert main([*args, "--force"]) == 0
+    assert f"wrote {path}" in capsys.readouterr().out
+    assert not checkpoint_path(path).exists()
+    with open_run(path) as run:  # a complete run of the config asked for
+        assert run.n_samples == TINY["samples"]
+        assert [p["name"] for p in run.phases] == ["relax", "prepare", "discard", "production"]
+        stored = from_dict(tomllib.loads(run.config_toml))
+    assert stored == apply_overrides(load_preset("demo"), _sets(TINY)[1::2])
 
 
 def test_blowup_names_step_and_particle_and_keeps_checkpoint(tmp_path):
     cfg = tiny(max_overlap=1e-4)
     path = tmp_path / "run.h5"
-    with pytest.raises(InstabilityError, match=r"step \d+: an overlap .* \(particle \d+\)"):
+    with pytest.raises(InstabilityError, match=r"step \d+: an overlap .* \(particle \d+\)") as err:
         simulate(cfg, path, progress=False)
     with open_run(path) as run:  # the file is still readable
         assert run.n_samples == 0
+    # the last checkpoint before the blow-up is kept, for a look at the state or a resume
+    blowup_step = int(re.search(r"step (\d+)", str(err.value)).group(1))
+    assert checkpoint_path(path).exists()
+    arrays, meta = load_checkpoint(checkpoint_path(path))
+    assert 0 < int(arrays["step"][0]) < blowup_step
+    every = cfg.checkpoint_every * cfg.sample_every
+    assert int(arrays["step"][0]) % every == 0  # a regular checkpoint of the relaxation
+    assert meta["progress"]["phase"] == 0 and meta["progress"]["phase_steps"] > 0
+    assert from_dict(tomllib.loads(meta["config"])) == cfg
+
+
+class _Stop(Exception):
+    pass
+
+
+def _interrupted(cfg, path, frames: int):
+    """Simulate until the production's `frames`-th frame, then stop as if killed."""
+    seen = []
+
+    def stop(frame):
+        seen.append(frame.step)
+        if len(seen) == frames:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        simulate(cfg, path, progress=False, observers=(stop,))
+
+
+@pytest.mark.parametrize("change", [{"pressure": 0.025}, {"seed": 2}, {"frame_every": 2}])
+def test_resume_under_another_config_is_refused_and_changes_nothing(tmp_path, capsys, change):
+    cfg = tiny()
+    path = tmp_path / "run.h5"
+    _interrupted(cfg, path, 50)
+    ckpt = checkpoint_path(path)
+    files = [f for f in (path, ckpt, rows_path(path)) if f.exists()]
+    assert files[:2] == [path, ckpt]
+
+    def contents():
+        return [f.read_bytes() for f in files]
+
+    before = contents()
+    with pytest.raises(StickslipError, match="different config") as err:
+        simulate(cfg.replace(**change), path, resume=True, progress=False)
+    assert str(ckpt) in str(err.value)
+    assert contents() == before
+    # the command line says so in one line
+    config_file = tmp_path / "tiny.toml"
+    config_file.write_text(cfg.replace(**change).to_toml())
+    assert main(["simulate", str(config_file), "-o", str(path), "-q", "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "different config" in err and err.count("\n") == 1
+    assert contents() == before
+    # with its own config the run goes on to its end
+    simulate(cfg, path, resume=True, progress=False)
+    with open_run(path) as run:
+        assert run.n_samples == cfg.samples
+    assert not ckpt.exists()
 
 
 @pytest.mark.parametrize(
