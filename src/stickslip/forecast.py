@@ -26,7 +26,7 @@ from stickslip.analysis import run_events, windows
 from stickslip.checkpoint import atomic_replace
 from stickslip.config import from_dict
 from stickslip.events import SlipEvents
-from stickslip.measures import strided
+from stickslip.measures import registry, strided
 from stickslip.replay import frame_source
 from stickslip.store import open_run
 
@@ -77,16 +77,16 @@ def _span_rows(cell, frames, first: int, wanted: set):
 
 # ----------------------------------------------------------------------------- labels
 
-LOCAL = ("W2B0", "W2B1", "f_plr", "f_ptb", "r_bc", "f_bc", "v_mean", "v_std", "Ek_Ep")
-GLOBAL = ("TP0", "TP1", "Z", "Ft_Fn", "RMN", "sxx", "sxy", "syx", "syy", "wall_y")
-WALL_VELOCITY = ("wall_vx", "wall_ax")
+BASELINES = ("time_since_slip", "spring_force")
+LOCAL = registry.table_columns("local")
+GLOBAL = registry.table_columns("global", exclude=BASELINES)  # the spring: a baseline
+WALL_VELOCITY = registry.table_columns("wall")
 FEATURE_SETS = {
     "local": LOCAL,
     "global": GLOBAL,
     "wall_velocity": WALL_VELOCITY,
     "all": LOCAL + GLOBAL + WALL_VELOCITY,
 }
-BASELINES = ("time_since_slip", "spring_force")
 SETS = (*FEATURE_SETS, *BASELINES)
 MODELS = ("logistic", "boosted")
 TRAILING = (1.0, 5.0)  # tau_c: differences over these lags; mean over the longest

@@ -5,12 +5,8 @@ when ``ax`` is None); multi-panel functions take ``axes=None`` and return an arr
 Axes. Time is in tau_c, lengths in d, forces in m d / tau_c^2. The Agg backend is used,
 so nothing needs a display.
 
-Measure groups follow the paper's Sec. 4.2 (see docs/report.md):
-  WALL            Fig. 6: wall v_x, a_x before slips
-  GLOBAL          Fig. 7 (and derivatives, Fig. 8): system-wide static averages
-  GLOBAL_APPENDIX contacts per particle and Cauchy stress (appendix figures)
-  LOCAL           Fig. 9: local, time-differential measures
-  LOCAL_APPENDIX  E_k/E_p (appendix; behaves like the local measures)
+Labels, groups and figure panels of the measures come from
+`stickslip.measures.registry`.
 """
 
 from __future__ import annotations
@@ -29,59 +25,37 @@ from matplotlib.collections import EllipseCollection, LineCollection  # noqa: E4
 from matplotlib.colors import Normalize  # noqa: E402
 
 from .frame import SYSTEM, Cell, Frame  # noqa: E402
+from .measures import registry  # noqa: E402
 
 TAU = r"$\tau_c$"
 _F = r"m d/$\tau_c^2$"
 _S = r"m/$\tau_c^2$"
 _V = r"d/$\tau_c$"
 
-# measure -> (symbol, unit); "" unit means dimensionless
-LABELS = {
-    "wall_x": (r"$x$", "d"),
-    "wall_y": (r"$y$", "d"),
-    "wall_vx": (r"$v_x$", _V),
-    "wall_ax": (r"$a_x$", r"d/$\tau_c^2$"),
-    "spring_force": (r"$f_s$", _F),
-    "Z": (r"$Z$", ""),
-    "Ft_Fn": (r"$F_t/F_n$", ""),
-    "RMN": ("RMN", ""),
-    "TP0": ("TP0", _F),
-    "TP1": ("TP1", _F),
-    "W2B0": ("W2B0", _F),
-    "W2B1": ("W2B1", _F),
-    "f_plr": (r"$f_{plr}$", _F),
-    "f_ptb": (r"$f_{ptb}$", _F),
-    "r_bc": (r"$r_{bc}$", ""),
-    "f_bc": (r"$f_{bc}$", _F),
-    "v_mean": (r"$\overline{v_p}$", _V),
-    "v_std": (r"$s_{v_p}$", _V),
-    "Ek_Ep": (r"$E_k/E_p$", ""),
-    "sxx": (r"$\sigma_{xx}$", _S),
-    "sxy_abs": (r"$|\sigma_{xy}|$", _S),
-    "syx_abs": (r"$|\sigma_{yx}|$", _S),
-    "syy": (r"$\sigma_{yy}$", _S),
-}
-
-WALL = ("wall_vx", "wall_ax")
-GLOBAL = ("spring_force", "wall_y", "Ft_Fn", "RMN", "TP0", "TP1")
-GLOBAL_APPENDIX = ("Z", "sxx", "sxy_abs", "syx_abs", "syy")
-LOCAL = ("W2B0", "W2B1", "f_plr", "f_ptb", "r_bc", "f_bc", "v_mean", "v_std")
-LOCAL_APPENDIX = ("Ek_Ep",)
-GROUPS = {
-    **{m: "wall" for m in WALL},
-    **{m: "global" for m in GLOBAL + GLOBAL_APPENDIX},
-    **{m: "local" for m in LOCAL + LOCAL_APPENDIX},
-}
+_UNITS = {"1": "", "tau_c": TAU, "d / tau_c": _V, "d / tau_c^2": r"d/$\tau_c^2$",
+          "m d / tau_c^2": _F, "m / tau_c^2": _S, "m d^2 / tau_c^2": r"m d$^2$/$\tau_c^2$",
+          "d": "d"}  # fmt: skip
 _PALETTE = plt.get_cmap("tab10").colors
-COLORS = {m: _PALETTE[k % 10] for k, m in enumerate(WALL + GLOBAL + LOCAL)}
-COLORS |= {m: _PALETTE[k % 10] for k, m in enumerate(GLOBAL_APPENDIX + LOCAL_APPENDIX)}
+
+
+def _colors() -> dict[str, tuple]:
+    """A colour per drawn measure: the main-text figures cycle through the palette in
+    figure order, the appendix figures start again."""
+    drawn = registry.precursors()
+    main = [m.name for m in drawn if not m.figure.startswith("A")]
+    appendix = [m.name for m in drawn if m.figure.startswith("A")]
+    return {m: _PALETTE[k % 10] for names in (main, appendix) for k, m in enumerate(names)}
+
+
+COLORS = _colors()
 FN_CMAP = "inferno_r"
 WALL_COLOR = "tab:blue"
 
 
 def label(measure: str, *, derivative: bool = False) -> str:
     """Axis label 'symbol [unit]' of a measure (d/dt of it with ``derivative``)."""
-    symbol, unit = LABELS.get(measure, (measure, ""))
+    known = registry.BY_NAME.get(measure)
+    symbol, unit = (known.symbol, _UNITS[known.unit]) if known else (measure, "")
     if derivative:
         symbol = rf"d{symbol}/d$t$"
         unit = f"{unit}/{TAU}" if unit else f"1/{TAU}"

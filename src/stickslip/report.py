@@ -18,6 +18,7 @@ import pandas as pd
 
 from . import plots
 from .events import SlipEvents, detect_slips, epoch_average, epoch_derivative, rise_summary
+from .measures import registry
 from .replay import frame_source
 from .store import open_run
 from .verdict import verdict_table
@@ -200,7 +201,7 @@ def forecast_section(out: Path) -> str:
 def with_derived(table: pd.DataFrame) -> pd.DataFrame:
     """The table plus the moduli of the shear stresses plotted in the appendix."""
     table = table.reset_index(drop=True)
-    extra = {f"{c}_abs": table[c].abs() for c in ("sxy", "syx") if c in table.columns}
+    extra = {name: table[c].abs() for name, c in registry.MODULI.items() if c in table.columns}
     return table.assign(**extra)
 
 
@@ -229,7 +230,7 @@ def event_stats(table: pd.DataFrame, onsets, previous):
 
 def ranking(stats) -> pd.DataFrame:
     """rise_summary of the paper's measures, group added, ranked by |log ratio|."""
-    measures = [m for m in plots.GROUPS if m in stats.measures]
+    measures = [m.name for m in registry.precursors() if m.name in stats.measures]
     columns = [
         "rank",
         "group",
@@ -250,7 +251,7 @@ def ranking(stats) -> pd.DataFrame:
     ratio = rise["ratio"].to_numpy(dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
         score = np.abs(np.log(np.abs(ratio)))
-    rise = rise.assign(group=[plots.GROUPS[m] for m in measures], _score=score)
+    rise = rise.assign(group=[registry.group_of(m) for m in measures], _score=score)
     rise = rise.sort_values("_score", ascending=False, na_position="last")
     rise["rank"] = np.arange(1, len(rise) + 1)
     return rise[columns]
@@ -374,68 +375,29 @@ def event_panels(table: pd.DataFrame, row: int) -> np.ndarray:
     return axes
 
 
+_APPENDIX = {"A1": "Appendix, contact number", "A2": "Appendix, stress",
+             "A3": "Appendix, energies"}  # fmt: skip
+# stem, the paper's figure number, columns, derivative, caption (the panels in the
+# registry's figure order)
 STAT_FIGURES = (
-    (
-        "fig06_wall_mean",
-        plots.WALL,
-        1,
-        False,
-        "Fig. 6",
-        "Mean wall (a) v<sub>x</sub> and (b) a<sub>x</sub> before slips.",
-    ),
-    (
-        "fig07_global",
-        plots.GLOBAL,
-        2,
-        False,
-        "Fig. 7",
-        "Global measures before slips: (a) spring force f<sub>s</sub>, (b) wall y, "
-        "(c) F<sub>t</sub>/F<sub>n</sub>, (d) RMN, (e) TP0, (f) TP1.",
-    ),
-    (
-        "fig08_global_derivatives",
-        plots.GLOBAL,
-        2,
-        True,
-        "Fig. 8",
-        "Time derivatives of the global measures of Fig. 7 (same order and colours).",
-    ),
-    (
-        "fig09_local",
-        plots.LOCAL,
-        2,
-        False,
-        "Fig. 9",
-        "Local, time-differential measures before slips: (a) W2B0, (b) W2B1, "
-        "(c) f<sub>plr</sub>, (d) f<sub>ptb</sub>, (e) r<sub>bc</sub>, (f) f<sub>bc</sub>, "
-        "(g) mean particle speed, (h) its standard deviation.",
-    ),
-    (
-        "figA1_contacts",
-        ("Z",),
-        1,
-        False,
-        "Appendix, contact number",
-        "Contacts per particle Z before slips.",
-    ),
-    (
-        "figA2_stress",
-        ("sxx", "sxy_abs", "syx_abs", "syy"),
-        2,
-        False,
-        "Appendix, stress",
-        "Cauchy stress before slips (tension positive): (a) σ<sub>xx</sub>, "
-        "(b) |σ<sub>xy</sub>|, (c) |σ<sub>yx</sub>|, (d) σ<sub>yy</sub>.",
-    ),
-    (
-        "figA3_energy",
-        plots.LOCAL_APPENDIX,
-        1,
-        False,
-        "Appendix, energies",
-        "Ratio of kinetic to potential energy E<sub>k</sub>/E<sub>p</sub> before slips.",
-    ),
-)
+    ("fig06_wall_mean", "6", 1, False,
+     "Mean wall (a) v<sub>x</sub> and (b) a<sub>x</sub> before slips."),
+    ("fig07_global", "7", 2, False,
+     "Global measures before slips: (a) spring force f<sub>s</sub>, (b) wall y, "
+     "(c) F<sub>t</sub>/F<sub>n</sub>, (d) RMN, (e) TP0, (f) TP1."),
+    ("fig08_global_derivatives", "7", 2, True,
+     "Time derivatives of the global measures of Fig. 7 (same order and colours)."),
+    ("fig09_local", "9", 2, False,
+     "Local, time-differential measures before slips: (a) W2B0, (b) W2B1, "
+     "(c) f<sub>plr</sub>, (d) f<sub>ptb</sub>, (e) r<sub>bc</sub>, (f) f<sub>bc</sub>, "
+     "(g) mean particle speed, (h) its standard deviation."),
+    ("figA1_contacts", "A1", 1, False, "Contacts per particle Z before slips."),
+    ("figA2_stress", "A2", 2, False,
+     "Cauchy stress before slips (tension positive): (a) σ<sub>xx</sub>, "
+     "(b) |σ<sub>xy</sub>|, (c) |σ<sub>yx</sub>|, (d) σ<sub>yy</sub>."),
+    ("figA3_energy", "A3", 1, False,
+     "Ratio of kinetic to potential energy E<sub>k</sub>/E<sub>p</sub> before slips."),
+)  # fmt: skip
 
 
 def statistics_figures(out: Path, stats) -> list[Figure]:
@@ -443,7 +405,9 @@ def statistics_figures(out: Path, stats) -> list[Figure]:
     deriv = epoch_derivative(stats)
     note = f" Means over {stats.n_used} slip events; error bars: standard errors."
     figs = []
-    for stem, measures, ncols, derivative, paper, caption in STAT_FIGURES:
+    for stem, number, ncols, derivative, caption in STAT_FIGURES:
+        measures = registry.figure(number)
+        paper = f"Fig. {number}" if number[0].isdigit() else _APPENDIX[number]
         if not any(m in stats.measures for m in measures):
             continue
         source = deriv if derivative else stats
@@ -602,7 +566,7 @@ VERDICTS = ("agrees", "disagrees", "inconclusive")
 
 
 def _verdict_row(measure: str, r) -> str:
-    group = plots.GROUPS.get(measure, "")
+    group = registry.group_of(measure)
     if np.isfinite(float(r["ratio"])):
         ratio = f"{_fmt(r['ratio'])} ± {_fmt(r['ratio_sem'])}"
     else:

@@ -18,12 +18,11 @@ criterion is written in docs/events.md, section 3. Time in tau_c.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pandas as pd
 
 from stickslip.events import EpochStats, rise_summary
+from stickslip.measures.registry import Claim, claims
 
 MIN_EVENTS = 20  # fewer usable events: inconclusive
 Z_MIN = 3.0  # significance, in standard errors
@@ -37,42 +36,7 @@ COLUMNS = ("paper", "ratio", "ratio_sem", "change_z", "departs_at", "rise", "ris
            "rise_from", "shape", "n_events", "verdict", "reason")  # fmt: skip
 
 
-@dataclass(frozen=True)
-class Claim:
-    """What the paper states for a measure: a few words, the kind of behaviour before a
-    slip ('linear' or 'rises') and, for linear ones, the sign of the change (0: none)."""
-
-    paper: str
-    kind: str
-    direction: int = 0
-
-
-_RISES = "slow decrease, then rapid growth before the onset"
-CLAIMS = {
-    "TP0": Claim("increases linearly (Fig. 7e)", "linear", +1),
-    "TP1": Claim("oscillates (aftershock waves), no precursor (Fig. 7f)", "linear"),
-    "Z": Claim("decreases almost linearly (Fig. A1)", "linear", -1),
-    "Ft_Fn": Claim("increases linearly (Fig. 7c)", "linear", +1),
-    "RMN": Claim("increases with F_t (Fig. 7d)", "linear", +1),
-    "sxx": Claim("like the other global measures (Fig. A2a)", "linear"),
-    "sxy_abs": Claim("like the other global measures (Fig. A2b)", "linear"),
-    "syx_abs": Claim("like the other global measures (Fig. A2c)", "linear"),
-    "syy": Claim("like the other global measures (Fig. A2d)", "linear"),
-    "spring_force": Claim("increases linearly (Fig. 7a)", "linear", +1),
-    "wall_y": Claim("increases weakly: dilation (Fig. 7b)", "linear", +1),
-    "W2B0": Claim(f"{_RISES} (Fig. 9a)", "rises"),
-    "W2B1": Claim(f"{_RISES} (Fig. 9b)", "rises"),
-    "f_plr": Claim(f"{_RISES} (Fig. 9c)", "rises"),
-    "f_ptb": Claim(f"{_RISES} (Fig. 9d)", "rises"),
-    "r_bc": Claim(f"{_RISES} (Fig. 9e)", "rises"),
-    "f_bc": Claim(f"{_RISES} (Fig. 9f)", "rises"),
-    "v_mean": Claim(f"{_RISES} (Fig. 9g)", "rises"),
-    "v_std": Claim(f"{_RISES} (Fig. 9h)", "rises"),
-    "Ek_Ep": Claim("like the local measures, rise delayed (Fig. A3)", "rises"),
-    "wall_vx": Claim("fluctuates, rises steadily from about -5, doubles over [-5, -0.2] "
-                     "(Fig. 6)", "rises"),  # fmt: skip
-    "wall_ax": Claim("shown with v_x; grows with it (Fig. 6)", "rises"),
-}
+CLAIMS = claims()  # measure -> what the paper states (stickslip.measures.registry)
 
 
 # ----------------------------------------------------------------------------- statistics

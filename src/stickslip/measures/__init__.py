@@ -2,7 +2,8 @@
 
 Stable public API: `persistence`, `total_persistence`, `wasserstein` (persistent homology,
 `topology`), `percolation_thresholds`, the per-frame measure functions and the pipeline
-(`measure_table`, `MeasureAccumulator`, `write_table`).
+(`measure_table`, `MeasureAccumulator`, `write_table`); the registry of every measure
+(`MEASURES`, `COLUMNS`: name, symbol, unit, group, meaning, the paper's claim).
 """
 
 from .contacts import broken_contacts, coordination, friction_measures
@@ -18,8 +19,6 @@ from .networks import (
 )
 from .percolation import percolation_thresholds
 from .pipeline import (
-    COLUMNS,
-    PAIR_COLUMNS,
     MeasureAccumulator,
     dfn_percolation,
     frame_diagrams,
@@ -29,12 +28,15 @@ from .pipeline import (
     pair_measures,
     write_table,
 )
+from .registry import COLUMNS, MEASURES, PAIR_COLUMNS, Measure
 from .stress import cauchy_stress, cell_area
 from .topology import persistence, total_persistence, wasserstein
 
 __all__ = [
     "COLUMNS",
+    "MEASURES",
     "PAIR_COLUMNS",
+    "Measure",
     "MeasureAccumulator",
     "MeasureError",
     "SystemContacts",

@@ -4,30 +4,7 @@ Rows are samples; pair measures in row t compare frames t and t+1 (the paper's
 W2(FN(t), FN(t + tau_c/5))); the last row has NaN for them. Units are reduced: length d,
 mass m, time tau_c; forces m d / tau_c^2.
 
-============  =================  ==========================================================
-column        units              meaning
-============  =================  ==========================================================
-time          tau_c              sample time
-wall_x        d                  top-wall x
-wall_y        d                  top-wall y
-wall_vx       d / tau_c          top-wall x velocity
-wall_ax       d / tau_c^2        top-wall x acceleration
-spring_force  m d / tau_c^2      driving spring force k_s (anchor - x)
-Z             1                  2 * system-system contacts / n_system
-Ft_Fn         1                  mean |ft| / fn over system-system contacts with fn > 0
-RMN           1                  mobile / non-mobile contacts (mobile: |ft|/fn > mu - 1e-3)
-TP0, TP1      m d / tau_c^2      total persistence of PD0, PD1 of FN(t)
-W2B0, W2B1    m d / tau_c^2      2-Wasserstein distance PD(FN(t)) to PD(FN(t+1))  [pair]
-f_plr, f_ptb  m d / tau_c^2      left-right / top-bottom percolation threshold of DFN(t)
-                                 [pair]
-r_bc          1                  broken contacts / contacts at t  [pair]
-f_bc          m d / tau_c^2      mean fn at t of the broken contacts, 0 if none  [pair]
-v_mean        d / tau_c          mean speed of the system particles
-v_std         d / tau_c          standard deviation (ddof 0) of their speed
-Ek, Ep        m d^2 / tau_c^2    translational kinetic energy; elastic normal energy
-Ek_Ep         1                  Ek / Ep
-sxx .. syy    m / tau_c^2        Cauchy stress of system-system contacts (tension > 0)
-============  =================  ==========================================================
+Every column, its unit and meaning: `stickslip.measures.registry` (docs/measures.md).
 
 Persistence is computed once per frame and reused for both pairs the frame belongs to.
 """
@@ -53,14 +30,9 @@ from .networks import (
     system_contacts,
 )
 from .percolation import percolation_thresholds
+from .registry import COLUMNS
 from .stress import cauchy_stress
 from .topology import persistence, total_persistence, wasserstein
-
-COLUMNS = (
-    "time wall_x wall_y wall_vx wall_ax spring_force Z Ft_Fn RMN TP0 TP1 W2B0 W2B1 "
-    "f_plr f_ptb r_bc f_bc v_mean v_std Ek Ep Ek_Ep sxx sxy syx syy"
-).split()
-PAIR_COLUMNS = ("W2B0", "W2B1", "f_plr", "f_ptb", "r_bc", "f_bc")
 
 Diagrams = tuple[np.ndarray, np.ndarray]
 
@@ -193,7 +165,7 @@ class MeasureAccumulator:
         if self._prev is not None:
             rows.append(_as_row(self._prev[3]))
         data = np.array(rows, dtype=np.float64).reshape(len(rows), len(COLUMNS))
-        return pd.DataFrame(data, columns=COLUMNS)
+        return pd.DataFrame(data, columns=list(COLUMNS))
 
 
 def _as_row(values: dict[str, float]) -> np.ndarray:
