@@ -18,6 +18,7 @@ from stickslip.distributed import (  # noqa: E402
     sweep,
 )
 from stickslip.errors import StickslipError  # noqa: E402
+from stickslip.events import SlipDetection, detect_slips  # noqa: E402
 from stickslip.measures.pipeline import measure_table  # noqa: E402
 from stickslip.run import checkpoint_path, simulate  # noqa: E402
 from stickslip.store import open_run  # noqa: E402
@@ -88,12 +89,12 @@ def test_sweep_runs_resumes_and_skips(tmp_path, scheduler):
     out = tmp_path / "out"
     summary = sweep(path, out, scheduler=scheduler)
     assert list(summary["pressure"]) == [0.015, 0.02] and set(summary["status"]) == {"ran"}
-    for column in ("slips", "mean_interval", "mean_force_drop", "regime", "run"):
-        assert column in summary
-    assert set(summary["regime"]) <= {"stick-slip", "steady sliding", "creep/stick"}
+    for row in summary.itertuples(index=False):  # each row: its own run, summarised
+        _check_summary_row(out / row.run, row._asdict())
     pd.testing.assert_frame_equal(pd.read_csv(out / "sweep-summary.csv"), summary,
                                   check_dtype=False)  # fmt: skip
-    assert (out / "sweep-regimes.png").stat().st_size > 0
+    expected = {(k, 0): regime for k, regime in enumerate(summary["regime"])}
+    assert regime_cells(out / "sweep-regimes.png") == expected
     again = sweep(path, out, scheduler=scheduler)
     assert set(again["status"]) == {"skipped"}
 
@@ -107,6 +108,25 @@ def test_sweep_runs_resumes_and_skips(tmp_path, scheduler):
     assert list(resumed["status"]) == ["resumed", "ran"]
     with open_run(killed) as a, open_run(out / summary["run"][0]) as b:
         np.testing.assert_array_equal(a.wall["vx"], b.wall["vx"])
+
+
+def _check_summary_row(path, row):
+    """The row of a sweep point against its run file: the point's config, and slips,
+    their mean interval and force drop, the moving fraction and the regime of its wall
+    series (default slip detection)."""
+    params = SlipDetection()
+    with open_run(path) as run:
+        assert run.config["pressure"] == row["pressure"] and run.config["v_s"] == row["v_s"]
+        w = run.wall
+        vx = np.asarray(w["vx"])
+        events = detect_slips(w["time"], vx, x=w["x"], y=w["y"],
+                              spring_force=w["spring_force"], params=params)  # fmt: skip
+    table = events.table
+    assert row["slips"] == len(events)
+    np.testing.assert_array_equal([row["mean_interval"], row["mean_force_drop"]],
+                                  [table["interval"].mean(), table["force_drop"].mean()])
+    assert row["moving_fraction"] == np.mean(vx > params.v_rough)
+    assert row["regime"] == regime(vx, table["peak_vx"].to_numpy(float), params.v_rough)
 
 
 class _Stop(Exception):
@@ -156,10 +176,49 @@ def test_sweep_points_and_base_errors(tmp_path):
 def test_regime_map_figure(tmp_path):
     summary = pd.DataFrame({"pressure": [0.01, 0.01, 0.02, 0.02], "v_s": [1e-3, 2e-3] * 2,
                             "slips": [0, 4, 5, 1],
-                            "regime": ["creep/stick", "stick-slip", "stick-slip",
-                                       "steady sliding"]})  # fmt: skip
+                            "regime": ["creep/stick", "stick-slip", "steady sliding",
+                                       "stick-slip"]})  # fmt: skip
     out = plot_regime_map(summary, ["pressure", "v_s"], tmp_path / "map.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # pressure across, v_s up (not symmetric: swapped axes would show): each point's cell
+    # in its regime's colour
+    assert regime_cells(out) == {(0, 0): "creep/stick", (0, 1): "stick-slip",
+                                 (1, 0): "steady sliding", (1, 1): "stick-slip"}  # fmt: skip
+
+
+REGIME_RGB = {"stick-slip": (214, 39, 40), "steady sliding": (31, 119, 180),
+              "creep/stick": (191, 191, 191)}  # tab:red, tab:blue, grey 0.75  # fmt: skip
+
+
+def regime_cells(png) -> dict[tuple[int, int], str]:
+    """{(column, row from the bottom): regime} of the cells drawn in a regime map: the
+    large areas of one regime colour (the legend's patches are far smaller)."""
+    from matplotlib.image import imread
+    from scipy import ndimage
+
+    rgb = np.round(imread(png)[..., :3] * 255).astype(int)
+    found = []
+    for name, colour in REGIME_RGB.items():
+        mask = np.all(rgb == colour, axis=-1)
+        labels, n = ndimage.label(mask)
+        for k in range(1, n + 1):
+            size = int(np.count_nonzero(labels == k))
+            found.append((size, name, ndimage.center_of_mass(mask, labels, k)))
+    biggest = max(size for size, _, _ in found)
+    cells = [(name, centre) for size, name, centre in found if size > biggest / 4]
+    col = _ranks([c[1] for _, c in cells])
+    row = _ranks([-c[0] for _, c in cells])  # image rows run down
+    return {(col[k], row[k]): name for k, (name, _) in enumerate(cells)}
+
+
+def _ranks(values, gap: float = 5.0) -> list[int]:
+    """0, 1, ... for values in increasing order, equal within `gap` (pixels)."""
+    order = np.argsort(values)
+    ranks, rank = [0] * len(values), 0
+    for prev, k in zip(order[:-1], order[1:], strict=True):
+        rank += values[k] - values[prev] > gap
+        ranks[k] = rank
+    return ranks
 
 
 def _square_or_fail(x):
