@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
 from html.parser import HTMLParser
 from pathlib import Path
@@ -11,12 +12,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from PIL import Image
 
+from stickslip.cli import main
 from stickslip.events import detect_slips
 from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
-from stickslip.measures.pipeline import COLUMNS
-from stickslip.report import report_main, write_report
-from stickslip.store import RunWriter
+from stickslip.measures.pipeline import COLUMNS, measure_table
+from stickslip.report import ANIMATION_SPAN, MAX_ANIMATION_FRAMES, report_main, write_report
+from stickslip.store import RunWriter, open_run
 
 CHROMIUM = Path("/usr/bin/chromium")
 LX, NX, NY = 12.0, 12, 5
@@ -177,6 +180,28 @@ def dump_dom(page: Path, tmp_path: Path) -> str:
     return done.stdout
 
 
+def drawn_png(path: Path) -> tuple[int, int]:
+    """(width, height) of a PNG that decodes and shows a drawing: more than a few colours
+    and a few per cent of the pixels not white."""
+    with Image.open(path) as im:
+        assert im.format == "PNG", path
+        rgb = np.asarray(im.convert("RGB"))
+    inked = np.any(rgb < 250, axis=-1).mean()
+    colours = np.unique(rgb.reshape(-1, 3), axis=0).shape[0]
+    assert inked > 0.02 and colours > 16, (path, inked, colours)
+    return rgb.shape[1], rgb.shape[0]
+
+
+def pdf_page_size(path: Path) -> tuple[float, float]:
+    """(width, height) in points of a PDF that has exactly one page."""
+    data = path.read_bytes()
+    assert data.startswith(b"%PDF-") and data.rstrip().endswith(b"%%EOF"), path
+    assert len(re.findall(rb"/Type\s*/Page\b(?!s)", data)) == 1, path
+    box = re.search(rb"/MediaBox\s*\[\s*0\s+0\s+([\d.]+)\s+([\d.]+)\s*\]", data)
+    assert box, path
+    return float(box.group(1)), float(box.group(2))
+
+
 # ----------------------------------------------------------------------------- tests
 
 
@@ -190,17 +215,38 @@ def test_default_folder_and_files(report, run_file):
         "figA1_contacts", "figA2_stress", "figA3_energy",
     ])  # fmt: skip
     for png in out.glob("*.png"):
-        assert png.stat().st_size > 5000
-        assert (out / "pdf" / f"{png.stem}.pdf").stat().st_size > 1000
+        width, height = drawn_png(png)
+        # its PDF: one page of the same figure (PNG at 110 dpi, PDF in points)
+        assert pdf_page_size(out / "pdf" / f"{png.stem}.pdf") == pytest.approx(
+            (width * 72 / 110, height * 72 / 110), abs=72 / 110
+        ), png.stem
+    # slip.gif: one GIF frame per table row from Delta t = -8 to +3 tau_c around the
+    # first slip (every other row: at most MAX_ANIMATION_FRAMES), each drawn anew
+    t = pd.read_csv(run_file[1])["time"].to_numpy()
+    t0 = ONSETS[0] + DT  # its onset (test_csv_tables)
+    lo = int(np.searchsorted(t, t0 + ANIMATION_SPAN[0] - 1e-9))
+    hi = int(np.searchsorted(t, t0 + ANIMATION_SPAN[1] + 1e-9))
+    stride = -(-(hi - lo) // MAX_ANIMATION_FRAMES)
     gif = out / "slip.gif"
-    assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a") and gif.stat().st_size > 10000
+    assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+    with Image.open(gif) as im:
+        assert im.n_frames == len(range(lo, hi, stride)) > 1
+        first = np.asarray(im.convert("RGB"))
+        im.seek(im.n_frames - 1)
+        last = np.asarray(im.convert("RGB"))
+    assert first.shape == last.shape and not np.array_equal(first, last)
 
 
 def test_csv_tables(report):
     out = report.parent
     events = pd.read_csv(out / "events.csv")
     assert len(events) == len(ONSETS)
-    np.testing.assert_allclose(events["onset_time"], ONSETS, atol=6.0)
+    # every slip's v_x is 2e-2 sin(pi s / 3) from s = t - t0 = 0: at t0 itself v_x is
+    # still the stick's (below v_f), at t0 + DT it is 4e-3 > v*_f = 2e-3. Rough and fine
+    # onset are therefore both the first sample after t0.
+    np.testing.assert_allclose(events["onset_time"], np.array(ONSETS) + DT, rtol=0, atol=1e-9)
+    assert events["onset"].tolist() == events["rough_onset"].tolist()
+    assert events["onset"].tolist() == [round(t0 / DT) + 1 for t0 in ONSETS]
     epoch = pd.read_csv(out / "epoch.csv")
     assert len(epoch) == 101 and epoch["delta_t"].iloc[0] == pytest.approx(-20.0)
     assert {"W2B0_mean", "W2B0_sem", "TP0_mean", "sxy_abs_mean"} <= set(epoch.columns)
@@ -261,7 +307,8 @@ def test_too_few_events_still_renders(run_file, tmp_path, n_slips):
     assert "Too few slip events" in text
     for target in links(page):
         assert (page.parent / target).exists(), target
-    assert (page.parent / "fig02_wall.png").stat().st_size > 5000
+    drawn_png(page.parent / "fig02_wall.png")
+    assert pdf_page_size(page.parent / "pdf" / "fig02_wall.pdf")
     assert pd.read_csv(page.parent / "events.csv").shape[0] == n_slips
 
 
@@ -276,3 +323,49 @@ def test_forecast_section_is_embedded_when_present(run_file, tmp_path):
     page = report_main(path, out, table_path=table_path)
     text = page.read_text()
     assert '<section id="forecast">' in text and "Forecasting slips" in text
+
+
+def test_report_command_measures_by_replay_and_writes_the_report(run_file, tmp_path, capsys):
+    """`stickslip report RUN.h5`: slips from the wall series, every measure in the 20
+    tau_c before each slip from the run's frames, the report in RUN-report/ beside it."""
+    path = tmp_path / "copy.h5"
+    shutil.copyfile(run_file[0], path)
+    assert main(["report", str(path), "-q"]) == 0
+    page = tmp_path / "copy-report" / "index.html"
+    assert capsys.readouterr().out == f"report: {page}\n"
+    out = page.parent
+    with open_run(path) as run:
+        wall = {k: np.asarray(run.wall[k]) for k in ("time", "vx", "x", "y", "spring_force")}
+        events = detect_slips(wall["time"], wall["vx"], x=wall["x"], y=wall["y"],
+                              spring_force=wall["spring_force"])  # fmt: skip
+        onsets = events.onsets
+        # the measures of the 101 samples up to each onset, from the stored frames
+        windows = [measure_table(run.cell, run.frames(o - 100, o + 2)).iloc[:101]
+                   for o in onsets]  # fmt: skip
+    written = pd.read_csv(out / "events.csv")
+    assert written["onset"].tolist() == onsets.tolist() and len(onsets) == len(ONSETS)
+    np.testing.assert_array_equal(written["onset_time"], events.table["onset_time"])
+    np.testing.assert_array_equal(written["end"], events.table["end"])
+    epoch = pd.read_csv(out / "epoch.csv", index_col="delta_t")
+    np.testing.assert_allclose(epoch.index, np.arange(-100, 1) * DT, atol=1e-9)
+    rise = pd.read_csv(out / "rise.csv", index_col="measure")
+    for measure in ("W2B0", "Z", "TP0", "RMN", "wall_vx"):
+        stack = np.stack([w[measure].to_numpy(float) for w in windows])
+        np.testing.assert_allclose(epoch[f"{measure}_mean"], stack.mean(axis=0), rtol=1e-12)
+        np.testing.assert_allclose(epoch[f"{measure}_sem"],
+                                   stack.std(axis=0, ddof=1) / np.sqrt(len(onsets)),
+                                   rtol=1e-9, atol=1e-300)  # fmt: skip
+        # the ranking's ratio: mean at Delta t = -0.2 over mean at -20 (NaN for 0 / 0)
+        with np.errstate(invalid="ignore"):
+            ratio = stack[:, -2].mean() / stack[:, 0].mean()
+        assert rise.loc[measure, "ratio"] == pytest.approx(ratio, rel=1e-12, nan_ok=True), measure
+    text = page.read_text(encoding="utf-8")
+    assert "Slip events</th><td class=\"l\">5 (5 used for the averages)" in text
+    assert "copy.h5" in text and "Too few slip events" not in text
+    for target in links(page):
+        assert (out / target).exists(), target
+    assert list(rise["rank"]) == list(range(1, len(rise) + 1))
+    verdict = pd.read_csv(out / "verdict.csv", index_col="measure")
+    assert set(verdict.index) == set(rise.index)
+    assert (verdict["n_events"] == len(ONSETS)).all()
+    assert set(verdict["verdict"]) == {"inconclusive"}  # 5 slips: too few to tell
