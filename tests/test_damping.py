@@ -79,7 +79,8 @@ def engine_restitution(radii, wall, phase, dt=0.02, e=0.5, damping="clipped", v0
     `phase` of a step after the first force evaluation."""
     v = [[v0, 0.0], [0.0 if wall else -v0, 0.0]]
     closing = v[0][0] - v[1][0]
-    cfg = Config(box_width=20.0, threads=1, dt=dt, restitution=e, damping=damping)
+    cfg = Config(box_width=20.0, top_wall_particles=16, threads=1, dt=dt, restitution=e,
+                 damping=damping)
     x = [[5.0, 5.0], [5.0 + sum(radii) + closing * dt * phase, 5.0]]
     s = System(cfg, np.array(x), np.array(radii), np.array((SYSTEM, BOTTOM if wall else SYSTEM)),
                velocities=np.array(v))  # fmt: skip

@@ -14,10 +14,14 @@ from stickslip.errors import ConfigError, InstabilityError, StickslipError
 from stickslip.frame import BOTTOM, SYSTEM, TOP
 
 LX = 20.0
+WALL = 16  # top-wall disks for a box LX wide: a spacing of 1.25 d
 
 
-def pair_system(x, v, omega=(0.0, 0.0), radii=(0.5, 0.5), kinds=(SYSTEM, SYSTEM), **cfg):
-    cfg = Config(box_width=LX, threads=1, **cfg)
+def pair_system(x, v, omega=(0.0, 0.0), radii=(0.5, 0.5), kinds=(SYSTEM, SYSTEM), *,
+                checked=True, **cfg):  # fmt: skip
+    """Disks at x with velocities v; ``checked=False`` skips the config's physical checks."""
+    make = Config if checked else Config.unchecked
+    cfg = make(box_width=LX, top_wall_particles=WALL, threads=1, **cfg)
     return System(
         cfg,
         np.asarray(x, float),
@@ -73,7 +77,7 @@ def test_binary_collision_restitution_and_duration(damping, radii):
 @pytest.mark.parametrize("radii", [(0.5, 0.5), (0.5, 0.625)])
 def test_kondic_damping_is_two_ln_e_over_tau_c(radii):
     """One gamma_n = -2 ln(e) / tau_c for every pair, whatever its effective mass."""
-    cfg = Config(box_width=LX, threads=1, damping="kondic")
+    cfg = Config(box_width=LX, top_wall_particles=WALL, threads=1, damping="kondic")
     # two small disks: undamped contact lasts exactly tau_c = 1
     assert collision_time(cfg) == pytest.approx(1.0)
     assert math.pi / math.sqrt(cfg.k_n / 0.5) == pytest.approx(1.0)
@@ -173,7 +177,7 @@ def gas(n=300, seed=3, **cfg):
     pos = random_placement(r, LX, 0.0, rng)
     vel = rng.normal(0, 0.1, (n, 2))
     vel -= vel.mean(0)
-    cfg = Config(**({"box_width": LX, "threads": 1} | cfg))
+    cfg = Config(**({"box_width": LX, "top_wall_particles": WALL, "threads": 1} | cfg))
     return System(cfg, pos, r, np.zeros(n), velocities=vel, omega=rng.normal(0, 0.1, n))
 
 
@@ -294,6 +298,7 @@ def oscillator_error(dt, integrator):
     """Error at t = 2 pi of a free top wall on the spring (a harmonic oscillator)."""
     cfg = Config(
         box_width=LX,
+        top_wall_particles=WALL,
         threads=1,
         dt=dt,
         integrator=integrator,
@@ -324,7 +329,8 @@ def test_integrator_order_on_harmonic_oscillator(integrator, order):
 
 
 def test_spring_force_is_k_s_times_stretch():
-    cfg = Config(box_width=LX, threads=1, pressure=0.0, k_s=0.3, top_wall_mass=2.0)
+    cfg = Config(box_width=LX, top_wall_particles=WALL, threads=1, pressure=0.0, k_s=0.3,
+                 top_wall_mass=2.0)
     s = System(cfg, np.array([[1.0, 1.0], [3.0, 30.0]]), [0.5, 0.5], [SYSTEM, TOP])
     s.attach_spring()
     s.drive_speed = 0.01
@@ -388,7 +394,7 @@ def spin_between_walls(c_dt: float, integrator: str = "gear", steps: int = 1500)
     s = pair_system([[5.0, 5.0], [4.01, 5.0], [5.99, 5.0]], np.zeros((3, 2)),
                     omega=(1e-6, 0.0, 0.0), radii=(0.5, 0.5, 0.5),
                     kinds=(SYSTEM, BOTTOM, BOTTOM), damping="kondic", integrator=integrator,
-                    gamma_t_over_gamma_n=c_dt / (4 * gamma_n * 0.02))  # fmt: skip
+                    gamma_t_over_gamma_n=c_dt / (4 * gamma_n * 0.02), checked=False)  # fmt: skip
     s.advance(steps)
     return abs(s.omega[0]) / 1e-6
 

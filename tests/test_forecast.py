@@ -12,7 +12,6 @@ from stickslip.forecast import (
     FEATURE_SETS,
     MIN_TEST_SLIPS,
     SETS,
-    forecast_html,
     forecast_run,
     forecast_runs,
     forecast_table,
@@ -27,6 +26,7 @@ from stickslip.forecast import (
     time_split,
 )
 from stickslip.measures.pipeline import COLUMNS
+from stickslip.report import forecast_html
 from stickslip.run import simulate
 from stickslip.store import open_run
 

@@ -174,6 +174,6 @@ def test_missing_lammps_says_how_to_install(monkeypatch):
 def test_overdamped_clipped_dashpot_is_refused_for_lammps():
     from stickslip.backends.lammps import pair_commands
 
-    assert "coeff_restitution" in pair_commands(Config(restitution=0.2))[1]
+    assert "coeff_restitution" in pair_commands(Config(restitution=0.2, dt=0.008))[1]
     with pytest.raises(StickslipError, match="overdamped"):
-        pair_commands(Config(restitution=0.1))  # zeta = 1.24
+        pair_commands(Config(restitution=0.1, dt=0.008))  # zeta = 1.24

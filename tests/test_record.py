@@ -9,7 +9,7 @@ import pytest
 from stickslip.dem import step
 from stickslip.dem.system import System
 from stickslip.errors import InstabilityError
-from stickslip.run import simulate
+from stickslip.run import record_samples, simulate
 from stickslip.store import RunWriter, open_run
 from test_run import all_datasets, tiny
 
@@ -57,7 +57,7 @@ def test_record_through_tiny_buffers_equals_one_pass(tmp_path):
                 for block in writer._blocks:  # room for 5 contacts: grown on demand
                     block.contacts = {c: a[:5].copy() for c, a in block.contacts.items()}
             for n in (7, 1, 12, 5):
-                writer.record_from(system, n, cfg.sample_every)
+                record_samples(system, writer, n, cfg.sample_every)
             assert (writer.n_samples, writer.n_frames) == (25, 13)
         files[name] = all_datasets(path)
     with open_run(tmp_path / "tiny.h5") as run:
@@ -130,11 +130,11 @@ def test_a_blowup_inside_a_compiled_call_leaves_the_file_consistent(tmp_path):
     first = system.step_count
     with RunWriter.create(path, system.cell, cfg.to_toml(), cfg.to_dict(), cfg.seed,
                           frame_every=2, block_frames=2, block_samples=3) as writer:  # fmt: skip
-        writer.record_from(system, 5, cfg.sample_every)
+        record_samples(system, writer, 5, cfg.sample_every)
         # particle 23 drifts down, free, and leaves the cell in the call's third sample
         system.g[:, 23, 1] = (system.limits[step.Y_LOW] + 0.5, -0.5 / 25, 0.0, 0.0, 0.0)
         with pytest.raises(InstabilityError, match=r"left the cell \(particle 23\)"):
-            writer.record_from(system, 5, cfg.sample_every)
+            record_samples(system, writer, 5, cfg.sample_every)
         counts = writer.n_samples, writer.n_frames
         last = first + 7 * cfg.sample_every  # the step of the 7th and last sample kept
         # the writer knows that sample as its last: a frame of any other step is refused

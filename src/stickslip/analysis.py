@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from stickslip.events import SlipDetection, SlipEvents, detect_slips
+from stickslip.events import SlipDetection, SlipEvents, wall_slips
 from stickslip.measures.pipeline import COLUMNS, MeasureAccumulator, warm_up
 from stickslip.replay import frame_source
 from stickslip.store import open_run
@@ -27,10 +27,7 @@ WALL_COLUMNS = {"time": "time", "wall_x": "x", "wall_y": "y", "wall_vx": "vx",
 def run_events(path, params: SlipDetection | None = None) -> SlipEvents:
     """Slip events of a run, detected from its wall series (Sec. 3.1)."""
     with open_run(path) as run:
-        w = run.wall
-        return detect_slips(w["time"], w["vx"], x=w["x"], y=w["y"],
-                            spring_force=w["spring_force"],
-                            params=params or SlipDetection())  # fmt: skip
+        return wall_slips(run.wall, params)
 
 
 def wall_table(path) -> pd.DataFrame:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import tomllib
 from dataclasses import dataclass, fields
 from importlib import resources
@@ -101,12 +102,34 @@ class Config:
     checkpoint_every: int = 5_000  # samples between checkpoints
     max_overlap: float = 0.25  # blow-up if an overlap exceeds this fraction of d
 
+    def __post_init__(self) -> None:
+        """Coerce every value to its field's type and check it (ConfigError naming the key)."""
+        self._coerce_fields()
+        validate(self)
+
+    def _coerce_fields(self) -> None:
+        for f in fields(self):
+            object.__setattr__(self, f.name, _coerce(f.name, getattr(self, f.name), "config"))
+
+    @classmethod
+    def unchecked(cls, **values) -> Config:
+        """A Config whose types are coerced but whose physics is not checked: only to show
+        what the checks refuse (an integrator past its stability bound, say)."""
+        cfg = object.__new__(cls)
+        for f in fields(cls):
+            object.__setattr__(cfg, f.name, values.pop(f.name, f.default))
+        if values:
+            raise ConfigError(f"config: unknown key '{next(iter(values))}'")
+        cfg._coerce_fields()
+        return cfg
+
     @property
     def k_t(self) -> float:
         return self.k_t_over_k_n * self.k_n
 
     def replace(self, **changes) -> Config:
-        return validate(dataclasses.replace(self, **changes))
+        """A copy with `changes`, coerced and checked."""
+        return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -117,6 +140,19 @@ class Config:
 
 
 _FIELDS = {f.name: f for f in fields(Config)}
+RUN_OPTIONS = ("threads",)  # how a run is computed, not what: never changes a trajectory
+
+
+def physics(cfg: Config, *, ignore: tuple[str, ...] = ()) -> dict:
+    """The values that define a run's trajectory: every field but RUN_OPTIONS (and
+    `ignore`). Two configs are "the same" when these are equal."""
+    skip = (*RUN_OPTIONS, *ignore)
+    return {k: v for k, v in cfg.to_dict().items() if k not in skip}
+
+
+def same_physics(a: Config, b: Config, *, ignore: tuple[str, ...] = ()) -> bool:
+    """True if `a` and `b` give the same trajectory (see `physics`)."""
+    return physics(a, ignore=ignore) == physics(b, ignore=ignore)
 _GROUP_OF = {k: g for g, keys in GROUPS.items() for k in keys}
 assert set(_GROUP_OF) == set(_FIELDS), "every Config field belongs to exactly one group"
 
@@ -141,11 +177,11 @@ def _coerce(key: str, value, source: str):
         raise ConfigError(f"{source}: unknown key '{key}'")
     kind = _FIELDS[key].type
     if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
             raise ConfigError(f"{source}: '{key}' must be an integer, got {value!r}")
-        return value
+        return int(value)
     if kind == "float":
-        if isinstance(value, bool) or not isinstance(value, int | float):
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
             raise ConfigError(f"{source}: '{key}' must be a number, got {value!r}")
         return float(value)
     if not isinstance(value, str):
@@ -154,9 +190,13 @@ def _coerce(key: str, value, source: str):
 
 
 def from_dict(data: dict, base: Config | None = None, source: str = "config") -> Config:
-    """A validated Config from a (possibly grouped) mapping, on top of `base`."""
+    """A validated Config from a (possibly grouped) mapping, on top of `base`; errors
+    name `source` (the file, the preset or --set)."""
     flat = {k: _coerce(k, v, source) for k, v in _flatten(data, source).items()}
-    return validate(dataclasses.replace(base or Config(), **flat), source)
+    try:
+        return dataclasses.replace(base or Config(), **flat)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {str(exc).removeprefix('config: ')}") from None
 
 
 def _parse_value(text: str):

@@ -27,7 +27,7 @@ import pandas as pd
 from stickslip.config import Config, from_dict, read_study_file
 from stickslip.config import load as load_config
 from stickslip.errors import StickslipError
-from stickslip.events import SlipDetection, detect_slips
+from stickslip.events import SlipDetection, wall_slips
 from stickslip.measures.pipeline import measure_table
 from stickslip.run import checkpoint_path, is_complete, simulate
 from stickslip.store import open_run
@@ -189,10 +189,8 @@ def run_summary(run_path, detection: SlipDetection | None = None) -> dict:
     """Slip count, mean interval, mean force drop, moving fraction and regime of a run."""
     params = detection or SlipDetection()
     with open_run(run_path) as run:
-        w = run.wall
-        vx = np.asarray(w["vx"])
-        events = detect_slips(w["time"], vx, x=w["x"], y=w["y"],
-                              spring_force=w["spring_force"], params=params)  # fmt: skip
+        vx = np.asarray(run.wall["vx"])
+        events = wall_slips(run.wall, params)
     table = events.table
     return {
         "slips": len(events),

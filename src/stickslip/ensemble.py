@@ -33,7 +33,7 @@ import pandas as pd
 
 from stickslip.analysis import run_events
 from stickslip.checkpoint import META_KEY, atomic_replace
-from stickslip.config import Config, from_dict
+from stickslip.config import Config, from_dict, same_physics
 from stickslip.distributed import dask_client, gather_tasks
 from stickslip.errors import StickslipError
 from stickslip.events import EpochStats, SlipEvents, pool_epochs
@@ -256,7 +256,7 @@ def check_ensemble_config(cfg: Config, out: Path) -> None:
     path = out / CONFIG_FILE
     if path.exists():
         saved = from_dict(tomllib.loads(path.read_text()), source=str(path))
-        if saved.replace(threads=cfg.threads) != cfg:
+        if not same_physics(saved, cfg):
             raise StickslipError(f"{out}: holds an ensemble of another config; use another "
                                  "-o DIR, or --force to start again")  # fmt: skip
         return

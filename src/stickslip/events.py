@@ -166,6 +166,14 @@ def detect_slips(
     )
 
 
+def wall_slips(wall, params: SlipDetection | None = None) -> SlipEvents:
+    """`detect_slips` on a run's wall series (a mapping with time, vx, x, y and
+    spring_force, such as `RunReader.wall`)."""
+    return detect_slips(wall["time"], wall["vx"], x=wall["x"], y=wall["y"],
+                        spring_force=wall["spring_force"],
+                        params=params or SlipDetection())  # fmt: skip
+
+
 def _series(name: str, values, n: int | None = None) -> np.ndarray | None:
     """A 1-D float64 copy of `values`; ValueError naming `name` on NaN or wrong length."""
     if values is None:

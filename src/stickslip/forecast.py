@@ -12,7 +12,6 @@ out between them. Details and how to read the results: docs/forecast.md.
 
 from __future__ import annotations
 
-import html
 import json
 import tomllib
 from dataclasses import dataclass
@@ -834,7 +833,10 @@ def forecast_runs(run_paths, out_dir, *, stride: int = 10, horizons=(1, 2, 5),
     result.update(run=paths[0].name if len(paths) == 1 else [p.name for p in paths],
                   stride=int(stride), sample_spacing=delays[0], n_slips=int(sum(n_slips)),
                   measures_csv=MEASURES_CSV)  # fmt: skip
-    result["figures"] = _figures(result, out)
+    from stickslip.plots import forecast_figures
+
+    result["figures"] = forecast_figures(result, out, {"roc": ROC_PNG, "lead_times": LEAD_PNG},
+                                         BASELINES)  # fmt: skip
     tmp = out / "forecast.json.tmp"  # whole or absent, even if killed while writing
     tmp.write_text(json.dumps(_jsonable(result), indent=1) + "\n")
     atomic_replace(tmp, out / "forecast.json")
@@ -872,13 +874,13 @@ def _split_lines(kind: str, res: dict) -> list[str]:
         if status != "ok":
             lines.append(f"{head}: {status}")
             continue
-        cells = [f"{k.replace('_', ' ')} {_with_interval(sets.get(k, {}), 'auc')}"
+        cells = [f"{k.replace('_', ' ')} {with_interval(sets.get(k, {}), 'auc')}"
                  for k in HEADLINE_SETS]  # fmt: skip
         lines.append(f"{head}, {counts.get('test_slips')} test slips: test AUC "
                      + ", ".join(cells))  # fmt: skip
     ttf = res.get("ttf") or {}
     if ttf.get("status") == "ok":
-        cells = [f"{k.replace('_', ' ')} {_with_interval(ttf['sets'].get(k, {}), 'r2')}"
+        cells = [f"{k.replace('_', ' ')} {with_interval(ttf['sets'].get(k, {}), 'r2')}"
                  for k in HEADLINE_SETS]  # fmt: skip
         lines.append(f"time to failure ({name}), {ttf['test_slips']} test slips: R^2 "
                      + ", ".join(cells))  # fmt: skip
@@ -887,7 +889,7 @@ def _split_lines(kind: str, res: dict) -> list[str]:
     return lines
 
 
-def _with_interval(entry: dict, key: str) -> str:
+def with_interval(entry: dict, key: str) -> str:
     """'0.85 [0.71, 0.95]', or 'n/a' without a value."""
     value, ci = entry.get(key), entry.get(f"{key}_ci")
     if value is None:
@@ -906,163 +908,3 @@ def _jsonable(value):
     if isinstance(value, float) and not np.isfinite(value):
         return None
     return value
-
-
-def _figures(result: dict, out: Path) -> dict[str, str]:
-    """ROC curves per horizon and the sustained lead-time histograms, as PNG."""
-    if not result.get("roc"):
-        return {}
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    figs = {"roc": (ROC_PNG, _plot_roc), "lead_times": (LEAD_PNG, _plot_leads)}
-    for png, draw in figs.values():
-        hs = list(result["roc"])
-        fig, axes = plt.subplots(1, len(hs), figsize=(4 * len(hs), 3.6), squeeze=False)
-        for ax, h in zip(axes[0], hs, strict=True):
-            draw(ax, result, h)
-        axes[0][0].legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(out / png, dpi=110)
-        plt.close(fig)
-    return {name: png for name, (png, _) in figs.items()}
-
-
-def _plot_roc(ax, result: dict, h: str) -> None:
-    for name, pts in result["roc"][h].items():
-        auc = result["horizons"][h][name]["auc"]
-        style = "--" if name in BASELINES else "-"
-        ax.plot(pts["fpr"], pts["tpr"], style, label=f"{name} ({auc:.2f})")
-    ax.plot([0, 1], [0, 1], ":", color="0.6")
-    ax.set(xlabel="false-positive rate", ylabel="true-positive rate",
-           title=f"slip within {h} " + r"$\tau_c$")  # fmt: skip
-
-
-def _plot_leads(ax, result: dict, h: str) -> None:
-    leads = result["lead_times"][h]
-    values = {n: [v for v in leads[n]["sustained"] if v is not None] for n in leads}
-    pooled = np.concatenate([[0.1, 10.0], *values.values()])
-    bins = np.geomspace(max(pooled.min(), 0.05), pooled.max() * 1.5, 25)
-    for name in ("all", "local", *BASELINES):
-        if values.get(name):
-            ax.hist(values[name], bins=bins, histtype="step", label=name)
-    ax.set_xscale("log")
-    ax.set(
-        xlabel=r"lead time ($\tau_c$)",
-        ylabel="test slips",
-        title=f"H = {h} " + r"$\tau_c$, " + f"{result['false_alarm']:.0%} false alarms",
-    )
-
-
-# ----------------------------------------------------------------------------- HTML
-
-
-def forecast_html(result: dict) -> str:
-    """An HTML section for the run report: per split, AUC / AP per set and horizon with
-    intervals and test-slip counts (sets that beat both baselines in bold, with a check
-    mark), the time-to-failure R^2, lead times, importances; the figures."""
-    parts = ['<section id="forecast">', "<h2>Forecasting slips</h2>"]
-    parts += _split_html(result)
-    for res in result.get("other_splits", {}).values():
-        parts += [f"<h3>Split by {html.escape(res.get('split', {}).get('kind', ''))}</h3>",
-                  *_split_html(res)]  # fmt: skip
-    if result.get("status") == "ok":
-        for name, caption in (("roc", "ROC curves on the test slips (AUC in brackets)."),
-                              ("lead_times", "Sustained warning lead times of the test "
-                               "slips at the training threshold.")):  # fmt: skip
-            src = result.get("figures", {}).get(name)
-            if src:
-                parts.append(f'<figure><img src="{src}" alt="{name}">'
-                             f"<figcaption>{caption}</figcaption></figure>")  # fmt: skip
-    return "\n".join([*parts, "</section>"]) + "\n"
-
-
-def _split_html(res: dict) -> list[str]:
-    """The tables of one split's results (a note if it has none)."""
-    if res.get("status") != "ok":
-        return [f'<p class="note">{html.escape(res.get("message", ""))}</p>']
-    return [f"<p>{_split_text(res['split'])} Label: a slip starts within the next H "
-            "τ<sub>c</sub>. Cells: test ROC AUC [95 % interval over resampled test "
-            "slips] / average precision; <b>bold ✓</b>: beats both baselines (time since "
-            "the previous slip, spring force) in AUC and AP. Below "
-            f"{MIN_TEST_SLIPS} test slips no score is given.</p>",
-            _score_table(res), _ttf_table(res), _lead_table(res), _importance_table(res)]
-
-
-def _split_text(split: dict) -> str:
-    n_train, n_test = len(split["train_events"]), len(split["test_events"])
-    if split.get("kind") == "realization":
-        return (f"Trained on the {n_train} slip cycles of realizations "
-                f"{_numbers(split['train_realizations'])}, tested on the {n_test} of "
-                f"realizations {_numbers(split['test_realizations'])}.")  # fmt: skip
-    gaps = split["gap_events"]
-    n_gap = len(gaps) if isinstance(gaps, list) else gaps
-    return (f"Trained on {n_train} earlier slip cycles, tested on {n_test} later ones "
-            f"({n_gap} left out in between, a gap of at least {split['gap_time']:.4g} "
-            "τ<sub>c</sub>, within each realization).")  # fmt: skip
-
-
-def _numbers(values) -> str:
-    return ", ".join(str(v) for v in values)
-
-
-def _score_table(result: dict) -> str:
-    hs = list(result["horizons"])
-    counts = result.get("counts", {})
-    head = "".join(f"<th>H = {h} τ<sub>c</sub> ({counts.get(h, {}).get('test_slips', '?')} "
-                   "test slips)</th>" for h in hs)  # fmt: skip
-    rows = [f'<tr><th class="l">set</th>{head}</tr>']
-    status = result.get("horizon_status", {})
-    for name in SETS:
-        cells = "".join(_score_cell(result["horizons"][h].get(name, {}), status.get(h, "ok"))
-                        for h in hs)  # fmt: skip
-        rows.append(f'<tr><td class="l">{name}</td>{cells}</tr>')
-    return f"<table>{''.join(rows)}</table>"
-
-
-def _ttf_table(result: dict) -> str:
-    ttf = result.get("ttf") or {}
-    if ttf.get("status") != "ok":
-        return f'<p class="note">Time to failure: {html.escape(ttf.get("message", ""))}</p>'
-    rows = ['<tr><th class="l">set</th><th>R<sup>2</sup> [95 % interval]</th></tr>']
-    for name, entry in ttf["sets"].items():
-        rows.append(f'<tr><td class="l">{name}</td><td>{_with_interval(entry, "r2")}</td></tr>')
-    return (f"<p>Time to failure (the time to the next onset, boosted-tree regression) on "
-            f"{ttf['test_slips']} test slips:</p><table>{''.join(rows)}</table>")
-
-
-def _score_cell(entry: dict, status: str = "ok") -> str:
-    if entry.get("auc") is None:
-        return f"<td>{'n/a' if status == 'ok' else html.escape(status)}</td>"
-    ci = entry.get("auc_ci")
-    ci_text = f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci else ""
-    text = f"{entry['auc']:.3f}{ci_text} / {entry['ap']:.3f} ({entry['model']})"
-    return f"<td><b>{text} ✓</b></td>" if entry.get("beats_baselines") else f"<td>{text}</td>"
-
-
-def _lead_table(result: dict) -> str:
-    rows = ['<tr><th class="l">H, set</th><th>warned at onset</th><th>median lead '
-            "(τ<sub>c</sub>)</th><th>test false-alarm rate</th></tr>"]  # fmt: skip
-    for h, per in result.get("lead_times", {}).items():
-        for name in ("all", "local", *BASELINES):
-            lt = per[name]
-            med = "n/a" if lt["median_sustained"] is None else f"{lt['median_sustained']:.3g}"
-            rows.append(f'<tr><td class="l">{h}, {name}</td><td>{lt["n_warned"]} / '
-                        f'{lt["n_events"]}</td><td>{med}</td>'
-                        f'<td>{lt["test_false_alarm_rate"]:.3f}</td></tr>')  # fmt: skip
-    return (
-        f"<p>Warnings at a threshold set for {result['false_alarm']:.0%} false alarms "
-        f"on the training stick samples:</p><table>{''.join(rows)}</table>"
-    )
-
-
-def _importance_table(result: dict, top: int = 6) -> str:
-    rows = ['<tr><th class="l">H</th><th class="l">measures of set "all", by drop of the '
-            "test AUC when shuffled</th></tr>"]  # fmt: skip
-    for h, per in result.get("importance", {}).items():
-        best = list(per.get("all", {}).items())[:top]
-        text = ", ".join(f"{html.escape(m)} {d:.3f}" for m, d in best)
-        rows.append(f'<tr><td class="l">{h}</td><td class="l">{text}</td></tr>')
-    return f"<table>{''.join(rows)}</table>"

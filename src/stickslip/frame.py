@@ -54,6 +54,29 @@ class Contacts:
     def __len__(self) -> int:
         return len(self.i)
 
+    @classmethod
+    def from_pair_forces(cls, cell: Cell, positions, a, b, force_on_a) -> Contacts:
+        """The touching pairs among (a, b) (particle indices in either order, any number
+        of times) in the frame's convention, from the force (x, y) on a: i < j, sorted by
+        (i, j), each pair once, pairs of two wall particles dropped; fn and ft are the
+        force on i along n (from j to i, minimum image in x) and t. fn is not clipped."""
+        from stickslip.dem.space import min_image_array
+
+        a, b = np.asarray(a, np.int64), np.asarray(b, np.int64)
+        i, j = np.minimum(a, b), np.maximum(a, b)
+        force = np.asarray(force_on_a, float) * np.where(a == i, 1.0, -1.0)[:, None]
+        d = positions[i] - positions[j]
+        d[:, 0] = min_image_array(np.ascontiguousarray(d[:, 0]), float(cell.box_width))
+        r2 = np.einsum("ij,ij->i", d, d)
+        keep = (r2 < (cell.radii[i] + cell.radii[j]) ** 2) & (cell.kind[i] == SYSTEM) & (i != j)
+        _, first = np.unique(i[keep] * len(cell.radii) + j[keep], return_index=True)
+        k = np.flatnonzero(keep)[first]
+        n = d[k] / np.sqrt(r2[k])[:, None]
+        fn = force[k, 0] * n[:, 0] + force[k, 1] * n[:, 1]
+        ft = force[k, 1] * n[:, 0] - force[k, 0] * n[:, 1]
+        return cls(i[k].astype(np.int32), j[k].astype(np.int32), fn, ft,
+                   cell.kind[j[k]] != SYSTEM)  # fmt: skip
+
 
 @dataclass(frozen=True)
 class Wall:

@@ -22,7 +22,7 @@ import pandas as pd
 
 from stickslip.analysis import measure_windows, run_events
 from stickslip.checkpoint import atomic_replace
-from stickslip.config import Config, from_dict
+from stickslip.config import Config, from_dict, same_physics
 from stickslip.errors import StickslipError
 from stickslip.events import SlipEvents
 from stickslip.measures.pipeline import COLUMNS
@@ -114,7 +114,7 @@ def _complete(run_path: Path) -> bool:
 def _check_same_config(cfg: Config, run_path: Path) -> None:
     with open_run(run_path) as run:
         saved = from_dict(tomllib.loads(run.config_toml), source=str(run_path))
-    if saved.replace(threads=cfg.threads) != cfg:
+    if not same_physics(saved, cfg):
         raise StickslipError(f"{run_path}: holds a run of another config; use another -o "
                              "DIR, or --force to start again")  # fmt: skip
 

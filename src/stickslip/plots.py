@@ -24,6 +24,7 @@ from matplotlib.cm import ScalarMappable  # noqa: E402
 from matplotlib.collections import EllipseCollection, LineCollection  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 
+from .dem.space import min_image_array  # noqa: E402
 from .frame import SYSTEM, Cell, Frame  # noqa: E402
 from .measures import registry  # noqa: E402
 
@@ -182,7 +183,7 @@ def plot_epoch_grid(stats, measures, *, ncols=2, derivative=False, axes=None) ->
 
 def _min_image(d: np.ndarray, box: float) -> np.ndarray:
     d = d.copy()
-    d[:, 0] -= box * np.round(d[:, 0] / box)
+    d[:, 0] = min_image_array(np.ascontiguousarray(d[:, 0]), float(box))
     return d
 
 
@@ -304,13 +305,53 @@ def plot_persistence(pd0, pd1, *, ax=None, title=None) -> plt.Axes:
     return ax
 
 
-def frame_diagrams(cell: Cell, frame: Frame):
-    """(PD0, PD1) of the force network FN of a frame."""
-    from .measures.networks import force_network
-    from .measures.topology import persistence
+# ----------------------------------------------------------------------------- forecast
 
-    edges, weights = force_network(cell, frame)
-    return persistence(cell.n_system, edges, weights)
+
+def forecast_figures(result: dict, out: Path, names: dict[str, str], baselines) -> dict:
+    """The forecast's ROC curves per horizon and its sustained lead-time histograms as
+    PNG files in `out` (`names`: "roc" and "lead_times" to file names); returns `names`,
+    or {} for a result without scores. `baselines`: the sets drawn dashed."""
+    if not result.get("roc"):
+        return {}
+    draws = {"roc": _plot_roc, "lead_times": _plot_leads}
+    for key, png in names.items():
+        draw = draws[key]
+        hs = list(result["roc"])
+        fig, axes = plt.subplots(1, len(hs), figsize=(4 * len(hs), 3.6), squeeze=False)
+        for ax, h in zip(axes[0], hs, strict=True):
+            draw(ax, result, h, baselines)
+        axes[0][0].legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / png, dpi=110)
+        plt.close(fig)
+    return dict(names)
+
+
+def _plot_roc(ax, result: dict, h: str, baselines) -> None:
+    for name, pts in result["roc"][h].items():
+        auc = result["horizons"][h][name]["auc"]
+        style = "--" if name in baselines else "-"
+        ax.plot(pts["fpr"], pts["tpr"], style, label=f"{name} ({auc:.2f})")
+    ax.plot([0, 1], [0, 1], ":", color="0.6")
+    ax.set(xlabel="false-positive rate", ylabel="true-positive rate",
+           title=f"slip within {h} " + r"$\tau_c$")  # fmt: skip
+
+
+def _plot_leads(ax, result: dict, h: str, baselines) -> None:
+    leads = result["lead_times"][h]
+    values = {n: [v for v in leads[n]["sustained"] if v is not None] for n in leads}
+    pooled = np.concatenate([[0.1, 10.0], *values.values()])
+    bins = np.geomspace(max(pooled.min(), 0.05), pooled.max() * 1.5, 25)
+    for name in ("all", "local", *baselines):
+        if values.get(name):
+            ax.hist(values[name], bins=bins, histtype="step", label=name)
+    ax.set_xscale("log")
+    ax.set(
+        xlabel=r"lead time ($\tau_c$)",
+        ylabel="test slips",
+        title=f"H = {h} " + r"$\tau_c$, " + f"{result['false_alarm']:.0%} false alarms",
+    )
 
 
 # ----------------------------------------------------------------------------- animation

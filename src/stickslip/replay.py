@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterator
 import numpy as np
 
 from stickslip.config import from_dict
-from stickslip.dem import engine_fingerprint
+from stickslip.dem import engine_fingerprint, replays
 from stickslip.dem.system import System
 from stickslip.errors import StickslipError
 from stickslip.frame import Frame
@@ -37,7 +37,7 @@ class Replayer:
             self.snapshot_samples = run.snapshot_samples
             self.wall_x = np.asarray(run.wall["x"])
             built_by = run.versions.get("engine")
-        if built_by is not None and built_by != engine_fingerprint():
+        if built_by is not None and not replays(built_by):
             raise StickslipError(
                 f"{path}: made by another engine build ({built_by}, this is "
                 f"{engine_fingerprint()}); its unstored frames cannot be "

@@ -17,8 +17,10 @@ import numpy as np
 import pandas as pd
 
 from . import plots
-from .events import SlipEvents, detect_slips, epoch_average, epoch_derivative, rise_summary
+from .events import SlipEvents, epoch_average, epoch_derivative, rise_summary, wall_slips
+from .forecast import BASELINES, MIN_TEST_SLIPS, SETS, with_interval
 from .measures import registry
+from .measures.pipeline import frame_diagrams
 from .replay import frame_source
 from .store import open_run
 from .verdict import verdict_table
@@ -62,7 +64,7 @@ def report_main(run_path, out_dir=None, table_path=None) -> Path:
             from .measures.pipeline import measure_table
 
             table = measure_table(run.cell, run.frames(), source=run_path)
-        events = wall_events(run.wall)
+        events = wall_slips(run.wall)
     return write_report(run_path, out_dir, table=table, events=events)
 
 
@@ -70,13 +72,6 @@ def read_table(path) -> pd.DataFrame:
     """A measure table written as Parquet (.parquet) or CSV (anything else)."""
     path = Path(path)
     return pd.read_parquet(path) if path.suffix.lower() == ".parquet" else pd.read_csv(path)
-
-
-def wall_events(wall) -> SlipEvents:
-    """`detect_slips` on a run's wall series (a mapping with time, vx, x, y, spring_force)."""
-    return detect_slips(
-        wall["time"], wall["vx"], x=wall["x"], y=wall["y"], spring_force=wall["spring_force"]
-    )
 
 
 def write_report(run_path, out_dir, *, table=None, events=None, animate=True) -> Path:
@@ -94,7 +89,7 @@ def write_report(run_path, out_dir, *, table=None, events=None, animate=True) ->
             from .measures.pipeline import measure_table
 
             table = measure_table(run.cell, run.frames(), source=run_path)
-        events = wall_events(wall) if events is None else events
+        events = wall_slips(wall) if events is None else events
         table = with_derived(table)
         stats = run_stats(table, events, wall["time"])
         before, after = illustrations(out, run_path, run, wall, table, events, stats, animate)
@@ -188,8 +183,6 @@ def forecast_section(out: Path) -> str:
     path = out / "forecast" / "forecast.json"
     if not path.exists():
         return ""
-    from .forecast import forecast_html
-
     result = json.loads(path.read_text())
     result["figures"] = {k: f"forecast/{v}" for k, v in result.get("figures", {}).items()}
     return forecast_html(result)
@@ -442,7 +435,7 @@ def frame_figures(
     _save(out, plots.plot_force_networks(cell, pairs, titles), "fig04_networks")
     _, axes = plots.plt.subplots(1, 2, figsize=(7.0, 3.5), layout="constrained")
     for ax, (frame, _), title in zip(axes, pairs, titles, strict=True):
-        plots.plot_persistence(*plots.frame_diagrams(cell, frame), ax=ax, title=title)
+        plots.plot_persistence(*frame_diagrams(cell, frame), ax=ax, title=title)
     _save(out, axes, "fig04_persistence")
     figs = [
         Figure(
@@ -721,3 +714,115 @@ def _figure(fig: Figure) -> str:
         f"<figcaption><b>{html.escape(fig.paper)}.</b> {fig.caption}{pdf}</figcaption>"
         "</figure>"
     )
+
+
+# ----------------------------------------------------------------------------- forecast
+
+
+def forecast_html(result: dict) -> str:
+    """An HTML section for the run report: per split, AUC / AP per set and horizon with
+    intervals and test-slip counts (sets that beat both baselines in bold, with a check
+    mark), the time-to-failure R^2, lead times, importances; the figures."""
+    parts = ['<section id="forecast">', "<h2>Forecasting slips</h2>"]
+    parts += _split_html(result)
+    for res in result.get("other_splits", {}).values():
+        parts += [f"<h3>Split by {html.escape(res.get('split', {}).get('kind', ''))}</h3>",
+                  *_split_html(res)]  # fmt: skip
+    if result.get("status") == "ok":
+        for name, caption in (("roc", "ROC curves on the test slips (AUC in brackets)."),
+                              ("lead_times", "Sustained warning lead times of the test "
+                               "slips at the training threshold.")):  # fmt: skip
+            src = result.get("figures", {}).get(name)
+            if src:
+                parts.append(f'<figure><img src="{src}" alt="{name}">'
+                             f"<figcaption>{caption}</figcaption></figure>")  # fmt: skip
+    return "\n".join([*parts, "</section>"]) + "\n"
+
+
+def _split_html(res: dict) -> list[str]:
+    """The tables of one split's results (a note if it has none)."""
+    if res.get("status") != "ok":
+        return [f'<p class="note">{html.escape(res.get("message", ""))}</p>']
+    return [f"<p>{_split_text(res['split'])} Label: a slip starts within the next H "
+            "τ<sub>c</sub>. Cells: test ROC AUC [95 % interval over resampled test "
+            "slips] / average precision; <b>bold ✓</b>: beats both baselines (time since "
+            "the previous slip, spring force) in AUC and AP. Below "
+            f"{MIN_TEST_SLIPS} test slips no score is given.</p>",
+            _score_table(res), _ttf_table(res), _lead_table(res), _importance_table(res)]
+
+
+def _split_text(split: dict) -> str:
+    n_train, n_test = len(split["train_events"]), len(split["test_events"])
+    if split.get("kind") == "realization":
+        return (f"Trained on the {n_train} slip cycles of realizations "
+                f"{_numbers(split['train_realizations'])}, tested on the {n_test} of "
+                f"realizations {_numbers(split['test_realizations'])}.")  # fmt: skip
+    gaps = split["gap_events"]
+    n_gap = len(gaps) if isinstance(gaps, list) else gaps
+    return (f"Trained on {n_train} earlier slip cycles, tested on {n_test} later ones "
+            f"({n_gap} left out in between, a gap of at least {split['gap_time']:.4g} "
+            "τ<sub>c</sub>, within each realization).")  # fmt: skip
+
+
+def _numbers(values) -> str:
+    return ", ".join(str(v) for v in values)
+
+
+def _score_table(result: dict) -> str:
+    hs = list(result["horizons"])
+    counts = result.get("counts", {})
+    head = "".join(f"<th>H = {h} τ<sub>c</sub> ({counts.get(h, {}).get('test_slips', '?')} "
+                   "test slips)</th>" for h in hs)  # fmt: skip
+    rows = [f'<tr><th class="l">set</th>{head}</tr>']
+    status = result.get("horizon_status", {})
+    for name in SETS:
+        cells = "".join(_score_cell(result["horizons"][h].get(name, {}), status.get(h, "ok"))
+                        for h in hs)  # fmt: skip
+        rows.append(f'<tr><td class="l">{name}</td>{cells}</tr>')
+    return f"<table>{''.join(rows)}</table>"
+
+
+def _ttf_table(result: dict) -> str:
+    ttf = result.get("ttf") or {}
+    if ttf.get("status") != "ok":
+        return f'<p class="note">Time to failure: {html.escape(ttf.get("message", ""))}</p>'
+    rows = ['<tr><th class="l">set</th><th>R<sup>2</sup> [95 % interval]</th></tr>']
+    for name, entry in ttf["sets"].items():
+        rows.append(f'<tr><td class="l">{name}</td><td>{with_interval(entry, "r2")}</td></tr>')
+    return (f"<p>Time to failure (the time to the next onset, boosted-tree regression) on "
+            f"{ttf['test_slips']} test slips:</p><table>{''.join(rows)}</table>")
+
+
+def _score_cell(entry: dict, status: str = "ok") -> str:
+    if entry.get("auc") is None:
+        return f"<td>{'n/a' if status == 'ok' else html.escape(status)}</td>"
+    ci = entry.get("auc_ci")
+    ci_text = f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci else ""
+    text = f"{entry['auc']:.3f}{ci_text} / {entry['ap']:.3f} ({entry['model']})"
+    return f"<td><b>{text} ✓</b></td>" if entry.get("beats_baselines") else f"<td>{text}</td>"
+
+
+def _lead_table(result: dict) -> str:
+    rows = ['<tr><th class="l">H, set</th><th>warned at onset</th><th>median lead '
+            "(τ<sub>c</sub>)</th><th>test false-alarm rate</th></tr>"]  # fmt: skip
+    for h, per in result.get("lead_times", {}).items():
+        for name in ("all", "local", *BASELINES):
+            lt = per[name]
+            med = "n/a" if lt["median_sustained"] is None else f"{lt['median_sustained']:.3g}"
+            rows.append(f'<tr><td class="l">{h}, {name}</td><td>{lt["n_warned"]} / '
+                        f'{lt["n_events"]}</td><td>{med}</td>'
+                        f'<td>{lt["test_false_alarm_rate"]:.3f}</td></tr>')  # fmt: skip
+    return (
+        f"<p>Warnings at a threshold set for {result['false_alarm']:.0%} false alarms "
+        f"on the training stick samples:</p><table>{''.join(rows)}</table>"
+    )
+
+
+def _importance_table(result: dict, top: int = 6) -> str:
+    rows = ['<tr><th class="l">H</th><th class="l">measures of set "all", by drop of the '
+            "test AUC when shuffled</th></tr>"]  # fmt: skip
+    for h, per in result.get("importance", {}).items():
+        best = list(per.get("all", {}).items())[:top]
+        text = ", ".join(f"{html.escape(m)} {d:.3f}" for m, d in best)
+        rows.append(f'<tr><td class="l">{h}</td><td class="l">{text}</td></tr>')
+    return f"<table>{''.join(rows)}</table>"

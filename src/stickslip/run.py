@@ -33,8 +33,10 @@ from tqdm import tqdm
 
 from stickslip.backends import made_by_lammps
 from stickslip.checkpoint import load_checkpoint, save_checkpoint
-from stickslip.config import Config, from_dict
+from stickslip.config import Config, from_dict, same_physics
+from stickslip.dem import record
 from stickslip.dem.system import System
+from stickslip.engine import Engine
 from stickslip.errors import StickslipError
 from stickslip.frame import Frame
 from stickslip.measures.pipeline import warm_up
@@ -96,11 +98,13 @@ class Simulation:
         self.path = Path(path)
         self.observers = observers
         self.show_progress = progress
-        self.system: System | None = None
+        self.system: Engine | None = None
         self.writer: RunWriter | None = None
         self.at = Progress()
         self.measure_every = int(measure_every) if engine == "stickslip" else 0
         self.rows: RowRecorder | None = None
+        self._phases = {"relax": self._relax, "prepare": self._prepare,
+                        "discard": self._discard, "production": self._production}  # fmt: skip
 
     # ---- starting -----------------------------------------------------------------------
     def start(self, *, force: bool = False) -> None:
@@ -114,7 +118,7 @@ class Simulation:
         ckpt.unlink(missing_ok=True)
         self.system = _new_system(self.cfg, self.engine)
         failure = None
-        if getattr(self.system, "is_root", True):
+        if self.system.is_root:
             try:
                 self.writer = RunWriter.create(
                     self.path,
@@ -124,7 +128,7 @@ class Simulation:
                     self.cfg.seed,
                     frame_every=self.cfg.frame_every,
                     overwrite=force,
-                    engine=getattr(self.system, "version", None),
+                    engine=self.system.version,
                 )
             except StickslipError as exc:
                 failure = exc
@@ -137,10 +141,7 @@ class Simulation:
     def _all_ranks_stop_on(self, failure: StickslipError | None) -> None:
         """Raise `failure` on rank 0 and a matching error on every other MPI rank (which
         would otherwise wait for rank 0 in the next collective)."""
-        world = getattr(self.system, "world", None)
-        failed = failure is not None
-        if world is not None and world.size > 1:
-            failed = bool(world.sum([float(failed)])[0])
+        failed = self.system.any_rank(failure is not None)
         if failure is not None:
             raise failure
         if failed:
@@ -164,7 +165,7 @@ class Simulation:
             return
         arrays, meta = load_checkpoint(ckpt)
         saved = from_dict(tomllib.loads(meta["config"]), source=str(ckpt))
-        if _physics(saved) != _physics(self.cfg):
+        if not same_physics(saved, self.cfg, ignore=("samples",)):  # a run may be extended
             raise StickslipError(
                 f"{ckpt}: was made with a different config; resume it with "
                 "the same config, or start again with --force"
@@ -191,7 +192,7 @@ class Simulation:
         its path (None on MPI ranks that do not write)."""
         try:
             while self.at.phase < len(PHASES):
-                getattr(self, "_" + self.at.name)()
+                self._phases[self.at.name]()
                 self._end_phase()
         finally:
             if self.writer is not None:
@@ -231,7 +232,7 @@ class Simulation:
     def _production(self) -> None:
         cfg = self.cfg
         self.system.drive_speed = cfg.v_s
-        in_place = isinstance(self.system, System) and not self.observers
+        in_place = self.system.records_in_place and not self.observers
         if self.rows is not None:
             warm_up()  # compile the measures before the bar starts timing
         with self._bar(cfg.samples * cfg.sample_every) as bar:
@@ -241,7 +242,7 @@ class Simulation:
                 if self.rows is not None:  # end the chunk where a measure row needs a frame
                     n = min(n, self.rows.next_stop(self.at.samples) - self.at.samples)
                 if in_place:  # compiled: the engine writes into the file's buffer
-                    self.writer.record_from(self.system, n, cfg.sample_every)
+                    record_samples(self.system, self.writer, n, cfg.sample_every)
                 else:
                     for sample in range(self.at.samples, self.at.samples + n):
                         self._sample(sample)
@@ -287,9 +288,9 @@ class Simulation:
         self.checkpoint()
 
     def checkpoint(self) -> None:
-        """Flush the file, then save the restart state (atomic replace); a LAMMPS run
-        only flushes the file."""
-        if self.engine == "lammps":
+        """Flush the file, then save the restart state (atomic replace); an engine that
+        cannot checkpoint (LAMMPS) only flushes the file."""
+        if not self.system.can_checkpoint:
             self.writer.flush()
             return
         state = self.system.state()
@@ -315,7 +316,22 @@ class Simulation:
         )
 
 
-def _new_system(cfg: Config, engine: str):
+def record_samples(system, writer: RunWriter, n_samples: int, sample_every: int) -> None:
+    """Advance an engine that records in place (dem.system.System) by n_samples samples of
+    sample_every steps, its compiled producer writing each sample as append_sample and
+    append_frame would, block by block of the writer. Keep n_samples to a fraction of a
+    second of engine time (the protocol uses at most RECORD_CHUNK): the writer's flush
+    interval is checked at the end."""
+    at = writer.recording_counter()
+    n = len(system.cell.radii)
+    while at[record.DONE] < n_samples:
+        with writer.buffer(n, system.max_contacts) as block:
+            block.full = system.record(n_samples, sample_every, writer.frame_every,
+                                       block.buffers, block.fill, at)  # fmt: skip
+    writer.done_recording()
+
+
+def _new_system(cfg: Config, engine: str) -> Engine:
     if engine == "lammps":
         from stickslip.backends.lammps import LammpsSystem
 
@@ -325,7 +341,7 @@ def _new_system(cfg: Config, engine: str):
 
 class _NullWriter:
     """What MPI ranks other than 0 write to: nothing (rank 0 writes the file). Only
-    LAMMPS runs have such ranks, so production never calls its record_from."""
+    LAMMPS runs have such ranks, and LAMMPS does not record in place."""
 
     frame_every = 1
     n_frames = 0
@@ -344,11 +360,6 @@ def _made_by_lammps(path: Path) -> bool:
         return False
     with open_run(path) as run:
         return made_by_lammps(run.versions.get("engine"))
-
-
-def _physics(cfg: Config) -> dict:
-    """Config values that must match for a resume (everything but the run's length)."""
-    return {k: v for k, v in cfg.to_dict().items() if k not in ("samples", "threads")}
 
 
 def is_complete(path) -> bool:

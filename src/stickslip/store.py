@@ -30,6 +30,7 @@ import zlib
 from collections.abc import Iterator, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
@@ -483,6 +484,16 @@ class _Block:
                 self.contacts[name][: self.nc] = old[: self.nc]
 
 
+@dataclass
+class _Handle:
+    """What `RunWriter.buffer` lends a producer: the buffers, their fill counters, and
+    whether the producer stopped because they were full."""
+
+    buffers: record.Buffers
+    fill: np.ndarray
+    full: bool = False
+
+
 def _append(ds: h5py.Dataset, start: int, data: np.ndarray) -> None:
     ds.resize(start + len(data), axis=0)
     ds[start : start + len(data)] = data
@@ -617,31 +628,37 @@ class RunWriter:
         self.n_frames += 1
         self._after_append()
 
-    def record_from(self, system, n_samples: int, sample_every: int) -> None:
-        """Advance `system` (a stickslip.dem.system.System) by n_samples samples of
-        sample_every steps, recording each as append_sample and append_frame would: the
-        engine writes the wall rows and frames straight into the write buffer. Full
-        blocks go to the file during the call; the flush interval is checked when it
-        returns, so keep n_samples to a fraction of a second of engine time (the run
-        protocol uses at most stickslip.run.RECORD_CHUNK)."""
-        if len(system.cell.radii) != self._n:  # the kernel writes without bounds checks
-            raise ValueError(f"{len(system.cell.radii)} particles, the file has {self._n}")
-        at = np.array([0, 0, self.n_samples], np.int64)  # see dem.record
-        while at[record.DONE] < n_samples:
-            block = self._block
-            rows, frames = block.ns, block.nf
-            try:
-                full = system.record(n_samples, sample_every, self.frame_every,
-                                     block.buffers(), block.fill, at)  # fmt: skip
-            finally:
-                self.n_samples += block.ns - rows
-                self.n_frames += block.nf - frames
-                if block.ns > rows:
-                    self._last_step = int(block.wall_step[block.ns - 1])
-            if full and block.ns == 0:  # an empty block lacks room for one frame's contacts
-                block.reserve(system.max_contacts)
-            elif full:
-                self._dispatch()
+    def recording_counter(self) -> np.ndarray:
+        """The counter a compiled producer keeps across `buffer` calls (dem.record: samples
+        done, steps into the sample, samples in the file)."""
+        return np.array([0, 0, self.n_samples], np.int64)
+
+    @contextmanager
+    def buffer(self, n_particles: int, max_contacts: int):
+        """The current block's (buffers, fill) for a compiled producer (dem.record) that
+        writes wall rows and frames straight into it, as append_sample and append_frame
+        would. Set ``.full`` on the yielded handle when the producer stopped for room; on
+        exit what it wrote is counted (also after an error) and a full block goes to the
+        file. Call `done_recording` after the last one."""
+        if n_particles != self._n:  # the kernel writes without bounds checks
+            raise ValueError(f"{n_particles} particles, the file has {self._n}")
+        block = self._block
+        rows, frames = block.ns, block.nf
+        handle = _Handle(block.buffers(), block.fill)
+        try:
+            yield handle
+        finally:
+            self.n_samples += block.ns - rows
+            self.n_frames += block.nf - frames
+            if block.ns > rows:
+                self._last_step = int(block.wall_step[block.ns - 1])
+        if handle.full and block.ns == 0:  # an empty block lacks room for one frame's contacts
+            block.reserve(max_contacts)
+        elif handle.full:
+            self._dispatch()
+
+    def done_recording(self) -> None:
+        """After a run of `buffer` calls: flush if the block is full or the interval passed."""
         self._after_append()
 
     def mark_phase(self, name: str, first_step: int, last_step: int) -> None:

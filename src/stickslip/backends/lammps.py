@@ -307,9 +307,16 @@ class LammpsSystem:
             self._lmp.set_internal_variable(name, float(value))
 
     # ---- reading ------------------------------------------------------------------------
+    can_checkpoint = False  # no restart state: a LAMMPS run neither resumes nor replays
+    records_in_place = False
+
     @property
     def is_root(self) -> bool:
         return self.world.rank == 0
+
+    def any_rank(self, flag: bool) -> bool:
+        """`flag` or'ed over the MPI ranks (every rank must call it)."""
+        return bool(self.world.sum([float(flag)])[0]) if self.world.size > 1 else flag
 
     @property
     def step_count(self) -> int:
@@ -387,19 +394,7 @@ class LammpsSystem:
         """Rows keyed by atom ids as stickslip.frame contacts: i < j, sorted by (i, j),
         touching pairs only, fn and ft the force on i along n (from j to i) and t."""
         a, b = rows["id1"] - 1, rows["id2"] - 1
-        i, j = np.minimum(a, b), np.maximum(a, b)
-        force = (rows["fn"] + rows["ft"]) * np.where(a == i, 1.0, -1.0)[:, None]
-        d = positions[i] - positions[j]
-        lx = self.cfg.box_width
-        d[:, 0] -= lx * np.round(d[:, 0] / lx)
-        r2 = np.einsum("ij,ij->i", d, d)
-        keep = (r2 < (self.cell.radii[i] + self.cell.radii[j]) ** 2) & (i != j)
-        _, first = np.unique(i[keep] * len(positions) + j[keep], return_index=True)
-        k = np.flatnonzero(keep)[first]
-        n = d[k] / np.sqrt(r2[k])[:, None]
-        fn = force[k, 0] * n[:, 0] + force[k, 1] * n[:, 1]
-        ft = force[k, 1] * n[:, 0] - force[k, 0] * n[:, 1]
-        return Contacts(i[k].astype(np.int32), j[k].astype(np.int32), fn, ft, j[k] >= self.n_sys)
+        return Contacts.from_pair_forces(self.cell, positions, a, b, rows["fn"] + rows["ft"])
 
     def close(self) -> None:
         """Free the LAMMPS instance (MPI stays up for further instances)."""

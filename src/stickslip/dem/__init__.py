@@ -1,5 +1,5 @@
-"""The DEM engine: numba kernels (contact, integrate, neighbors, record, step, space) and
-the System object that orchestrates them."""
+"""The DEM engine: numba kernels (contact, integrate, neighbors, packing, record, step,
+space), the damping coefficients, and the System object that orchestrates them."""
 
 import ast
 import hashlib
@@ -10,18 +10,38 @@ from importlib import resources
 
 _WITH_DOCSTRING = (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)
 
+# Bump when a change outside the kernel modules (the orchestration in system.py, say)
+# alters trajectories; tests/test_pinned.py fails on such a change until it is decided.
+ENGINE_REVISION = 1
+# Earlier fingerprints whose trajectories are bitwise those of this build (shown by
+# tests/test_pinned.py when the fingerprint's definition changed): their runs replay.
+EQUIVALENT_BUILDS = frozenset({"3661077ace61f8f5"})
+SEMANTIC_MODULES = ("damping.py",)  # no kernel, but it sets the kernels' coefficients
+
+
+def semantic_sources() -> list:
+    """The engine modules whose code decides a trajectory: those that compile with numba
+    and SEMANTIC_MODULES, in name order (orchestration such as system.py is left out)."""
+    files = sorted(resources.files(__name__).iterdir(), key=lambda f: f.name)
+    return [f for f in files if f.name.endswith(".py") and f.name != "__init__.py"
+            and (f.name in SEMANTIC_MODULES or "numba import" in f.read_text())]  # fmt: skip
+
 
 @cache
 def engine_fingerprint() -> str:
-    """A hash of the engine's code: runs made by the same code replay bit for bit, a
-    different code gives (chaotically) different trajectories. Comments, docstrings and
-    blank lines do not count (see code_of)."""
-    digest = hashlib.sha256()
-    for name in sorted(resources.files(__name__).iterdir(), key=lambda f: f.name):
-        if name.name.endswith(".py"):
-            digest.update(name.name.encode())
-            digest.update(code_of(name.read_text()).encode())
+    """A hash of the engine's semantics: the kernel modules' code without comments,
+    docstrings and blank lines (see code_of), and ENGINE_REVISION. Runs made by the same
+    fingerprint replay bit for bit; another gives (chaotically) different trajectories."""
+    digest = hashlib.sha256(f"revision {ENGINE_REVISION}".encode())
+    for source in semantic_sources():
+        digest.update(source.name.encode())
+        digest.update(code_of(source.read_text()).encode())
     return digest.hexdigest()[:16]
+
+
+def replays(built_by: str) -> bool:
+    """Whether a run made by engine build `built_by` replays bit for bit with this one."""
+    return built_by == engine_fingerprint() or built_by in EQUIVALENT_BUILDS
 
 
 def code_of(source: str) -> str:

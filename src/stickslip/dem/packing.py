@@ -14,6 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
+from stickslip.dem.space import min_image
 from stickslip.frame import BOTTOM, SYSTEM, TOP
 
 PLACEMENT_FRACTION = 0.4
@@ -56,8 +57,7 @@ def _sequential_addition(radii, lx, y0, height, candidates):
                         continue
                     q = head[c]
                     while q >= 0 and free:
-                        dx = x - pos[q, 0]
-                        dx -= lx * round(dx / lx)
+                        dx = min_image(x - pos[q, 0], lx)
                         dy = y - pos[q, 1]
                         if dx * dx + dy * dy < (radii[p] + radii[q]) ** 2:
                             free = False

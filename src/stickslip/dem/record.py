@@ -8,6 +8,7 @@ produce          sample after sample: advance sample_every steps, write the samp
                  when the samples are done, the buffers are full, or the step loop stops
                  (rebuild or blow-up). The caller (dem.system.System.record) rebuilds and
                  calls again, so a sample is written exactly as one step loop makes it.
+energies         E_k of the system disks and E_p of their contacts (the relaxation's test)
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from numba import njit
 
 from stickslip.dem import step
 from stickslip.dem.contact import DT, LX
-from stickslip.dem.space import wrap
+from stickslip.dem.space import min_image, wrap
 
 FULL = 5  # a status beside dem.step's: the buffers cannot take the next sample
 
@@ -137,3 +138,22 @@ def produce(n_samples, every, frame_every, mid_step, gear, parallel, a, out, fil
         at[SAMPLE] += 1
         at[INTO] = 0
     return step.OK, -1
+
+
+@njit(cache=True, nogil=True)
+def energies(g, mass, pos, radius, pi, pj, n_sys, dt, lx, kn):
+    """(E_k, E_p): translational kinetic energy of the system disks (velocities from the
+    Gear/Verlet arrays g[1] / dt) and k_n delta^2 / 2 over their listed system pairs."""
+    ek = 0.0
+    for i in range(n_sys):
+        ek += 0.5 * mass[i] * (g[1, i, 0] ** 2 + g[1, i, 1] ** 2) / dt**2
+    ep = 0.0
+    for k in range(pi.shape[0]):
+        if pj[k] >= n_sys:
+            continue
+        dx = min_image(pos[pi[k], 0] - pos[pj[k], 0], lx)
+        dy = pos[pi[k], 1] - pos[pj[k], 1]
+        delta = radius[pi[k]] + radius[pj[k]] - math.sqrt(dx * dx + dy * dy)
+        if delta > 0:
+            ep += 0.5 * kn * delta * delta
+    return ek, ep

@@ -267,8 +267,7 @@ def _deepest(pos, radius, pi, pj, lx):
     best = -1
     deepest = 0.0
     for k in range(pi.shape[0]):
-        dx = pos[pi[k], 0] - pos[pj[k], 0]
-        dx -= lx * round(dx / lx)
+        dx = min_image(pos[pi[k], 0] - pos[pj[k], 0], lx)
         dy = pos[pi[k], 1] - pos[pj[k], 1]
         delta = radius[pi[k]] + radius[pj[k]] - math.sqrt(dx * dx + dy * dy)
         if delta > deepest:

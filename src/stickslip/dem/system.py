@@ -7,17 +7,14 @@ system.positions, system.wall, system.contacts()
 
 from __future__ import annotations
 
-import math
-
-import numba
 import numpy as np
-from numba import njit
 
 from stickslip.config import Config, collision_time
-from stickslip.dem import neighbors, record, step
+from stickslip.dem import engine_fingerprint, neighbors, record, step
 from stickslip.dem.contact import N_PARAMS
 from stickslip.dem.damping import gamma_coefficients
 from stickslip.dem.packing import build_cell
+from stickslip.dem.threads import set_threads
 from stickslip.errors import InstabilityError, StickslipError
 from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 
@@ -68,7 +65,21 @@ class System:
 
     positions (n, 2), radii (n,), kind (n,) ordered SYSTEM, BOTTOM, TOP; the top-wall disks
     share one y. masses default to (2R)^2 (mass proportional to area, small disk = 1).
+    Implements stickslip.engine.Engine: one process, bitwise checkpoints, compiled
+    recording straight into the writer's buffers.
     """
+
+    is_root = True
+    can_checkpoint = True
+    records_in_place = True
+
+    @property
+    def version(self) -> str:
+        return engine_fingerprint()
+
+    @staticmethod
+    def any_rank(flag: bool) -> bool:
+        return flag
 
     def __init__(
         self, cfg: Config, positions, radii, kind, velocities=None, omega=None, masses=None
@@ -200,7 +211,7 @@ class System:
 
     def _mode(self) -> tuple[bool, bool]:
         """(parallel, gear): which builds of the kernels and which integrator run."""
-        return _set_threads(self.cfg.threads, self.n_sys) > 1, self.cfg.integrator == "gear"
+        return set_threads(self.cfg.threads, self.n_sys) > 1, self.cfg.integrator == "gear"
 
     def _handle(self, status: int, bad: int) -> bool:
         """Act on a step-loop status: rebuild (returns True: resume mid-step) or raise."""
@@ -295,7 +306,7 @@ class System:
     def energies(self) -> tuple[float, float]:
         """(E_k, E_p): translational kinetic energy of the system disks and k_n delta^2/2
         summed over system-system contacts (the paper's Appendix)."""
-        return _energies(
+        return record.energies(
             self.g,
             self.cell.masses,
             self.positions,
@@ -339,38 +350,3 @@ def fresh_cell(cfg: Config):
     """(positions, radii, kind) of the fresh cell of cfg (dem.packing.build_cell)."""
     return build_cell(cfg.n_particles, cfg.large_fraction, cfg.large_diameter,
                       cfg.box_width, cfg.top_wall_particles, cfg.seed)  # fmt: skip
-
-
-PARALLEL_FROM = 2000  # threads = 0 (auto) uses every core from this many system disks on
-
-
-def _set_threads(threads: int, n_sys: int) -> int:
-    """Thread count of the kernels (returned): `threads`, or for 0 every core for large
-    cells and one for small ones (where waking threads costs more than it saves)."""
-    cores = numba.config.NUMBA_NUM_THREADS
-    want = min(threads, cores) if threads else (cores if n_sys >= PARALLEL_FROM else 1)
-    if _THREADS.get("set") != want:  # numba.get_num_threads() itself costs tens of us
-        numba.set_num_threads(want)
-        _THREADS["set"] = want
-    return want
-
-
-_THREADS: dict[str, int] = {}
-
-
-@njit(cache=True, nogil=True)
-def _energies(g, mass, pos, radius, pi, pj, n_sys, dt, lx, kn):
-    ek = 0.0
-    for i in range(n_sys):
-        ek += 0.5 * mass[i] * (g[1, i, 0] ** 2 + g[1, i, 1] ** 2) / dt**2
-    ep = 0.0
-    for k in range(pi.shape[0]):
-        if pj[k] >= n_sys:
-            continue
-        dx = pos[pi[k], 0] - pos[pj[k], 0]
-        dx -= lx * round(dx / lx)
-        dy = pos[pi[k], 1] - pos[pj[k], 1]
-        delta = radius[pi[k]] + radius[pj[k]] - math.sqrt(dx * dx + dy * dy)
-        if delta > 0:
-            ep += 0.5 * kn * delta * delta
-    return ek, ep

@@ -30,6 +30,7 @@ import numpy as np
 import tomli_w
 
 from stickslip.config import Config
+from stickslip.dem.space import min_image_array
 from stickslip.errors import StickslipError
 from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 from stickslip.store import WALL_COLUMNS, RunWriter, open_run
@@ -339,24 +340,14 @@ def _contacts(layout: _Layout, block: DumpBlock, positions, columns, clipped) ->
     force = np.column_stack([col["fx"], col["fy"]])
     if "tx" in col:
         force += np.column_stack([col["tx"], col["ty"]])
-    i, j = np.minimum(a, b), np.maximum(a, b)
-    force *= np.where(a == i, 1.0, -1.0)[:, None]  # the force on i
-    n, dist = _normals(positions, i, j, layout.cell.box_width)
-    cell = layout.cell
-    keep = (dist < cell.radii[i] + cell.radii[j]) & (cell.kind[i] == SYSTEM) & (i != j)
-    key = i[keep].astype(np.int64) * len(cell.radii) + j[keep]
-    _, first = np.unique(key, return_index=True)  # sorted by (i, j), duplicates dropped
-    rows = np.flatnonzero(keep)[first]
-    n, force, i, j = n[rows], force[rows], i[rows], j[rows]
-    fn = clipped.clip(np.einsum("ij,ij->i", force, n))
-    ft = force[:, 1] * n[:, 0] - force[:, 0] * n[:, 1]
-    return Contacts(i.astype(np.int32), j.astype(np.int32), fn, ft, cell.kind[j] != SYSTEM)
+    c = Contacts.from_pair_forces(layout.cell, positions, a, b, force)
+    return replace(c, fn=clipped.clip(c.fn))
 
 
 def _normals(positions, i, j, width: float) -> tuple[np.ndarray, np.ndarray]:
     """Unit normals from j to i (minimum image in x) and the centre distances."""
     d = positions[i] - positions[j]
-    d[:, 0] -= width * np.round(d[:, 0] / width)
+    d[:, 0] = min_image_array(np.ascontiguousarray(d[:, 0]), float(width))
     dist = np.hypot(d[:, 0], d[:, 1])
     with np.errstate(invalid="ignore", divide="ignore"):
         return d / dist[:, None], dist

@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from stickslip.dem.space import min_image
+
 
 @njit(cache=True)
 def _find(parent, offset, u):
@@ -123,10 +125,8 @@ def geometry(positions, i, j, box_width):
     m = len(i)
     normal = np.zeros((m, 2))
     dist = np.empty(m)
-    inv = 1.0 / box_width
     for c in range(m):
-        dx = positions[i[c], 0] - positions[j[c], 0]
-        dx -= box_width * np.rint(dx * inv)
+        dx = min_image(positions[i[c], 0] - positions[j[c], 0], box_width)
         dy = positions[i[c], 1] - positions[j[c], 1]
         r = np.sqrt(dx * dx + dy * dy)
         dist[c] = r

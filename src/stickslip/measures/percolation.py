@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from stickslip.dem.space import min_image_array
+
 from ._kernels import percolation_kernel
 
 
@@ -43,8 +45,7 @@ def percolation_thresholds(edges, weights, x, box_width: float, bottom, top) -> 
     order = np.argsort(-weights)  # ties in any order: same result
     src = edges[order, 0]
     dst = edges[order, 1]
-    dx = x[dst] - x[src]
-    dx -= box_width * np.round(dx / box_width)
+    dx = min_image_array(x[dst] - x[src], float(box_width))
     f_plr, f_ptb = percolation_kernel(
         n,
         src,

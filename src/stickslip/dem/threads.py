@@ -1,0 +1,21 @@
+"""How many threads the engine's parallel kernels use (numba's global setting)."""
+
+from __future__ import annotations
+
+import numba
+
+PARALLEL_FROM = 2000  # threads = 0 (auto) uses every core from this many system disks on
+
+
+def set_threads(threads: int, n_sys: int) -> int:
+    """Thread count of the kernels (returned): `threads`, or for 0 every core for large
+    cells and one for small ones (where waking threads costs more than it saves)."""
+    cores = numba.config.NUMBA_NUM_THREADS
+    want = min(threads, cores) if threads else (cores if n_sys >= PARALLEL_FROM else 1)
+    if _THREADS.get("set") != want:  # numba.get_num_threads() itself costs tens of us
+        numba.set_num_threads(want)
+        _THREADS["set"] = want
+    return want
+
+
+_THREADS: dict[str, int] = {}
