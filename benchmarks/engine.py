@@ -1,13 +1,15 @@
 """Throughput of the DEM engine on the paper's cell in its sheared state.
 
     python benchmarks/engine.py [--steps 20000] [--threads 1 2] [--engine lammps]
+                                [--state RUN.h5.ckpt]
 
 Prints one JSON line per case. The sheared state (relaxed, then sheared for --shear
 steps) is cached in benchmarks/.cache/ so repeated runs time the same configuration; the
 N = 10000 cell (4 Lx) is four side-by-side copies of the N = 2500 one. With
 --engine lammps every case is also timed in LAMMPS (one MPI rank, in this process),
 started from the same positions, velocities and spins (its contact histories start at
-zero; the spring is attached there with zero stretch).
+zero; the spring is attached there with zero stretch). --state times the cell of a run's
+checkpoint instead (for example one in production), with that run's config.
 """
 
 from __future__ import annotations
@@ -45,6 +47,20 @@ def sheared_paper_cell(shear_steps: int) -> System:
     system.advance(shear_steps)
     CACHE.mkdir(exist_ok=True)
     np.savez(path, **system.state())
+    return system
+
+
+def checkpointed_cell(path: Path) -> System:
+    """The cell of a run checkpoint (RUN.h5.ckpt), with the run's config."""
+    import tomllib
+
+    from stickslip.checkpoint import load_checkpoint
+    from stickslip.config import from_dict
+
+    arrays, meta = load_checkpoint(path)
+    cfg = from_dict(tomllib.loads(meta["config"]), source=str(path)).replace(threads=0)
+    system = System.from_config(cfg)
+    system.restore(arrays, source=str(path))
     return system
 
 
@@ -126,8 +142,9 @@ def main() -> None:
     )
     ap.add_argument("--engine", choices=("stickslip", "lammps"), default="stickslip",
                     help="lammps: time LAMMPS on the same states as well")  # fmt: skip
+    ap.add_argument("--state", type=Path, help="time the cell of this run checkpoint")
     args = ap.parse_args()
-    paper = sheared_paper_cell(args.shear)
+    paper = checkpointed_cell(args.state) if args.state else sheared_paper_cell(args.shear)
     big = tiled(paper, 4)
     big.advance(2000)  # let the copies' seams settle
     cases = (("paper-sheared", paper), ("n10000-sheared", big))

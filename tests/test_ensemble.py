@@ -12,13 +12,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from stickslip.analysis import measure_windows, run_events
+from stickslip.analysis import measure_windows, run_events, run_stats, with_derived
 from stickslip.cli import main
 from stickslip.config import apply_overrides, load_preset
 from stickslip.ensemble import checkpoint_meta, realization_dir
 from stickslip.events import epoch_average, pool_epochs
 from stickslip.job import WINDOW
-from stickslip.report import run_stats, with_derived
 from stickslip.run import checkpoint_path, simulate
 from stickslip.store import open_run
 from stickslip.verdict import CLAIMS, MIN_EVENTS, verdict_table

@@ -48,7 +48,7 @@ def zero_history_law(system: System) -> dict:
     par[DT] = 0.0
     p = len(system.pi)
     fx, fy, fn, ft = (np.zeros(p) for _ in range(4))
-    pair_forces(system.pos, system.vel, system.omg, system.radius, system.mass, system.n_sys,
+    pair_forces(system.pos, system.vel, system.omg, system.radius, system.coef, system.n_sys,
                 system.pi, system.pj, np.zeros(p), par, fx, fy, fn, ft,
                 np.zeros(p, np.uint8))  # fmt: skip
     return dict(zip(zip(system.pi.tolist(), system.pj.tolist(), strict=True),

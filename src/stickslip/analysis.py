@@ -1,4 +1,5 @@
-"""Measures before every slip of a run, by exact replay of the windows that matter.
+"""Measures before every slip of a run, by exact replay of the windows that matter, and
+their superposed-epoch statistics (means over events, the ranking of the measures).
 
 A run stores its wall series at every sample but (for long runs) few frames. The
 superposed-epoch analysis of the paper needs every measure at every sample of the
@@ -15,11 +16,20 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from stickslip.events import SlipDetection, SlipEvents, wall_slips
-from stickslip.measures.pipeline import COLUMNS, MeasureAccumulator, warm_up
+from stickslip.events import (
+    SlipDetection,
+    SlipEvents,
+    epoch_average,
+    rise_summary,
+    wall_slips,
+)
+from stickslip.measures import registry
+from stickslip.measures.pipeline import COLUMNS, MeasureAccumulator, measure_table, warm_up
 from stickslip.replay import frame_source
 from stickslip.store import open_run
 
+WINDOW = 20.0  # tau_c before each onset (Sec. 4.2: Delta t = -20 .. 0)
+MIN_EVENTS = 2  # events needed for means with standard errors
 WALL_COLUMNS = {"time": "time", "wall_x": "x", "wall_y": "y", "wall_vx": "vx",
                 "wall_ax": "ax", "spring_force": "spring_force"}  # fmt: skip
 
@@ -53,6 +63,19 @@ def windows(onsets, window: int, n_samples: int) -> list[tuple[int, int]]:
     return [(a, b) for a, b in merged]
 
 
+def run_measures(path, *, workers: int = 1, scheduler: str | None = None,
+                 progress: bool = False) -> pd.DataFrame:  # fmt: skip
+    """The measure table of a run's stored frames (a row per frame): serially, or as Dask
+    tasks on `workers` local processes or an existing `scheduler`, with the same result.
+    (For the windows before slips of a long run, see `measure_windows`.)"""
+    if workers > 1 or scheduler:
+        from stickslip.distributed import measure_table_dask
+
+        return measure_table_dask(path, workers=workers, scheduler=scheduler, progress=progress)
+    with open_run(path) as run:
+        return measure_table(run.cell, run.frames(), progress=progress, source=path)
+
+
 def measure_windows(path, onsets, window: int = 100, *, progress: bool = False,
                     triangles: bool = True) -> pd.DataFrame:  # fmt: skip
     """Measure table of a run (a row per sample): wall columns everywhere, every network
@@ -76,3 +99,71 @@ def measure_windows(path, onsets, window: int = 100, *, progress: bool = False,
         table.iloc[a:last] = rows.iloc[: last - a].to_numpy()
     bar.close()
     return table
+
+
+# ----------------------------------------------------------------------------- statistics
+
+
+def run_stats(table: pd.DataFrame, events: SlipEvents, wall_time):
+    """Superposed-epoch statistics of a run's measure table (`with_derived` applied)."""
+    onsets, previous = table_rows(events, wall_time, table["time"].to_numpy())
+    return event_stats(table, onsets, previous)
+
+
+def with_derived(table: pd.DataFrame) -> pd.DataFrame:
+    """The table plus the moduli of the shear stresses plotted in the appendix."""
+    table = table.reset_index(drop=True)
+    extra = {name: table[c].abs() for name, c in registry.MODULI.items() if c in table.columns}
+    return table.assign(**extra)
+
+
+def table_rows(events: SlipEvents, wall_time, table_time) -> tuple[np.ndarray, np.ndarray]:
+    """Onsets and previous-slip ends of the events as table rows: the first row at or after
+    the sample's time (the same index when every sample is a frame); -1 stays -1, an end
+    past the wall series maps past the table."""
+
+    def rows(idx):
+        idx = np.asarray(idx, dtype=np.int64)
+        inside = (idx >= 0) & (idx < len(wall_time))
+        t = np.asarray(wall_time)[np.clip(idx, 0, len(wall_time) - 1)]
+        r = np.clip(np.searchsorted(table_time, t - 1e-9), 0, max(len(table_time) - 1, 0))
+        return np.where(inside, r, np.where(idx < 0, idx, len(table_time)))
+
+    return rows(events.onsets), rows(events.previous_ends())
+
+
+def event_stats(table: pd.DataFrame, onsets, previous):
+    """Superposed-epoch statistics over the WINDOW before each onset, all measures."""
+    times = table["time"].to_numpy()
+    dt = float(np.median(np.diff(times))) if len(times) > 1 else 0.2
+    window = max(4, int(round(WINDOW / dt)))
+    return epoch_average(table, onsets, window=window, previous_ends=previous, dt=dt)
+
+
+def ranking(stats) -> pd.DataFrame:
+    """rise_summary of the paper's measures, group added, ranked by |log ratio|."""
+    measures = [m.name for m in registry.precursors() if m.name in stats.measures]
+    columns = [
+        "rank",
+        "group",
+        "early_mean",
+        "late_mean",
+        "ratio",
+        "ratio_sem",
+        "shape",
+        "nonlinearity",
+        "curvature_z",
+        "slope",
+        "curvature",
+        "curvature_sem",
+    ]
+    if stats.n_used < MIN_EVENTS or not measures:
+        return pd.DataFrame(columns=columns, index=pd.Index([], name="measure"))
+    rise = rise_summary(stats).loc[measures]
+    ratio = rise["ratio"].to_numpy(dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        score = np.abs(np.log(np.abs(ratio)))
+    rise = rise.assign(group=[registry.group_of(m) for m in measures], _score=score)
+    rise = rise.sort_values("_score", ascending=False, na_position="last")
+    rise["rank"] = np.arange(1, len(rise) + 1)
+    return rise[columns]

@@ -69,19 +69,12 @@ def cmd_info(args) -> int:
 
 
 def cmd_measures(args) -> int:
-    from stickslip.measures.pipeline import measure_table, write_table
-    from stickslip.store import open_run
+    from stickslip.analysis import run_measures
+    from stickslip.measures.pipeline import write_table
 
     out = args.output or args.run.with_suffix(".measures.parquet")
-    if args.workers > 1 or args.scheduler:
-        from stickslip.distributed import measure_table_dask
-
-        table = measure_table_dask(
-            args.run, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet
-        )
-    else:
-        with open_run(args.run) as run:
-            table = measure_table(run.cell, run.frames(), progress=not args.quiet, source=args.run)
+    table = run_measures(args.run, workers=args.workers, scheduler=args.scheduler,
+                         progress=not args.quiet)  # fmt: skip
     print(f"wrote {write_table(table, out)} ({len(table)} frames)")
     return 0
 

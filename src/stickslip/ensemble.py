@@ -39,9 +39,9 @@ from stickslip.errors import StickslipError
 from stickslip.events import EpochStats, SlipEvents, pool_epochs
 from stickslip.job import (
     FORECAST_STRIDE,
+    cached_forecast,
     check_counts,
     forecast_measures,
-    read_json,
     run_duration,
     simulate_stage,
     window_measures,
@@ -112,7 +112,8 @@ def run_realization(cfg: Config, directory, index: int, forecast: bool = True) -
     """Every per-realization stage, in a Dask task (or anywhere): simulate into
     directory/run.h5, detect the slips, measure the windows before the onsets and (with
     `forecast`) the strided forecast table; each stage reuses its valid cache."""
-    from stickslip.report import run_stats, run_wall, with_derived
+    from stickslip.analysis import run_stats, with_derived
+    from stickslip.report import run_wall
     from stickslip.store import open_run
 
     d = Path(directory)
@@ -318,24 +319,11 @@ def pooled_events(realizations: list[Realization]) -> pd.DataFrame:
     return table[front + [c for c in table.columns if c not in front]]
 
 
-def _forecast(realizations: list[Realization], out: Path, progress: bool) -> dict | None:
-    """stickslip.forecast.forecast_runs over the realizations (index = position among the
-    finished ones), reused when it was made from the same run files and is newer."""
-    from stickslip.forecast import forecast_runs
-
-    runs = [r.run for r in realizations]
-    inputs = {"runs": runs, "stride": FORECAST_STRIDE}
-    marker = out / "inputs.json"
-    newest = max((Path(p) for p in runs), key=lambda p: p.stat().st_mtime)
-    done = read_json(out / "forecast.json", newest)
-    if done is not None and read_json(marker, newest) == inputs:
-        return done
-    tables = [pd.read_parquet(r.forecast_table) for r in realizations]
-    result = forecast_runs(runs, out, stride=FORECAST_STRIDE, progress=progress, tables=tables)
-    tmp = marker.with_name(marker.name + ".tmp")
-    tmp.write_text(json.dumps(inputs))
-    atomic_replace(tmp, marker)
-    return result
+def _forecast(realizations: list[Realization], out: Path, progress: bool) -> dict:
+    """The forecast over the finished realizations (index = position among them), with the
+    main job's cache rule (`job.cached_forecast`)."""
+    return cached_forecast([Path(r.run) for r in realizations], out, progress,
+                           lambda: [pd.read_parquet(r.forecast_table) for r in realizations])
 
 
 def headline(result: EnsembleResult) -> str:

@@ -65,7 +65,8 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
     events = run_events(run_path)
     events.table.to_csv(out / "events.csv", index=False)
     table = window_measures(run_path, out / "measures.parquet", events, progress)
-    result = _forecast(run_path, out / "report" / "forecast", progress) if forecast else None
+    forecast_dir = out / "report" / "forecast"
+    result = cached_forecast([run_path], forecast_dir, progress) if forecast else None
     from stickslip.report import write_report
 
     report = write_report(run_path, out / "report", table=table, events=events)
@@ -180,14 +181,25 @@ def read_json(path: Path, source: Path) -> dict | None:
     return value if isinstance(value, dict) else None
 
 
-def _forecast(run_path: Path, out: Path, progress: bool) -> dict:
-    """The forecast of the run's slips, cached beside the report (redone if the run is newer)."""
+def cached_forecast(runs: list[Path], out: Path, progress: bool, tables=None) -> dict:
+    """`stickslip.forecast.forecast_runs` over the run files `runs` into `out`, reused when
+    out/forecast.json is newer than every run and was made from the same runs at the same
+    stride (recorded in out/inputs.json). `tables`: a callable giving the runs' strided
+    measure tables, if they are already measured."""
     from stickslip.forecast import forecast_runs
 
-    result = read_json(out / "forecast.json", run_path)
-    if result is not None and result.get("stride") == FORECAST_STRIDE:
-        return result
-    return forecast_runs([run_path], out, stride=FORECAST_STRIDE, progress=progress)
+    inputs = {"runs": [str(p) for p in runs], "stride": FORECAST_STRIDE}
+    marker = out / "inputs.json"
+    newest = max((Path(p) for p in runs), key=lambda p: p.stat().st_mtime)
+    done = read_json(out / "forecast.json", newest)
+    if done is not None and read_json(marker, newest) == inputs:
+        return done
+    result = forecast_runs(runs, out, stride=FORECAST_STRIDE, progress=progress,
+                           tables=None if tables is None else tables())  # fmt: skip
+    tmp = marker.with_name(marker.name + ".tmp")
+    tmp.write_text(json.dumps(inputs))
+    atomic_replace(tmp, marker)
+    return result
 
 
 def headline(result) -> str:

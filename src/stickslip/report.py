@@ -17,7 +17,8 @@ import numpy as np
 import pandas as pd
 
 from . import plots
-from .events import SlipEvents, epoch_average, epoch_derivative, rise_summary, wall_slips
+from .analysis import MIN_EVENTS, WINDOW, ranking, run_stats, table_rows, with_derived
+from .events import SlipEvents, epoch_derivative, wall_slips
 from .forecast import BASELINES, MIN_TEST_SLIPS, SETS, with_interval
 from .measures import registry
 from .measures.pipeline import frame_diagrams
@@ -25,11 +26,9 @@ from .replay import frame_source
 from .store import open_run
 from .verdict import verdict_table
 
-WINDOW = 20.0  # tau_c before each onset (Sec. 4.2: Delta t = -20 .. 0)
 EVENT_SPAN = (-20.0, 5.0)  # Delta t range of the single-event figure (Fig. 5)
 ANIMATION_SPAN = (-8.0, 3.0)  # Delta t range of the animation
 MAX_ANIMATION_FRAMES = 40
-MIN_EVENTS = 2  # events needed for means with standard errors
 
 
 @dataclass(frozen=True)
@@ -59,11 +58,11 @@ def report_main(run_path, out_dir=None, table_path=None) -> Path:
     table = None
     if table_path is not None and Path(table_path).exists():
         table = read_table(table_path)
-    with open_run(run_path) as run:
-        if table is None:
-            from .measures.pipeline import measure_table
+    if table is None:
+        from .analysis import run_measures
 
-            table = measure_table(run.cell, run.frames(), source=run_path)
+        table = run_measures(run_path)
+    with open_run(run_path) as run:
         events = wall_slips(run.wall)
     return write_report(run_path, out_dir, table=table, events=events)
 
@@ -83,12 +82,12 @@ def write_report(run_path, out_dir, *, table=None, events=None, animate=True) ->
     index.html.
     """
     out = _folder(out_dir)
+    if table is None:
+        from .analysis import run_measures
+
+        table = run_measures(run_path)
     with open_run(run_path) as run:
         wall = run_wall(run)
-        if table is None:
-            from .measures.pipeline import measure_table
-
-            table = measure_table(run.cell, run.frames(), source=run_path)
         events = wall_slips(wall) if events is None else events
         table = with_derived(table)
         stats = run_stats(table, events, wall["time"])
@@ -147,12 +146,6 @@ def run_wall(run) -> dict[str, np.ndarray]:
     return {k: np.asarray(run.wall[k]) for k in ("time", "x", "y", "vx", "spring_force")}
 
 
-def run_stats(table: pd.DataFrame, events: SlipEvents, wall_time):
-    """Superposed-epoch statistics of a run's measure table (`with_derived` applied)."""
-    onsets, previous = table_rows(events, wall_time, table["time"].to_numpy())
-    return event_stats(table, onsets, previous)
-
-
 def illustrations(out: Path, run_path, run, wall, table, events, stats, animate):
     """(wall figures, frame figures) of one run: Figs. 2, 3, 5 and Fig. 4 with its
     diagrams and the animation of the slip shown in detail."""
@@ -189,65 +182,6 @@ def forecast_section(out: Path) -> str:
 
 
 # ----------------------------------------------------------------------------- statistics
-
-
-def with_derived(table: pd.DataFrame) -> pd.DataFrame:
-    """The table plus the moduli of the shear stresses plotted in the appendix."""
-    table = table.reset_index(drop=True)
-    extra = {name: table[c].abs() for name, c in registry.MODULI.items() if c in table.columns}
-    return table.assign(**extra)
-
-
-def table_rows(events: SlipEvents, wall_time, table_time) -> tuple[np.ndarray, np.ndarray]:
-    """Onsets and previous-slip ends of the events as table rows: the first row at or after
-    the sample's time (the same index when every sample is a frame); -1 stays -1, an end
-    past the wall series maps past the table."""
-
-    def rows(idx):
-        idx = np.asarray(idx, dtype=np.int64)
-        inside = (idx >= 0) & (idx < len(wall_time))
-        t = np.asarray(wall_time)[np.clip(idx, 0, len(wall_time) - 1)]
-        r = np.clip(np.searchsorted(table_time, t - 1e-9), 0, max(len(table_time) - 1, 0))
-        return np.where(inside, r, np.where(idx < 0, idx, len(table_time)))
-
-    return rows(events.onsets), rows(events.previous_ends())
-
-
-def event_stats(table: pd.DataFrame, onsets, previous):
-    """Superposed-epoch statistics over the WINDOW before each onset, all measures."""
-    times = table["time"].to_numpy()
-    dt = float(np.median(np.diff(times))) if len(times) > 1 else 0.2
-    window = max(4, int(round(WINDOW / dt)))
-    return epoch_average(table, onsets, window=window, previous_ends=previous, dt=dt)
-
-
-def ranking(stats) -> pd.DataFrame:
-    """rise_summary of the paper's measures, group added, ranked by |log ratio|."""
-    measures = [m.name for m in registry.precursors() if m.name in stats.measures]
-    columns = [
-        "rank",
-        "group",
-        "early_mean",
-        "late_mean",
-        "ratio",
-        "ratio_sem",
-        "shape",
-        "nonlinearity",
-        "curvature_z",
-        "slope",
-        "curvature",
-        "curvature_sem",
-    ]
-    if stats.n_used < MIN_EVENTS or not measures:
-        return pd.DataFrame(columns=columns, index=pd.Index([], name="measure"))
-    rise = rise_summary(stats).loc[measures]
-    ratio = rise["ratio"].to_numpy(dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        score = np.abs(np.log(np.abs(ratio)))
-    rise = rise.assign(group=[registry.group_of(m) for m in measures], _score=score)
-    rise = rise.sort_values("_score", ascending=False, na_position="last")
-    rise["rank"] = np.arange(1, len(rise) + 1)
-    return rise[columns]
 
 
 def featured_event(onsets, stats, n_rows: int) -> int | None:

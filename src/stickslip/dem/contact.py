@@ -26,16 +26,37 @@ K_N, K_T, G0, G1, GT_RATIO, MU, MU_WALL, DT, LX, RESCALE_DASHPOT = range(10)
 N_PARAMS = 10
 
 
+REACH, DAMP_N, DAMP_T = range(3)  # columns of the per-pair coefficients
+N_COEFFICIENTS = 3
+
+
+@njit(cache=True, nogil=True)
+def pair_coefficients(pi, pj, radius, mass, n_sys, par, coef):
+    """What depends on pair k alone, into coef[k]: REACH = R_i + R_j, DAMP_N =
+    gamma_n m_eff, DAMP_T = (gamma_t / gamma_n) gamma_n m_eff (m_eff = m_i for a wall
+    pair; gamma_n from the damping convention's g0 + g1 sqrt(k_n / m_eff)). Computed once
+    per pair list with the expressions a step would evaluate, so forces are the same bits."""
+    kn, g0, g1 = par[K_N], par[G0], par[G1]
+    for k in range(pi.shape[0]):
+        i = pi[k]
+        j = pj[k]
+        meff = mass[i] if j >= n_sys else mass[i] * mass[j] / (mass[i] + mass[j])
+        gamma_n = g0 + g1 * math.sqrt(kn / meff) if g1 != 0.0 else g0
+        coef[k, REACH] = radius[i] + radius[j]
+        coef[k, DAMP_N] = gamma_n * meff
+        coef[k, DAMP_T] = par[GT_RATIO] * gamma_n * meff
+
+
 @njit(inline="always")
-def _pair(k, pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par):
+def _pair(k, pos, vel, omg, radius, coef, n_sys, pi, pj, hist, par):
     """Physics of pair k: (touching, overlap, F_x on i, F_y on i, F_n, F_t, new history
     xi). A pair not touching has overlap 0, zero forces and xi = 0."""
-    kn, kt, g0, g1 = par[K_N], par[K_T], par[G0], par[G1]
+    kn, kt = par[K_N], par[K_T]
     i = pi[k]
     j = pj[k]
     dx = min_image(pos[i, 0] - pos[j, 0], par[LX])
     dy = pos[i, 1] - pos[j, 1]
-    reach = radius[i] + radius[j]
+    reach = coef[k, REACH]
     r2 = dx * dx + dy * dy
     if not r2 < reach * reach:  # a NaN distance is no contact: a blow-up stays local
         return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
@@ -44,15 +65,13 @@ def _pair(k, pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par):
     nx = dx * inv_r
     ny = dy * inv_r
     wall = j >= n_sys
-    meff = mass[i] if wall else mass[i] * mass[j] / (mass[i] + mass[j])
-    gamma_n = g0 + g1 * math.sqrt(kn / meff) if g1 != 0.0 else g0
     dvx = vel[i, 0] - vel[j, 0]
     dvy = vel[i, 1] - vel[j, 1]
     vn = dvx * nx + dvy * ny
     vt = -dvx * ny + dvy * nx - (radius[i] * omg[i] + radius[j] * omg[j])
-    f_n = max(kn * (reach - r) - gamma_n * meff * vn, 0.0)
+    f_n = max(kn * (reach - r) - coef[k, DAMP_N] * vn, 0.0)
     xi = hist[k] + vt * par[DT]
-    damp_t = par[GT_RATIO] * gamma_n * meff * vt
+    damp_t = coef[k, DAMP_T] * vt
     f_t = -kt * xi - damp_t
     limit = (par[MU_WALL] if wall else par[MU]) * f_n
     if abs(f_t) > limit:
@@ -66,16 +85,17 @@ def _pair(k, pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par):
     return True, reach - r, f_n * nx - f_t * ny, f_n * ny + f_t * nx, f_n, f_t, xi
 
 
-def _pair_forces(pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par, fx, fy, fn, ft, touch):
+def _pair_forces(pos, vel, omg, radius, coef, n_sys, pi, pj, hist, par, fx, fy, fn, ft, touch):
     """Forces of every listed pair; updates the histories xi. Returns the largest overlap.
 
-    pos, vel: (n, 2); omg, radius, mass: (n,); pi, pj, hist: (P,); par: parameter vector;
+    pos, vel: (n, 2); omg, radius: (n,); coef: (P, 3) `pair_coefficients`; pi, pj, hist:
+    (P,); par: parameter vector;
     outputs fx, fy (force on i), fn, ft: (P,), touch (P,) uint8: 1 if the pair overlaps.
     """
     worst = 0.0
     for k in prange(pi.shape[0]):
         touch[k], delta, fx[k], fy[k], fn[k], ft[k], hist[k] = _pair(
-            k, pos, vel, omg, radius, mass, n_sys, pi, pj, hist, par
+            k, pos, vel, omg, radius, coef, n_sys, pi, pj, hist, par
         )
         worst = max(worst, delta)
     return worst

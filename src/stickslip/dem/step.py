@@ -29,7 +29,13 @@ from stickslip.dem.contact import (
     pair_forces_serial,
     particle_force,
 )
-from stickslip.dem.integrate import correct, correct_serial, predict, predict_serial
+from stickslip.dem.integrate import (
+    correct_at,
+    correct_serial,
+    predict,
+    predict_at,
+    predict_serial,
+)
 from stickslip.dem.space import min_image, wrap
 
 OK, REBUILD, OVERLAP, NOT_FINITE, ESCAPED = range(5)
@@ -53,35 +59,70 @@ def place_wall(gw, pos, vel, first_top, top_off, lx, dt):
         vel[q, 1] = gw[1, 0, 1] / dt
 
 
-def _place_particles(g, pos, vel, omg, ref_pos, lx, dt):
-    """Wrap x into [0, lx) in g, copy the prediction to pos/vel/omg; the largest squared
-    displacement since the last rebuild."""
+@njit(inline="always")
+def _place(i, g, pos, vel, omg, ref_pos, lx, inv_dt):
+    """Wrap particle i's x into [0, lx) in g, copy its prediction to pos/vel/omg; its
+    squared displacement since the last rebuild."""
+    x = g[0, i, 0]
+    if x < 0.0 or x >= lx:
+        x = wrap(x, lx)
+        g[0, i, 0] = x
+    pos[i, 0] = x
+    pos[i, 1] = g[0, i, 1]
+    vel[i, 0] = g[1, i, 0] * inv_dt
+    vel[i, 1] = g[1, i, 1] * inv_dt
+    omg[i] = g[1, i, 2] * inv_dt
+    dx = min_image(x - ref_pos[i, 0], lx)
+    dy = pos[i, 1] - ref_pos[i, 1]
+    return dx * dx + dy * dy
 
+
+def _place_particles(g, pos, vel, omg, ref_pos, lx, dt):
+    """`_place` every particle; the largest squared displacement since the last rebuild."""
     inv_dt = 1.0 / dt
     worst = 0.0
     for i in prange(g.shape[1]):
-        x = g[0, i, 0]
-        if x < 0.0 or x >= lx:
-            x = wrap(x, lx)
-            g[0, i, 0] = x
-        pos[i, 0] = x
-        pos[i, 1] = g[0, i, 1]
-        vel[i, 0] = g[1, i, 0] * inv_dt
-        vel[i, 1] = g[1, i, 1] * inv_dt
-        omg[i] = g[1, i, 2] * inv_dt
-        dx = min_image(x - ref_pos[i, 0], lx)
-        dy = pos[i, 1] - ref_pos[i, 1]
-        worst = max(worst, dx * dx + dy * dy)
+        worst = max(worst, _place(i, g, pos, vel, omg, ref_pos, lx, inv_dt))
     return worst
+
+
+@njit(inline="always")
+def _accelerations(i, start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia):
+    """(F_x/m, F_y/m, torque/I) of system particle i."""
+    sx, sy, st = particle_force(i, start, tstart, tlist, fx, fy, ft)
+    return sx * inv_mass[i], sy * inv_mass[i], st * (-radius[i] * inv_inertia[i])
 
 
 def _gather_accelerations(start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia, acc):
     """acc[i] = (F_x/m, F_y/m, torque/I) of every system particle."""
     for i in prange(acc.shape[0]):
-        sx, sy, st = particle_force(i, start, tstart, tlist, fx, fy, ft)
-        acc[i, 0] = sx * inv_mass[i]
-        acc[i, 1] = sy * inv_mass[i]
-        acc[i, 2] = st * (-radius[i] * inv_inertia[i])
+        acc[i, 0], acc[i, 1], acc[i, 2] = _accelerations(
+            i, start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia
+        )
+
+
+def _correct_and_predict(g, start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia,
+                         dt, gear, then_predict, pos, vel, omg, ref_pos, lx):  # fmt: skip
+    """One pass over the system particles: accelerations from the pair forces, the
+    correction, and (then_predict) the next step's prediction and placement, element by
+    element as gather, correct, predict and place_particles do in turn (so bit for bit
+    the same). Returns the largest squared displacement of the prediction (0 without)."""
+    f = g.reshape(5, -1)
+    h = 0.5 * dt * dt
+    inv_dt = 1.0 / dt
+    worst = 0.0
+    for i in prange(g.shape[1]):
+        ax, ay, at = _accelerations(i, start, tstart, tlist, fx, fy, ft, radius, inv_mass,
+                                    inv_inertia)  # fmt: skip
+        correct_at(f, 3 * i, ax, h, gear)
+        correct_at(f, 3 * i + 1, ay, h, gear)
+        correct_at(f, 3 * i + 2, at, h, gear)
+        if then_predict:
+            predict_at(f, 3 * i, gear)
+            predict_at(f, 3 * i + 1, gear)
+            predict_at(f, 3 * i + 2, gear)
+            worst = max(worst, _place(i, g, pos, vel, omg, ref_pos, lx, inv_dt))
+    return worst
 
 
 # parallel builds for several threads, serial ones for one (see dem.contact)
@@ -89,6 +130,8 @@ place_particles = njit(parallel=True, cache=True, nogil=True)(_place_particles)
 place_particles_serial = njit(cache=True, nogil=True)(_place_particles)
 gather_accelerations = njit(parallel=True, cache=True, nogil=True)(_gather_accelerations)
 gather_accelerations_serial = njit(cache=True, nogil=True)(_gather_accelerations)
+correct_and_predict = njit(parallel=True, cache=True, nogil=True)(_correct_and_predict)
+correct_and_predict_serial = njit(cache=True, nogil=True)(_correct_and_predict)
 
 
 @njit(cache=True, nogil=True)
@@ -147,6 +190,7 @@ class Arrays(NamedTuple):
     top_off: np.ndarray  # (n_top,) x of the top-wall disks relative to the wall
     pi: np.ndarray  # (P,) pair list, sorted by (i, j)
     pj: np.ndarray
+    coef: np.ndarray  # (P, 3) what depends on the pair alone (dem.contact.pair_coefficients)
     start: np.ndarray  # (n_sys + 1,) pairs of i: start[i]..start[i+1]
     tstart: np.ndarray  # (n + 1,) pairs with pj == q: tlist[tstart[q]..tstart[q+1]]
     tlist: np.ndarray
@@ -174,16 +218,25 @@ class Arrays(NamedTuple):
 def _forces(a, hist, parallel):
     """Pair forces (updating `hist`), then the accelerations of every particle into a.acc
     and of the top wall into a.acc_w. Returns the largest overlap."""
-    n_sys = a.g.shape[1]
-    args = (a.pos, a.vel, a.omg, a.radius, a.mass, n_sys, a.pi, a.pj, hist, a.par,
-            a.fx, a.fy, a.fn, a.ft, a.touch)  # fmt: skip
-    deepest = pair_forces(*args) if parallel else pair_forces_serial(*args)
+    deepest = _pair_and_wall_forces(a, hist, parallel)
     args = (a.start, a.tstart, a.tlist, a.fx, a.fy, a.ft, a.radius, a.inv_mass, a.inv_inertia,
             a.acc)  # fmt: skip
     if parallel:
         gather_accelerations(*args)
     else:
         gather_accelerations_serial(*args)
+    return deepest
+
+
+@njit(cache=True, nogil=True)
+def _pair_and_wall_forces(a, hist, parallel):
+    """Pair forces (updating `hist`), the spin accelerations of free wall disks and the
+    top wall's acceleration a.acc_w; the particles' accelerations are left to the
+    caller. Returns the largest overlap."""
+    n_sys = a.g.shape[1]
+    args = (a.pos, a.vel, a.omg, a.radius, a.coef, n_sys, a.pi, a.pj, hist, a.par,
+            a.fx, a.fy, a.fn, a.ft, a.touch)  # fmt: skip
+    deepest = pair_forces(*args) if parallel else pair_forces_serial(*args)
     if a.gs.shape[1] > 0:
         wall_spin_accelerations(
             n_sys, a.tstart, a.tlist, a.ft, a.radius, a.inv_inertia_wall, a.acc_s
@@ -198,10 +251,15 @@ def _forces(a, hist, parallel):
 
 
 @njit(cache=True, nogil=True)
-def _predict(a, gear, parallel):
-    """Predict particles and wall; the largest squared displacement since the rebuild."""
+def _predict(a, gear, parallel, particles_done):
+    """Predict particles (unless `particles_done`: the last correction predicted them)
+    and wall; the largest squared displacement since the rebuild (the particles' part
+    left to the caller when done)."""
     dt, lx = a.par[DT], a.par[LX]
-    if parallel:
+    worst = 0.0
+    if particles_done:
+        pass
+    elif parallel:
         predict(a.g, gear)
         worst = place_particles(a.g, a.pos, a.vel, a.omg, a.ref_pos, lx, dt)
     else:
@@ -234,18 +292,26 @@ def advance(n_steps, mid_step, gear, parallel, a):
     half_skin2 = (0.5 * a.limits[SKIN]) ** 2
     dt = a.par[DT]
     done = 0
+    ahead = -1.0  # the particles' displacement when the last correction predicted them
     while done < n_steps:
-        if not mid_step and _predict(a, gear, parallel) > half_skin2:
-            return REBUILD, done, -1
+        if not mid_step:
+            worst = max(ahead, _predict(a, gear, parallel, ahead >= 0.0))
+            if worst > half_skin2:
+                return REBUILD, done, -1
         mid_step = False
-        if _forces(a, a.hist, parallel) > a.limits[MAX_OVERLAP]:
+        if _pair_and_wall_forces(a, a.hist, parallel) > a.limits[MAX_OVERLAP]:
             return OVERLAP, done, _deepest(a.pos, a.radius, a.pi, a.pj, a.par[LX])
         correct_serial(a.gw, a.acc_w, dt, gear)
         correct_serial(a.gs, a.acc_s, dt, gear)
-        if parallel:
-            correct(a.g, a.acc, dt, gear)
-        else:
-            correct_serial(a.g, a.acc, dt, gear)
+        # the next step's particle prediction rides on this correction, but never past
+        # the last step of the call: the state between calls is at a step's end
+        last = done + 1 == n_steps
+        args = (a.g, a.start, a.tstart, a.tlist, a.fx, a.fy, a.ft, a.radius, a.inv_mass,
+                a.inv_inertia, dt, gear, not last, a.pos, a.vel, a.omg, a.ref_pos,
+                a.par[LX])  # fmt: skip
+        ahead = correct_and_predict(*args) if parallel else correct_and_predict_serial(*args)
+        if last:
+            ahead = -1.0
         a.step[0] += 1
         done += 1
     bad, status = check_state(a.g, a.gw, a.limits)

@@ -11,7 +11,7 @@ import numpy as np
 
 from stickslip.config import Config, collision_time
 from stickslip.dem import engine_fingerprint, neighbors, record, step
-from stickslip.dem.contact import N_PARAMS
+from stickslip.dem.contact import N_COEFFICIENTS, N_PARAMS, pair_coefficients
 from stickslip.dem.damping import gamma_coefficients
 from stickslip.dem.packing import build_cell
 from stickslip.dem.threads import set_threads
@@ -172,7 +172,7 @@ class System:
             )
         self.hist = neighbors.carry_history(self.pi, self.pj, self.hist, pi, pj, len(self.pos))
         self.pi, self.pj = pi, pj
-        self.tstart, self.tlist = neighbors.transpose_pairs(pj, len(self.pos))
+        self._index_pairs()
         self.fx, self.fy = np.zeros(len(pi)), np.zeros(len(pi))
         self.fn, self.ft = np.zeros(len(pi)), np.zeros(len(pi))
         self.touch = np.zeros(len(pi), np.uint8)
@@ -333,11 +333,19 @@ class System:
                 self.pos[:] = arrays[name]
             else:
                 setattr(self, name, np.array(arrays[name]))
-        self.tstart, self.tlist = neighbors.transpose_pairs(self.pj, len(self.pos))
         self.start = np.searchsorted(self.pi, np.arange(self.n_sys + 1)).astype(np.int64)
+        self._index_pairs()
         self.fx, self.fy = np.zeros(len(self.pi)), np.zeros(len(self.pi))
         self.vel[:] = self.velocities
         self.omg[:] = self.omega
+
+    def _index_pairs(self) -> None:
+        """What follows from a new pair list pi, pj: the pairs of each j (transposed) and
+        the per-pair coefficients of the contact law."""
+        self.tstart, self.tlist = neighbors.transpose_pairs(self.pj, len(self.pos))
+        self.coef = np.empty((len(self.pi), N_COEFFICIENTS))
+        pair_coefficients(self.pi, self.pj, self.radius, self.mass, self.n_sys, self.par,
+                          self.coef)  # fmt: skip
 
     def _sync(self):
         """pos, vel, omg of every particle from the integrator state."""

@@ -1,0 +1,114 @@
+"""Repairing run files: cutting a reopened file back to its last checkpoint, and salvaging
+the intact part of a damaged one into a new file.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from stickslip.checkpoint import atomic_replace
+from stickslip.h5check import (
+    header_reads_finish,
+    open_file,
+)
+
+from .reader import open_run
+from .schema import (
+    _ENDLESS,
+    _WRITE_CACHE,
+    LIBVER,
+    DamagedRunError,
+    RunFileError,
+    _counts,
+    _damage,
+    _datasets,
+    _heap_free,
+    _open_for_read,
+    _reason,
+    _rows,
+    _superblock,
+)
+
+
+def _open_for_append(path: Path) -> h5py.File:
+    block = _superblock(path)
+    if block.cut_short:
+        raise DamagedRunError(
+            f"{path}: cut short at {block.size:,} of {block.eof:,} bytes; cannot resume "
+            "(stickslip salvage copies what is intact)"
+        )
+    with _open_for_read(path, block) as h5, _damage(path, "cannot resume"):
+        swmr, heap_free = h5.swmr_mode, _heap_free(h5)
+    if not heap_free and not header_reads_finish(path, swmr=swmr):
+        raise DamagedRunError(f"{path}: damaged ({_ENDLESS}); cannot resume")
+    try:
+        return h5py.File(path, "r+", libver=LIBVER, **_WRITE_CACHE)
+    except OSError as exc:
+        if "h5clear" not in str(exc):
+            raise RunFileError(f"{path}: cannot open for writing ({_reason(exc)})") from exc
+    _rebuild(path)
+    return h5py.File(path, "r+", libver=LIBVER, **_WRITE_CACHE)
+
+
+def _rebuild(path: Path) -> None:
+    """Copy a file left open by a killed writer into a clean one, replacing it."""
+    tmp = path.with_name(f".{path.name}.rebuild")
+    with open_file(path, swmr=True) as src, h5py.File(tmp, "w", libver=LIBVER) as dst:
+        for key, value in src.attrs.items():
+            dst.attrs[key] = value
+        for name in src:
+            src.copy(src[name], dst, name=name)
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    atomic_replace(tmp, path)
+
+
+
+
+def _truncate(h5, path, n_samples: int, n_frames: int, n_phases: int | None) -> None:
+    ds = _datasets(h5)
+    have_samples, have_frames = _counts(ds)
+    if n_samples > have_samples or n_frames > have_frames:
+        raise RunFileError(
+            f"{path}: holds {have_samples} samples and {have_frames} frames, "
+            f"fewer than the {n_samples} and {n_frames} to resume from"
+        )
+    if n_frames and ds["frames/sample"][n_frames - 1] >= n_samples:
+        raise RunFileError(f"{path}: frame {n_frames - 1} belongs to a sample past {n_samples}")
+    n_contacts = int(ds["contacts/offsets"][n_frames])
+    for name, d in ds.items():
+        d.resize(_rows(name, n_samples, n_frames, n_contacts), axis=0)
+    if n_phases is not None:
+        h5["parameters/phases"].resize(min(n_phases, h5["parameters/phases"].shape[0]), axis=0)
+    if "snapshots" in h5:
+        snaps = h5["snapshots"]
+        keep = int(np.searchsorted(snaps["sample"][()], n_samples, side="right"))
+        keep = min(keep, snaps["offsets"].shape[0] - 1)
+        snaps["sample"].resize(keep, axis=0)
+        snaps["bytes"].resize(int(snaps["offsets"][keep]), axis=0)
+        snaps["offsets"].resize(keep + 1, axis=0)
+
+
+def salvage(src, dst, *, overwrite: bool = False) -> tuple[int, int]:
+    """Copy the intact samples and frames of a cut-short or damaged run file (with its
+    header, the phases that end by the last intact sample, and the intact snapshots) into
+    a new run file ``dst``. Returns (n_samples, n_frames) copied."""
+    dst = Path(dst)
+    if dst.exists() and not overwrite:
+        raise RunFileError(f"{dst}: already exists (overwrite explicitly)")
+    if dst.exists() and dst.resolve() == Path(src).resolve():
+        raise RunFileError(f"{dst}: salvage into another file than the damaged one")
+    tmp = dst.with_name(f".{dst.name}.salvage")
+    with open_run(src, salvage=True) as run:
+        try:
+            with h5py.File(tmp, "w", libver=LIBVER) as h5:
+                run._copy_into(h5)
+            atomic_replace(tmp, dst)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return run.n_samples, run.n_frames
