@@ -1,7 +1,7 @@
 """Throughput of the DEM engine on the paper's cell in its sheared state.
 
     python benchmarks/engine.py [--steps 20000] [--threads 1 2] [--engine lammps]
-                                [--state RUN.h5.ckpt]
+                                [--state RUN.h5.ckpt] [--repeats 7]
 
 Prints one JSON line per case. The sheared state (relaxed, then sheared for --shear
 steps) is cached in benchmarks/.cache/ so repeated runs time the same configuration; the
@@ -101,13 +101,22 @@ def tiled(system: System, copies: int) -> System:
     return out
 
 
-def time_case(name: str, system, steps: int, threads: int, engine: str = "stickslip") -> dict:
+def time_case(name: str, system, steps: int, threads: int, engine: str = "stickslip",
+              repeats: int = 1) -> dict:  # fmt: skip
+    """Steps per second over `steps` steps, in `repeats` timed blocks (best and median
+    block rate besides the overall one: on a noisy machine the best is the cleanest)."""
     if engine == "stickslip":
         system.cfg = system.cfg.replace(threads=threads)
     system.advance(200)  # warm up (compilation, caches)
-    start = time.perf_counter()
-    system.advance(steps)
-    elapsed = time.perf_counter() - start
+    block = steps // repeats
+    rates, elapsed = [], 0.0
+    for _ in range(repeats):
+        start = time.perf_counter()
+        system.advance(block)
+        took = time.perf_counter() - start
+        rates.append(block / took)
+        elapsed += took
+    steps = block * repeats
     n = system.n_sys
     return {
         "case": name,
@@ -118,6 +127,8 @@ def time_case(name: str, system, steps: int, threads: int, engine: str = "sticks
         "steps_per_s": round(steps / elapsed, 1),
         "ns_per_particle_step": round(elapsed / steps / n * 1e9, 2),
         "pairs": len(system.pi) if engine == "stickslip" else None,
+        "best_block_steps_per_s": round(max(rates), 1),
+        "median_block_steps_per_s": round(float(np.median(rates)), 1),
     }
 
 
@@ -143,6 +154,7 @@ def main() -> None:
     ap.add_argument("--engine", choices=("stickslip", "lammps"), default="stickslip",
                     help="lammps: time LAMMPS on the same states as well")  # fmt: skip
     ap.add_argument("--state", type=Path, help="time the cell of this run checkpoint")
+    ap.add_argument("--repeats", type=int, default=1, help="timed blocks per case")
     args = ap.parse_args()
     paper = checkpointed_cell(args.state) if args.state else sheared_paper_cell(args.shear)
     big = tiled(paper, 4)
@@ -150,11 +162,12 @@ def main() -> None:
     cases = (("paper-sheared", paper), ("n10000-sheared", big))
     if args.engine == "lammps":
         for name, system in cases:
-            result = time_case(name, in_lammps(system), args.steps, 1, "lammps")
+            result = time_case(name, in_lammps(system), args.steps, 1, "lammps", args.repeats)
             print(json.dumps(result), flush=True)
     for threads in args.threads:
         for name, system in cases:
-            print(json.dumps(time_case(name, system, args.steps, threads)), flush=True)
+            result = time_case(name, system, args.steps, threads, repeats=args.repeats)
+            print(json.dumps(result), flush=True)
 
 
 if __name__ == "__main__":

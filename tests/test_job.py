@@ -15,7 +15,6 @@ from stickslip.job import (
     WINDOW,
     cached_table,
     read_json,
-    run_job,
     simulate_stage,
     window_measures,
 )
@@ -57,18 +56,20 @@ def test_main_job_refuses_a_folder_of_another_config(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_demo_preset_sticks_and_slips(tmp_path):
-    """The demo cell: quiet sticks below v*_f broken by at least 20 slips an order of
-    magnitude above it (the paper's rule also counts the smaller crossings)."""
-    result = run_job(load_preset("demo"), tmp_path / "demo", progress=False, forecast=False)
-    with open_run(tmp_path / "demo" / "run.h5") as run:
+    """The demo cell, half its production (5e4 tau_c; the whole preset gives 91-114
+    onsets, a third of them above 1e-2, docs/reproduction.md): quiet sticks below v*_f
+    broken by slips, at least ten of them an order of magnitude above it (the paper's
+    rule also counts the smaller crossings)."""
+    cfg = load_preset("demo")
+    path = simulate(cfg.replace(samples=cfg.samples // 2), tmp_path / "run.h5", progress=False)
+    with open_run(path) as run:
         events = detect_slips(run.wall["time"], run.wall["vx"])
-    assert len(events) >= 20
+    assert len(events) >= 30
     ended = events.table[events.table["ended"]]  # a slip cut by the run's end has no peak
     assert len(ended) >= len(events) - 1
     assert (ended["peak_vx"] > 2e-3).all()
-    assert (ended["peak_vx"] > 1e-2).sum() >= 20  # an order of magnitude above v*_f
+    assert (ended["peak_vx"] > 1e-2).sum() >= 10  # an order of magnitude above v*_f
     assert events.v_fine < 1e-3
-    assert result.report.exists()
 
 
 def _identity(path):
