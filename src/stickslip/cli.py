@@ -49,7 +49,7 @@ def cmd_run(args) -> int:
 
     result = run_job(_config(args), args.output, force=args.force, progress=not args.quiet,
                      realizations=args.realizations, workers=args.workers,
-                     scheduler=args.scheduler)  # fmt: skip
+                     scheduler=args.scheduler, forecast=not args.no_forecast)  # fmt: skip
     print(headline(result))
     return 0
 
@@ -245,6 +245,8 @@ def parser() -> argparse.ArgumentParser:
         help="independent realizations (seeds seed .. seed+K-1) as Dask tasks, pooled into "
         "one report; DIR/realizations/r000/ ... (default 1: one run, DIR/run.h5)",
     )
+    p.add_argument("--no-forecast", action="store_true",
+                   help="skip the slip forecast (the report and its verdict come sooner)")
     run_dask = p.add_mutually_exclusive_group()
     run_dask.add_argument(
         "--workers", type=int, default=None,

@@ -41,6 +41,7 @@ from stickslip.job import (
     FORECAST_STRIDE,
     cached_forecast,
     check_counts,
+    forecast_is_fresh,
     forecast_measures,
     run_duration,
     simulate_stage,
@@ -300,10 +301,13 @@ def pool(out: Path, cfgs: list[Config], outcomes: list, *, progress: bool = True
         raise StickslipError(f"{out}: every realization failed; first: {rows[0]['error']}")
     events = pooled_events(ok)
     stats = pool_epochs((r.index, r.stats) for r in ok)
-    result = _forecast(ok, out / "report" / "forecast", progress) if forecast else None
     first = ok[0]
     featured = (first.index, first.run, pd.read_parquet(Path(first.run).with_name(
         "measures.parquet")), first.events)  # fmt: skip
+    forecast_dir = out / "report" / "forecast"
+    if forecast and not _forecast_is_fresh(ok, forecast_dir):  # the verdict first
+        write_ensemble_report(out / "report", table, events, stats, featured=featured)
+    result = _forecast(ok, forecast_dir, progress) if forecast else None
     page = write_ensemble_report(out / "report", table, events, stats, featured=featured)
     verdict = pd.read_csv(out / "report" / "verdict.csv", index_col="measure")
     return EnsembleResult(page, table, events, stats, verdict, result)
@@ -317,6 +321,11 @@ def pooled_events(realizations: list[Realization]) -> pd.DataFrame:
     table = pd.concat(parts, ignore_index=True)
     front = ["realization", "event"]
     return table[front + [c for c in table.columns if c not in front]]
+
+
+def _forecast_is_fresh(realizations: list[Realization], out: Path) -> bool:
+    """Whether `_forecast` would reuse its cache (the pooled report then waits for it)."""
+    return forecast_is_fresh([Path(r.run) for r in realizations], out)
 
 
 def _forecast(realizations: list[Realization], out: Path, progress: bool) -> dict:

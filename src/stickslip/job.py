@@ -181,6 +181,24 @@ def read_json(path: Path, source: Path) -> dict | None:
     return value if isinstance(value, dict) else None
 
 
+def _forecast_inputs(runs: list[Path]) -> dict:
+    return {"runs": [str(p) for p in runs], "stride": FORECAST_STRIDE}
+
+
+def _fresh_forecast(runs: list[Path], out: Path) -> dict | None:
+    """The forecast in `out` if it is newer than every run and made from these runs."""
+    newest = max((Path(p) for p in runs), key=lambda p: p.stat().st_mtime)
+    done = read_json(out / "forecast.json", newest)
+    if done is not None and read_json(out / "inputs.json", newest) == _forecast_inputs(runs):
+        return done
+    return None
+
+
+def forecast_is_fresh(runs: list[Path], out: Path) -> bool:
+    """Whether `cached_forecast(runs, out, ...)` would reuse what is in `out`."""
+    return _fresh_forecast(runs, out) is not None
+
+
 def cached_forecast(runs: list[Path], out: Path, progress: bool, tables=None) -> dict:
     """`stickslip.forecast.forecast_runs` over the run files `runs` into `out`, reused when
     out/forecast.json is newer than every run and was made from the same runs at the same
@@ -188,12 +206,11 @@ def cached_forecast(runs: list[Path], out: Path, progress: bool, tables=None) ->
     measure tables, if they are already measured."""
     from stickslip.forecast import forecast_runs
 
-    inputs = {"runs": [str(p) for p in runs], "stride": FORECAST_STRIDE}
-    marker = out / "inputs.json"
-    newest = max((Path(p) for p in runs), key=lambda p: p.stat().st_mtime)
-    done = read_json(out / "forecast.json", newest)
-    if done is not None and read_json(marker, newest) == inputs:
+    done = _fresh_forecast(runs, out)
+    if done is not None:
         return done
+    inputs = _forecast_inputs(runs)
+    marker = out / "inputs.json"
     result = forecast_runs(runs, out, stride=FORECAST_STRIDE, progress=progress,
                            tables=None if tables is None else tables())  # fmt: skip
     tmp = marker.with_name(marker.name + ".tmp")
