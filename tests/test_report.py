@@ -327,10 +327,11 @@ def test_forecast_section_is_embedded_when_present(run_file, tmp_path):
 
 def test_report_command_measures_by_replay_and_writes_the_report(run_file, tmp_path, capsys):
     """`stickslip report RUN.h5`: slips from the wall series, every measure in the 20
-    tau_c before each slip from the run's frames, the report in RUN-report/ beside it."""
+    tau_c before each slip from the run's frames, the report in RUN-report/ beside it
+    (--no-animation: without the GIF, which the default-folder test checks)."""
     path = tmp_path / "copy.h5"
     shutil.copyfile(run_file[0], path)
-    assert main(["report", str(path), "-q"]) == 0
+    assert main(["report", str(path), "-q", "--no-animation"]) == 0
     page = tmp_path / "copy-report" / "index.html"
     assert capsys.readouterr().out == f"report: {page}\n"
     out = page.parent
@@ -360,6 +361,7 @@ def test_report_command_measures_by_replay_and_writes_the_report(run_file, tmp_p
             ratio = stack[:, -2].mean() / stack[:, 0].mean()
         assert rise.loc[measure, "ratio"] == pytest.approx(ratio, rel=1e-12, nan_ok=True), measure
     text = page.read_text(encoding="utf-8")
+    assert not (out / "slip.gif").exists() and "slip.gif" not in text
     assert "Slip events</th><td class=\"l\">5 (5 used for the averages)" in text
     assert "copy.h5" in text and "Too few slip events" not in text
     for target in links(page):

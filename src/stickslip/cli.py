@@ -57,7 +57,9 @@ def cmd_run(args) -> int:
 def cmd_report(args) -> int:
     from stickslip.job import report_run
 
-    print(f"report: {report_run(args.run, args.output, progress=not args.quiet)}")
+    page = report_run(args.run, args.output, progress=not args.quiet,
+                      animate=not args.no_animation)  # fmt: skip
+    print(f"report: {page}")
     return 0
 
 
@@ -265,6 +267,8 @@ def parser() -> argparse.ArgumentParser:
         "exact replay from its snapshots) and write an HTML report.",
     )
     _add_run_file_args(p, "report folder (default RUN-report/ beside the file)")
+    p.add_argument("--no-animation", action="store_true",
+                   help="leave out the animation of a slip (the slowest figure)")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser(

@@ -240,12 +240,13 @@ def headline(result) -> str:
     return "\n".join(lines)
 
 
-def report_run(run_path, out_dir=None, *, progress: bool = True) -> Path:
-    """Detect slips, measure before each by replay, and write the report of a run file."""
+def report_run(run_path, out_dir=None, *, progress: bool = True, animate: bool = True) -> Path:
+    """Detect slips, measure before each by replay, and write the report of a run file
+    (with the animation of a slip unless not `animate`)."""
     run_path = Path(run_path)
     out = Path(out_dir) if out_dir else run_path.with_name(run_path.stem + "-report")
     events = run_events(run_path)
     table = measure_windows(run_path, events.onsets, WINDOW, progress=progress)
     from stickslip.report import write_report
 
-    return write_report(run_path, out, table=table, events=events)
+    return write_report(run_path, out, table=table, events=events, animate=animate)
