@@ -25,6 +25,7 @@ from stickslip.run import simulate
 from stickslip.store import open_run
 
 PINNED = Path(__file__).parent / "data" / "pinned.json"
+# frozen with the digests (not shared with other tests, whose small configs may change)
 CONFIG = dict(
     n_particles=60,
     box_width=8.0,

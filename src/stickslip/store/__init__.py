@@ -15,10 +15,7 @@ docs/file-format.md. In short::
                   omega (n_frames, n) f4
     /frames/contacts   offsets (n_frames + 1,) i8; flat i, j (i4), fn, ft (f8), is_wall (u1)
 
-The writer buffers samples and frames in memory blocks, hands each full block to a
-background thread that appends it and flushes, and runs the file in HDF5 SWMR mode, so a
-second process can read everything flushed so far while the run goes on, and a killed
-writer leaves a file that is readable up to its last flush.
+How the writer buffers and flushes, and what a reader sees while it writes: `writer`.
 """
 
 from .reader import Run, WallSeries, open_run
