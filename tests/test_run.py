@@ -342,3 +342,24 @@ def test_replay_that_differs_from_the_run_fails_loudly(tmp_path):
         from stickslip.dem import engine_fingerprint
 
         assert run.versions["engine"] == engine_fingerprint()
+
+
+def test_frictionless_preparation_settles_without_friction_then_shears_with_it(tmp_path):
+    """preparation = "frictionless": no tangential force while the bed relaxes, the
+    configured friction once the spring pulls; the bed settles denser (a lower wall)."""
+    cfg = tiny(preparation="frictionless")
+    s = System.from_config(cfg)
+    s.set_friction(False)
+    s.advance(400)
+    settling = s.frame().contacts
+    assert len(settling) > 0 and np.all(settling.ft == 0.0)
+    s.set_friction(True)
+    s.advance(200)
+    assert np.any(s.frame().contacts.ft != 0.0)
+    heights = {}
+    for kind in ("standard", "frictionless"):
+        path = simulate(cfg.replace(preparation=kind), tmp_path / f"{kind}.h5", progress=False)
+        with open_run(path) as run:
+            heights[kind] = float(run.wall["y"][0])
+            assert any(np.any(f.contacts.ft != 0.0) for f in run.frames())
+    assert heights["frictionless"] < heights["standard"]

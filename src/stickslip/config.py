@@ -22,6 +22,7 @@ from stickslip.dem.damping import DAMPINGS, fastest_contact_mode, stable_dt
 from stickslip.errors import ConfigError
 
 PRESETS = ("paper", "demo")
+PREPARATIONS = ("standard", "frictionless")  # how the bed settles (docs/physics.md)
 
 GROUPS = {
     "cell": (
@@ -56,6 +57,7 @@ GROUPS = {
         "frame_every",
         "checkpoint_every",
         "max_overlap",
+        "preparation",
     ),
 }
 
@@ -101,6 +103,7 @@ class Config:
     frame_every: int = 1  # store particles and contacts every k-th sample
     checkpoint_every: int = 5_000  # samples between checkpoints
     max_overlap: float = 0.25  # blow-up if an overlap exceeds this fraction of d
+    preparation: str = "standard"  # "frictionless": mu = mu_wall = 0 while relaxing
 
     def __post_init__(self) -> None:
         """Coerce every value to its field's type and check it (ConfigError naming the key)."""
@@ -340,6 +343,11 @@ def _checks(cfg: Config):
     for key in ("sample_every", "frame_every", "checkpoint_every"):
         yield key, getattr(cfg, key) >= 1, "must be >= 1"
     yield "max_overlap", 0 < cfg.max_overlap < 1, "must lie in (0, 1)"
+    yield (
+        "preparation",
+        cfg.preparation in PREPARATIONS,
+        f"must be one of {', '.join(map(repr, PREPARATIONS))}",
+    )
 
 
 def damped_mode(cfg: Config) -> float:

@@ -55,6 +55,9 @@ class Engine(Protocol):
     def attach_spring(self) -> None:
         """Start the pulling spring at the wall's current x (end of the relaxation)."""
 
+    def set_friction(self, on: bool) -> None:
+        """Coulomb friction as configured, or none (a frictionless preparation)."""
+
     def energies(self) -> tuple[float, float]:
         """(E_k, E_p) of the system particles, m d^2 / tau_c^2."""
 

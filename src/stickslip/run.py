@@ -2,7 +2,8 @@
 
 Phases, in order (each recorded in the run file with its first and last step):
   relax       pressure on, spring end held still, until E_k/E_p < relax_ratio
-              (checked every RELAX_CHECK steps; at most relax_max_steps)
+              (checked every RELAX_CHECK steps; at most relax_max_steps); with
+              preparation = "frictionless" without friction (mu = mu_wall = 0)
   prepare     the spring end moves at v_s: prepare_steps steps of shearing
   discard     discard_steps more steps
   production  `samples` samples, one every sample_every steps; the wall series at every
@@ -205,6 +206,7 @@ class Simulation:
     def _relax(self) -> None:
         cfg, system = self.cfg, self.system
         system.drive_speed = 0.0
+        system.set_friction(cfg.preparation != "frictionless")
         with self._bar(None) as bar:
             while self.at.phase_steps < cfg.relax_max_steps:
                 ek, ep = system.energies()
@@ -282,6 +284,7 @@ class Simulation:
         self.writer.mark_phase(self.at.name, self.at.phase_start, system.step_count)
         if self.at.name == "relax":
             system.attach_spring()
+            system.set_friction(True)
         self.at = dataclasses.replace(
             self.at, phase=self.at.phase + 1, phase_steps=0, phase_start=system.step_count
         )

@@ -297,6 +297,12 @@ class LammpsSystem:
         """Put the spring's end at the wall's x (zero stretch)."""
         self._set_anchor(self.wall.x, self._vs)
 
+    def set_friction(self, on: bool) -> None:
+        """Friction as configured; a frictionless preparation is not supported here."""
+        if not on:
+            raise StickslipError("preparation = 'frictionless' is not supported with "
+                                 "--engine lammps; use the stickslip engine")  # fmt: skip
+
     def _anchor(self) -> float:
         return self._a0 + self._vs * (self.step_count - self._s0) * self.cfg.dt
 

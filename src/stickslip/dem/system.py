@@ -11,7 +11,7 @@ import numpy as np
 
 from stickslip.config import Config, collision_time
 from stickslip.dem import engine_fingerprint, neighbors, record, step
-from stickslip.dem.contact import N_COEFFICIENTS, N_PARAMS, pair_coefficients
+from stickslip.dem.contact import MU, MU_WALL, N_COEFFICIENTS, N_PARAMS, pair_coefficients
 from stickslip.dem.damping import gamma_coefficients
 from stickslip.dem.packing import build_cell
 from stickslip.dem.threads import set_threads
@@ -246,6 +246,12 @@ class System:
     def attach_spring(self) -> None:
         """Put the spring's end at the wall's x (zero stretch)."""
         self.clock[step.ANCHOR] = self.gw[0, 0, 0] if self.gw.shape[1] else 0.0
+
+    def set_friction(self, on: bool) -> None:
+        """Coulomb friction as configured (on), or none: mu = mu_wall = 0, so every
+        tangential force and history is zero (a frictionless preparation)."""
+        self.par[MU] = self.cfg.mu if on else 0.0
+        self.par[MU_WALL] = self.cfg.mu_wall if on else 0.0
 
     # ---- reading ------------------------------------------------------------------------
     @property
