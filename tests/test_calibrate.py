@@ -134,6 +134,21 @@ def test_top_wall_spacing_is_derived(tmp_path):
     assert cfg.box_width == 9.0 and cfg.top_wall_particles == round(9.0 / 1.1)
 
 
+def test_a_searched_spacing_lets_the_box_width_range_widely(tmp_path):
+    """box_width and top_wall_spacing searched together: a narrow box's bound is checked
+    with the middle spacing (the base's 7 wall disks would not fit in 4 d), and a trial
+    sets the wall disks from its own width and spacing at once."""
+    body = (PROTOCOL + SEARCH + "[params.box_width]\nbounds = [5.0, 12.0]\n"
+            + "[params.top_wall_spacing]\nbounds = [1.0, 1.3]\n" + TARGETS)  # fmt: skip
+    spec = load_spec(_write_spec(tmp_path, body, base_extra={"n_particles": 90}))
+    narrow = trial_config(spec, {"box_width": 5.0, "top_wall_spacing": 1.25}, 1)
+    wide = trial_config(spec, {"box_width": 12.0, "top_wall_spacing": 1.0}, 1)
+    assert (narrow.top_wall_particles, wide.top_wall_particles) == (4, 12)
+    with pytest.raises(SpecError, match=r"\[params.box_width\]: 'top_wall_particles' = 7"):
+        load_spec(_write_spec(tmp_path, body.replace("[params.top_wall_spacing]\nbounds = "
+                                                     "[1.0, 1.3]\n", "")))  # fmt: skip
+
+
 def test_invalid_combination_is_a_config_error(tmp_path):
     body = (PROTOCOL + SEARCH + "[params.box_width]\nbounds = [8.0, 10.0]\n"
             + '[params.top_wall_particles]\nkind = "int"\nbounds = [6, 7]\n' + TARGETS)  # fmt: skip

@@ -216,7 +216,8 @@ def _bounds(path, name: str, entry: dict, kind: str) -> tuple[str, list]:
     return form, [low, high]
 
 
-def _param(path, name: str, entry, base: Config, fixed_derived: dict) -> Param:
+def _param(path, name: str, entry, base: Config, fixed_derived: dict,
+           middles: dict) -> Param:  # fmt: skip
     if name not in CONFIG_KEYS and name not in DERIVED:
         raise _fail(path, f"unknown parameter '{name}' (a config key, or one of: "
                           f"{', '.join(DERIVED)})")  # fmt: skip
@@ -254,7 +255,7 @@ def _param(path, name: str, entry, base: Config, fixed_derived: dict) -> Param:
         except ConfigError as exc:
             raise _fail(path, f"[params.{name}] {str(exc).split(': ', 1)[-1]}") from None
     for end in ends:
-        _check_derived(path, f"[params.{name}]", base, fixed_derived | end)
+        _check_derived(path, f"[params.{name}]", base, fixed_derived | middles | end)
     return param
 
 
@@ -274,7 +275,19 @@ def _params(path, data: dict, base: Config, fixed_derived: dict) -> tuple[Param,
     for name in table:
         if name in fixed:
             raise _fail(path, f"'{name}' is both in [set] and in [params]")
-    return tuple(_param(path, name, entry, base, fixed_derived) for name, entry in table.items())
+    # a bound is checked with the searched derived keys at the middle of their bounds (a
+    # narrow box needs fewer top-wall disks: top_wall_spacing decides how many)
+    middles = {name: sum(entry["bounds"]) / 2 for name, entry in table.items()
+               if name in DERIVED and _pair_of_numbers(entry)}  # fmt: skip
+    return tuple(_param(path, name, entry, base, fixed_derived, middles)
+                 for name, entry in table.items())  # fmt: skip
+
+
+def _pair_of_numbers(entry) -> bool:
+    """Whether a [params] entry has bounds = [low, high] of two numbers."""
+    b = entry.get("bounds") if isinstance(entry, dict) else None
+    return isinstance(b, list) and len(b) == 2 and all(
+        isinstance(v, int | float) and not isinstance(v, bool) for v in b)  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- the rest
@@ -410,13 +423,13 @@ def resolve_value(param: Param, value, cfg: Config):
 
 def apply_values(cfg: Config, values: Mapping) -> Config:
     """``cfg`` with config keys and derived keys (top_wall_spacing: top_wall_particles =
-    round(box_width / spacing), after box_width) applied; ConfigError if invalid."""
+    round(box_width / spacing), with the new box_width) applied at once; ConfigError if
+    the result is invalid."""
     plain = {k: v for k, v in values.items() if k not in DERIVED}
-    cfg = from_dict(plain, cfg, source="trial")
     if "top_wall_spacing" in values:
-        n = max(1, round(cfg.box_width / values["top_wall_spacing"]))
-        cfg = from_dict({"top_wall_particles": n}, cfg, source="trial (top_wall_spacing)")
-    return cfg
+        width = plain.get("box_width", cfg.box_width)
+        plain["top_wall_particles"] = max(1, round(width / values["top_wall_spacing"]))
+    return from_dict(plain, cfg, source="trial")
 
 
 def trial_config(spec: Spec, proposal: Mapping, seed: int) -> Config:
