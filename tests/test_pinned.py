@@ -2,10 +2,11 @@
 digests recorded before the refactor (tests/data/pinned.json).
 
 IEEE arithmetic without fast-math gives the same bits on every x86-64 processor, but the
-maths library and the compilers may differ between platforms: the digests are compared
-where they were recorded (same numpy and numba versions, same architecture) and the test
-skips elsewhere, saying why. `python tests/test_pinned.py --record` rewrites the file; do
-that only for a change of results that is a documented decision of its own.
+maths library and the code numba generates for a processor may differ: the digests are
+compared where they were recorded (same architecture, processor model and vector
+instructions, numpy and numba versions) and the test skips elsewhere, saying why.
+`python tests/test_pinned.py --record` rewrites the file; do that only for a change of
+results that is a documented decision of its own.
 """
 
 import hashlib
@@ -41,7 +42,23 @@ CONFIG = dict(
 
 
 def platform_key() -> str:
-    return f"{platform.machine()} numpy {np.__version__} numba {numba.__version__}"
+    """Architecture, processor (model and the vector instructions numba may use) and the
+    numpy and numba versions: where the same code must give the same bits."""
+    return (f"{platform.machine()} {_processor()} numpy {np.__version__} "
+            f"numba {numba.__version__}")  # fmt: skip
+
+
+def _processor() -> str:
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor() or "unknown processor"
+    model = next((line.split(":", 1)[1].strip() for line in info.splitlines()
+                  if line.startswith("model name")), "unknown")  # fmt: skip
+    flags = next((line.split(":", 1)[1].split() for line in info.splitlines()
+                  if line.startswith("flags")), [])  # fmt: skip
+    vector = [f for f in ("sse4_2", "avx", "avx2", "fma", "avx512f") if f in flags]
+    return f"{model} ({' '.join(vector)})"
 
 
 def run_digests(tmp: Path) -> dict[str, str]:
