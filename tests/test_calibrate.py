@@ -165,8 +165,8 @@ def _p(entry):
     "body, words",
     [
         ("bogus = 1\n" + _p(PARAMS), "unknown key 'bogus'"),
-        (_p("[params.preparation]\nchoices = ['standard', 'frictionless']\n"),
-         "unknown parameter 'preparation'"),
+        (_p("[params.bed_packing]\nchoices = ['standard', 'frictionless']\n"),
+         "unknown parameter 'bed_packing'"),
         (_p("[params.mu]\nbounds = [0.5, 0.5]\n"), "[params.mu] bounds [0.5, 0.5] is empty"),
         (_p("[params.mu]\nbounds = [0.9, 0.5]\n"), "[params.mu] bounds [0.9, 0.5] is empty"),
         (_p("[params.mu]\nchoices = []\n"), "[params.mu] choices must be a non-empty list"),
