@@ -19,7 +19,7 @@ from stickslip.errors import InstabilityError, StickslipError
 from stickslip.forecast import strided_measures
 from stickslip.measures.strided import rows_path
 from stickslip.run import checkpoint_path, simulate
-from stickslip.store import open_run
+from stickslip.store import RunFileError, open_run
 
 TINY = dict(
     n_particles=60,
@@ -363,3 +363,19 @@ def test_frictionless_preparation_settles_without_friction_then_shears_with_it(t
             heights[kind] = float(run.wall["y"][0])
             assert any(np.any(f.contacts.ft != 0.0) for f in run.frames())
     assert heights["frictionless"] < heights["standard"]
+
+
+def test_a_run_killed_while_its_file_was_created_starts_again_on_resume(tmp_path):
+    """kill -9 inside the file's creation leaves a few bytes and no checkpoint: resume
+    starts the run afresh (nothing in it could be read, so nothing is lost) and gives the
+    uninterrupted run; resuming the finished run is then refused."""
+    cfg = tiny()
+    whole = simulate(cfg, tmp_path / "whole.h5", progress=False)
+    cut = tmp_path / "cut.h5"
+    cut.write_bytes(whole.read_bytes()[:48])  # inside the HDF5 superblock
+    assert simulate(cfg, cut, resume=True, progress=False) == cut
+    assert all_datasets(cut).keys() == all_datasets(whole).keys()
+    for name, data in all_datasets(whole).items():
+        np.testing.assert_array_equal(all_datasets(cut)[name], data)
+    with pytest.raises(RunFileError, match="already complete"):
+        simulate(cfg, cut, resume=True, progress=False)

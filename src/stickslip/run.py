@@ -42,7 +42,7 @@ from stickslip.errors import StickslipError
 from stickslip.frame import Frame
 from stickslip.measures.pipeline import warm_up
 from stickslip.measures.strided import RowRecorder, identity
-from stickslip.store import RunFileError, RunWriter, open_run
+from stickslip.store import RunFileError, RunWriter, UnreadableRunError, open_run
 
 PHASES = ("relax", "prepare", "discard", "production")
 ENGINES = ("stickslip", "lammps")
@@ -160,7 +160,7 @@ class Simulation:
         if not ckpt.exists():
             if not self.path.exists():
                 raise RunFileError(f"{self.path}: nothing to resume (no such run)")
-            if is_complete(self.path):
+            if _complete_or_unreadable(self.path):
                 raise RunFileError(f"{self.path}: the run is already complete")
             self.start(force=True)  # killed before its first checkpoint
             return
@@ -361,8 +361,20 @@ class _NullWriter:
 def _made_by_lammps(path: Path) -> bool:
     if not path.is_file():
         return False
-    with open_run(path) as run:
-        return made_by_lammps(run.versions.get("engine"))
+    try:
+        with open_run(path) as run:
+            return made_by_lammps(run.versions.get("engine"))
+    except UnreadableRunError:  # nothing in it to tell (resume decides what to do)
+        return False
+
+
+def _complete_or_unreadable(path) -> bool:
+    """Whether a run file without a checkpoint is complete (False if nothing in it can be
+    read: killed while it was being created, it holds nothing to keep)."""
+    try:
+        return is_complete(path)
+    except UnreadableRunError:
+        return False
 
 
 def is_complete(path) -> bool:

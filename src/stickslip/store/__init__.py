@@ -33,6 +33,7 @@ from .schema import (
     WALL_FIELDS,
     DamagedRunError,
     RunFileError,
+    UnreadableRunError,
 )
 from .writer import RunWriter
 
@@ -51,6 +52,7 @@ __all__ = [
     "Run",
     "RunFileError",
     "RunWriter",
+    "UnreadableRunError",
     "WallSeries",
     "open_run",
     "salvage",

@@ -29,6 +29,7 @@ from .schema import (
     WALL_FIELDS,
     DamagedRunError,
     RunFileError,
+    UnreadableRunError,
     _append,
     _check_format,
     _check_shapes,
@@ -145,7 +146,7 @@ class Run:
             if isinstance(exc, RunFileError) and not problem:
                 raise
             problem = problem or f"damaged ({_reason(exc)})"
-            raise DamagedRunError(f"{self.path}: {problem}; nothing can be read") from exc
+            raise UnreadableRunError(f"{self.path}: {problem}; nothing can be read") from exc
         self.wall = WallSeries(self)
         if problem and not self.salvage:
             intact = _intact_counts(self._h5, block.size, verify=False)

@@ -72,6 +72,10 @@ class DamagedRunError(RunFileError):
     """A run file is cut short or damaged: the message says what can still be read."""
 
 
+class UnreadableRunError(DamagedRunError):
+    """A run file so cut short or damaged that nothing in it can be read."""
+
+
 # ----------------------------------------------------------------------------- layout
 
 
@@ -451,7 +455,8 @@ def _superblock(path: Path) -> Superblock:
     try:
         return read_superblock(path)
     except HDF5FileError as exc:
-        raise RunFileError(f"{path}: {exc}") from None
+        kind = UnreadableRunError if "nothing can be read" in str(exc) else RunFileError
+        raise kind(f"{path}: {exc}") from None
     except OSError as exc:
         raise RunFileError(f"{path}: cannot read ({_reason(exc)})") from exc
 
@@ -461,10 +466,10 @@ def _open_for_read(path: Path, block: Superblock) -> h5py.File:
     into a cut-short file (SWMR readers skip HDF5's own end-of-file check)."""
     cut = f"cut short at {block.size:,} of {block.eof:,} bytes"
     if block.cut_short and (block.version < 3 or not bounded_retries()):
-        raise DamagedRunError(f"{path}: {cut}; nothing can be read")
+        raise UnreadableRunError(f"{path}: {cut}; nothing can be read")
     swmr = block.version >= 3 and (block.open_for_writing or block.cut_short)
     try:
         return open_file(path, swmr=swmr, cache=_READ_CACHE)
     except OSError as exc:
-        raise DamagedRunError(f"{path}: {cut if block.cut_short else 'damaged'} "
-                              f"({_reason(exc)}); nothing can be read") from exc  # fmt: skip
+        raise UnreadableRunError(f"{path}: {cut if block.cut_short else 'damaged'} "
+                                 f"({_reason(exc)}); nothing can be read") from exc  # fmt: skip
