@@ -29,7 +29,7 @@ from stickslip.config import load as load_config
 from stickslip.errors import StickslipError
 from stickslip.events import SlipDetection, wall_slips
 from stickslip.measures.pipeline import measure_table
-from stickslip.run import checkpoint_path, is_complete, simulate
+from stickslip.run import checkpoint_path, is_finished, simulate
 from stickslip.store import open_run
 
 REGIMES = ("stick-slip", "steady sliding", "creep/stick")
@@ -205,7 +205,7 @@ def run_point(cfg: Config, path, detection: SlipDetection | None = None) -> dict
     """Simulate one sweep point into ``path`` (resume from its checkpoint, skip if the
     run is complete) and summarise it."""
     path = Path(path)
-    if path.exists() and is_complete(path):
+    if path.exists() and is_finished(path):
         status = "skipped"
     else:
         resume = checkpoint_path(path).exists() or path.exists()

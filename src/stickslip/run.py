@@ -160,7 +160,7 @@ class Simulation:
         if not ckpt.exists():
             if not self.path.exists():
                 raise RunFileError(f"{self.path}: nothing to resume (no such run)")
-            if _complete_or_unreadable(self.path):
+            if is_finished(self.path):
                 raise RunFileError(f"{self.path}: the run is already complete")
             self.start(force=True)  # killed before its first checkpoint
             return
@@ -368,9 +368,10 @@ def _made_by_lammps(path: Path) -> bool:
         return False
 
 
-def _complete_or_unreadable(path) -> bool:
-    """Whether a run file without a checkpoint is complete (False if nothing in it can be
-    read: killed while it was being created, it holds nothing to keep)."""
+def is_finished(path) -> bool:
+    """Whether a run file holds a finished run; False also if nothing in it can be read
+    (killed while it was being created, it holds nothing to keep). A damaged file that
+    can still be read in part raises, so that it is salvaged, not overwritten."""
     try:
         return is_complete(path)
     except UnreadableRunError:
