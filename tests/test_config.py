@@ -1,4 +1,5 @@
-"""The config's TOML form: a Config written to TOML and read back is the same, every field."""
+"""The config's TOML form: a Config written to TOML and read back is the same, every
+field; the largest stable dt the checks accept."""
 
 import dataclasses
 import math
@@ -6,7 +7,8 @@ import tomllib
 
 import pytest
 
-from stickslip.config import GROUPS, Config, from_dict, load, load_preset
+from stickslip.config import GROUPS, Config, from_dict, load, load_preset, stable_dt
+from stickslip.errors import ConfigError
 
 # every field away from its default (a field the TOML dropped would come back as the
 # default), floats with all 17 digits in use, each of the other string choices
@@ -52,3 +54,29 @@ def test_toml_groups_every_key_in_its_table():
         assert set(data[group]) == set(keys), group
         for key in keys:
             assert data[group][key] == CHANGED[key], key
+
+
+@pytest.mark.parametrize("changes", [dict(restitution=0.1), dict(restitution=0.1, damping="kondic"),
+                                     dict(restitution=0.2, wall_rotation="free"),
+                                     dict(restitution=0.05, integrator="verlet", dt=0.01)],
+                         ids=["clipped", "kondic", "free-wall", "verlet"])  # fmt: skip
+def test_stable_dt_is_the_largest_dt_the_damping_check_accepts(changes):
+    """stable_dt(cfg) passes the integrator's damping check, 1.01 times it does not (the
+    message names it), whatever dt cfg has: e = 0.1 with Gear needs dt <= 0.00853."""
+    cfg = Config.unchecked(**changes)
+    limit = stable_dt(cfg)
+    assert 0 < limit < 0.1  # below a tenth of the collision time: this check decides
+    assert Config(**(changes | {"dt": limit})).dt == limit
+    assert stable_dt(cfg.replace(dt=limit)) == limit
+    refused = rf"'dt' = {1.01 * limit!r} is too large for integrator '{cfg.integrator}' with this"
+    with pytest.raises(ConfigError, match=refused) as err:
+        Config(**(changes | {"dt": 1.01 * limit}))
+    assert f"needs dt <= {limit:.3g} (docs/physics.md" in str(err.value)
+    if changes == dict(restitution=0.1):
+        assert limit == pytest.approx(0.00853, rel=1e-3)
+
+
+def test_default_dt_is_stable_and_damping_none_is_unbounded():
+    assert stable_dt(Config()) >= Config().dt
+    assert stable_dt(Config()) == pytest.approx(0.042, rel=0.02)  # docs/physics.md: a margin of 2
+    assert stable_dt(Config(damping="none")) == math.inf

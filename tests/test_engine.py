@@ -171,14 +171,16 @@ def test_free_wall_disk_spins_with_the_torque_impulse():
     assert abs(free.omega[0]) < abs(locked.omega[0])
 
 
-def gas(n=300, seed=3, **cfg):
+def gas(n=300, seed=3, speed=1.0, **cfg):
+    """n disks in a periodic box without walls, velocities and spins ~ 0.1 speed."""
     rng = np.random.default_rng(seed)
     r = np.where(rng.random(n) < 0.25, 0.625, 0.5)
     pos = random_placement(r, LX, 0.0, rng)
     vel = rng.normal(0, 0.1, (n, 2))
     vel -= vel.mean(0)
+    omega = rng.normal(0, 0.1, n)
     cfg = Config(**({"box_width": LX, "top_wall_particles": WALL, "threads": 1} | cfg))
-    return System(cfg, pos, r, np.zeros(n), velocities=vel, omega=rng.normal(0, 0.1, n))
+    return System(cfg, pos, r, np.zeros(n), velocities=speed * vel, omega=speed * omega)
 
 
 def momentum(s):
@@ -195,14 +197,14 @@ def test_momentum_conserved_in_periodic_box():
     s = gas()
     p0 = momentum(s)
     s.advance(5000)
-    assert np.abs(momentum(s) - p0).max() < 1e-12 * len(s.pos)
+    assert np.abs(momentum(s) - p0).max() < 1e-12 * len(s.positions)
 
 
 @pytest.mark.parametrize("integrator", ["gear", "verlet"])
 def test_energy_conserved_without_damping_and_friction(integrator):
     """A gas at speeds ~0.03 d/tau_c: about a thousand collisions in 1e4 steps."""
-    s = gas(damping="none", mu=0.0, k_t_over_k_n=0.0, integrator=integrator, dt=0.005)
-    s.g[1] *= 0.3
+    s = gas(speed=0.3, damping="none", mu=0.0, k_t_over_k_n=0.0, integrator=integrator,
+            dt=0.005)  # fmt: skip
     e0 = energy(s)
     collisions = 0
     for _ in range(100):
@@ -218,7 +220,8 @@ def test_static_contact_across_periodic_boundary_is_bitwise_the_same():
     a, b = across.contacts(), middle.contacts()  # forces of the starting positions
     assert len(a) == 1 and a.fn[0] > 0
     assert (a.fn[0], a.ft[0]) == (b.fn[0], b.ft[0])
-    np.testing.assert_array_equal(across.g[2], middle.g[2])
+    np.testing.assert_array_equal(across.accelerations, middle.accelerations)
+    assert np.all(across.accelerations[:, :2] != 0)  # pushed apart along the normal
 
 
 def test_contact_across_periodic_boundary_equals_contact_in_middle():
@@ -234,32 +237,43 @@ def test_contact_across_periodic_boundary_equals_contact_in_middle():
         assert a.ft[0] == pytest.approx(b.ft[0], rel=1e-12, abs=0)
 
 
+def assert_same_trajectory(runs, steps, every):
+    """Advance both runs `steps` in chunks of `every`: after each, the same bits of every
+    particle's kinematics and acceleration and of every contact and its forces."""
+    a, b = runs
+    for _ in range(steps // every):
+        a.advance(every)
+        b.advance(every)
+        for name in ("positions", "velocities", "omega", "accelerations"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        ca, cb = a.contacts(), b.contacts()
+        assert len(ca) > 0  # colliding
+        for name in ("i", "j", "fn", "ft"):
+            np.testing.assert_array_equal(getattr(ca, name), getattr(cb, name), err_msg=name)
+
+
 def test_neighbour_lists_do_not_change_the_trajectory():
     """Histories survive rebuilds: a tiny skin (constant rebuilds) gives the same bits."""
     runs = [gas(skin=skin) for skin in (0.02, 0.6)]
-    for s in runs:
-        s.advance(3000)
-    np.testing.assert_array_equal(runs[0].g, runs[1].g)
+    assert runs[0].max_contacts < runs[1].max_contacts  # the lists do differ
+    assert_same_trajectory(runs, 3000, 500)
 
 
 def test_threads_do_not_change_the_trajectory():
-    runs = [gas(threads=t) for t in (1, 2)]
-    for s in runs:
-        s.advance(2000)
-    np.testing.assert_array_equal(runs[0].g, runs[1].g)
+    assert_same_trajectory([gas(threads=t) for t in (1, 2)], 2000, 500)
 
 
 def test_pair_list_matches_brute_force():
     s = gas()
     s.advance(100)
-    pos, r = s.pos, s.cell.radii
+    pos, r = s.positions, s.cell.radii
     d = pos[:, None, :] - pos[None, :, :]
     d[..., 0] -= LX * np.round(d[..., 0] / LX)
     close = np.hypot(d[..., 0], d[..., 1]) < r[:, None] + r[None, :] + s.cfg.skin
     i, j = np.nonzero(np.triu(close, 1))
-    listed = set(zip(s.pi.tolist(), s.pj.tolist(), strict=True))
-    moved = np.hypot(*(pos[: s.n_sys] - s.ref_pos).T).max()
-    assert moved <= s.cfg.skin / 2
+    listed = set(zip(*(pair.tolist() for pair in s.pairs), strict=True))
+    assert len(listed) == s.max_contacts
+    assert 0 < s.displacement_since_rebuild <= s.cfg.skin / 2
     overlap = np.triu(np.hypot(d[..., 0], d[..., 1]) < r + r[:, None], 1)
     touching = set(zip(*np.nonzero(overlap), strict=True))
     assert touching <= listed  # every touching pair is in the list
@@ -308,11 +322,11 @@ def oscillator_error(dt, integrator):
     )
     x = np.array([[1.0, 1.0], [3.0, 30.0]])
     s = System(cfg, x, [0.5, 0.5], [SYSTEM, TOP])
-    s.attach_spring()
-    s.clock[1] += 1.0  # the anchor one unit ahead: x(t) = x0 + 1 - cos t
-    s.gw[2, 0, 0] = dt**2 / 2  # exact start: second derivative 1, fourth -1
+    s.attach_spring(stretch=1.0)  # the anchor one unit ahead: x(t) = x0 + 1 - cos t
+    s.set_accelerations()  # exact start: second derivative 1 (the spring's pull), fourth -1
+    assert s.wall.spring_force == 1.0 and s.wall.ax == pytest.approx(1.0, rel=1e-15)
     if integrator == "gear":
-        s.gw[4, 0, 0] = -(dt**4) / 24
+        s.set_wall_derivative(4, (-1.0, 0.0))
     n = round(2 * math.pi / dt)
     s.advance(n)
     t = n * dt
@@ -350,10 +364,9 @@ def test_top_wall_settles_where_contacts_balance_pressure():
         ek, ep = s.energies()
         if ek < 1e-7 * ep:
             break
-    w = s.wall
-    c = s.contacts()
+    frame = s.frame()
+    w, c, pos = frame.wall, frame.contacts, frame.positions
     top = s.cell.kind[c.j] == TOP
-    pos = s.pos
     n = pos[c.i] - pos[c.j]
     n[:, 0] -= cfg.box_width * np.round(n[:, 0] / cfg.box_width)
     n /= np.hypot(*n.T)[:, None]

@@ -54,6 +54,29 @@ def test_main_job_refuses_a_folder_of_another_config(tmp_path, capsys):
     assert "another config" in capsys.readouterr().err
 
 
+def test_main_job_refuses_a_damaged_finished_run_instead_of_overwriting_it(tmp_path, capsys):
+    """A finished run (no checkpoint left) cut short is not simulated again over what is
+    intact in it: the job says what is intact and how to salvage it, and leaves the file
+    as it was. Cut so short that nothing can be read, it is simulated again."""
+    out = tmp_path / "job"
+    job = ["run", "-o", str(out), "-q", "--no-forecast", *TINY]
+    assert main(job) == 0
+    run = out / "run.h5"
+    whole = run.read_bytes()
+    assert not checkpoint_path(run).exists()
+    run.write_bytes(whole[: int(0.9 * len(whole))])  # the wall series is intact
+    capsys.readouterr()
+    assert main(job) == 2
+    err = capsys.readouterr().err
+    assert f"{run}: cut short" in err and "intact: the wall series" in err
+    assert f"stickslip salvage {run}" in err
+    assert run.read_bytes() == whole[: int(0.9 * len(whole))]
+    run.write_bytes(whole[: int(0.3 * len(whole))])  # nothing intact: nothing to lose
+    assert main(job) == 0
+    with open_run(run) as again:
+        assert "production" in [p["name"] for p in again.phases]
+
+
 @pytest.mark.slow
 def test_demo_preset_sticks_and_slips(tmp_path):
     """The demo cell, half its production (5e4 tau_c; the whole preset gives 91-114

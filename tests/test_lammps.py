@@ -7,7 +7,6 @@ import pytest
 
 from stickslip.backends import lammps as backend
 from stickslip.config import Config, load
-from stickslip.dem.contact import DT, pair_forces
 from stickslip.dem.system import System
 from stickslip.errors import StickslipError
 from stickslip.forecast import strided_measures
@@ -28,7 +27,7 @@ def bed():
     system = System.from_config(cfg)
     system.advance(6000)
     rng = np.random.default_rng(7)
-    n = system.n_sys
+    n = system.cell.n_system
     velocities, omega = system.velocities, system.omega
     velocities[:n] = rng.normal(0.0, 0.02, (n, 2))
     omega[:n] = rng.normal(0.0, 0.05, n)
@@ -41,18 +40,12 @@ def both_engines(cfg, positions, radii, kind, velocities, omega):
             backend.LammpsSystem(*args, velocities=velocities, omega=omega))  # fmt: skip
 
 
-def zero_history_law(system: System) -> dict:
-    """Our contact law (dem.contact) on the system's state with zero histories and no
-    history increment: {(i, j): (fn, ft)} of the touching pairs."""
-    par = system.par.copy()
-    par[DT] = 0.0
-    p = len(system.pi)
-    fx, fy, fn, ft = (np.zeros(p) for _ in range(4))
-    pair_forces(system.pos, system.vel, system.omg, system.radius, system.coef, system.n_sys,
-                system.pi, system.pj, np.zeros(p), par, fx, fy, fn, ft,
-                np.zeros(p, np.uint8))  # fmt: skip
-    return dict(zip(zip(system.pi.tolist(), system.pj.tolist(), strict=True),
-                    zip(fn, ft, strict=True), strict=True))  # fmt: skip
+def zero_history_law(cfg, *state):
+    """Our contact law (dem.contact) on a state with zero histories and no history
+    increment: the contacts our engine evaluates there without the tangential spring
+    (k_t = 0 leaves F_t = -gamma_t m_eff v_t, clipped at the Coulomb limit, and F_n as it is)."""
+    return System(cfg.replace(k_t_over_k_n=0.0), *state[:3], velocities=state[3],
+                  omega=state[4]).contacts()  # fmt: skip
 
 
 @needs_lammps
@@ -69,8 +62,11 @@ def test_contact_forces_at_step_0_equal_ours(bed, damping):
     # tangential: LAMMPS's step 0 adds nothing to the (zero) history, ours adds v_t dt,
     # so compare with our law at zero history; where the dashpot alone exceeds mu F_n,
     # LAMMPS sets F_t = 0 for a zero history, our law puts F_t on the Coulomb limit
-    law = zero_history_law(ours)
-    fn0, ft0 = np.array([law[k] for k in zip(b.i.tolist(), b.j.tolist(), strict=True)]).T
+    law = zero_history_law(cfg.replace(damping=damping, top_wall_mass=1e12), *state)
+    np.testing.assert_array_equal(law.i, b.i)
+    np.testing.assert_array_equal(law.j, b.j)
+    np.testing.assert_array_equal(law.fn, a.fn)  # the normal force knows nothing of k_t
+    fn0, ft0 = law.fn, law.ft
     mu = np.where(b.is_wall, cfg.mu_wall, cfg.mu)
     at_limit = np.abs(ft0) == mu * fn0
     assert 10 < at_limit.sum() < len(b) - 10
@@ -95,9 +91,10 @@ def test_stored_contacts_are_the_forces_lammps_applied(bed):
     total = np.zeros_like(pos)
     np.add.at(total, c.i, on_i)
     np.add.at(total, c.j, -on_i)
-    applied = system._gather("f", 3)[:, :2]
-    scale = np.abs(applied[: system.n_sys]).max()
-    np.testing.assert_allclose(total[: system.n_sys], applied[: system.n_sys], atol=1e-12 * scale)
+    applied, n = system.system_forces, system.cell.n_system
+    assert applied.shape == (n, 2)
+    scale = np.abs(applied).max()
+    np.testing.assert_allclose(total[:n], applied, atol=1e-12 * scale)
     wall, top = frame.wall, system.cell.kind == TOP
     assert wall.anchor - wall.x > 1e-3  # the spring pulls
     force_x = total[top, 0].sum() + cfg.k_s * (wall.anchor - wall.x)

@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -21,7 +23,7 @@ from stickslip.measures import (
     wasserstein,
     write_table,
 )
-from stickslip.measures.networks import wall_touching
+from stickslip.measures.networks import MeasureError, wall_touching
 
 EXPECTED_COLUMNS = (
     "time, wall_x, wall_y, wall_vx, wall_ax, spring_force, Z, Ft_Fn, RMN, TP0, TP1, W2B0, "
@@ -154,3 +156,27 @@ def test_warm_up_measures_a_tiny_frame_pair():
     from stickslip.measures.pipeline import warm_up
 
     warm_up()  # compiles every measure kernel; must not depend on a simulation
+
+
+def test_rows_measured_aside_raise_what_measuring_raises():
+    """A row measured in the second process raises the error measuring it here raises
+    (a negative normal force names the contact), and the next rows are still measured."""
+    from stickslip.measures.aside import AsideMeasurer
+    from stickslip.measures.strided import measured, pair_row
+
+    cell, frames = lattice_frames(n_frames=2, seed=3)
+    bad = dataclasses.replace(frames[1], contacts=dataclasses.replace(
+        frames[1].contacts, fn=-frames[1].contacts.fn))  # fmt: skip
+    with pytest.raises(MeasureError) as here:
+        measured(cell, bad)
+    aside = AsideMeasurer(cell)
+    try:
+        aside.submit(frames[0], bad)
+        aside.submit(frames[0], frames[1])
+        with pytest.raises(MeasureError) as there:
+            aside.result()
+        assert str(there.value) == str(here.value)
+        expected = pair_row(cell, measured(cell, frames[0]), measured(cell, frames[1]))
+        np.testing.assert_array_equal(aside.result(), expected)
+    finally:
+        aside.stop()

@@ -110,21 +110,23 @@ if {compiled!r}:  # die in the compiled production, right after a call's samples
         die()
         return full
     System.record = record_then_die
-    simulate(cfg, sys.argv[1], progress=False)
+    simulate(cfg, sys.argv[1], progress=False, measure_aside={aside!r})
 else:  # die in the per-sample production that observers get
     simulate(cfg, sys.argv[1], progress=False, observers=(die,))
 """
 
 
-@pytest.mark.parametrize("kill_at,compiled,every", [(5, False, 20), (57, False, 20),
-                                                    (20, True, 20), (20, True, 21)])  # fmt: skip
-def test_resume_after_kill_equals_uninterrupted_run(tmp_path, kill_at, compiled, every):
+@pytest.mark.parametrize("kill_at,compiled,every,aside", [
+    (5, False, 20, False), (57, False, 20, False), (20, True, 20, False), (20, True, 21, False),
+    (20, True, 21, True)])  # fmt: skip
+def test_resume_after_kill_equals_uninterrupted_run(tmp_path, kill_at, compiled, every, aside):
     # checkpoint_every 21: a checkpoint falls between the two frames of a measure row
     cfg = tiny(checkpoint_every=every)
     whole = simulate(cfg, tmp_path / "whole.h5", progress=False)
     killed = tmp_path / "killed.h5"
     changed = TINY | {"checkpoint_every": every}
-    script = textwrap.dedent(KILLER.format(cfg=changed, kill_at=kill_at, compiled=compiled))
+    script = textwrap.dedent(KILLER.format(cfg=changed, kill_at=kill_at, compiled=compiled,
+                                           aside=aside))  # fmt: skip
     proc = subprocess.run([sys.executable, "-c", script, str(killed)], capture_output=True)
     assert proc.returncode == 9, proc.stderr.decode()
     assert checkpoint_path(killed).exists()
@@ -134,7 +136,7 @@ def test_resume_after_kill_equals_uninterrupted_run(tmp_path, kill_at, compiled,
             assert run.n_samples > meta["progress"]["samples"] > 0
         if every == 21:  # resumed from the first frame of the measure row of sample 20
             assert meta["progress"]["samples"] == 21
-    simulate(cfg, killed, resume=True, progress=False)
+    simulate(cfg, killed, resume=True, progress=False, measure_aside=aside)
     a, b = all_datasets(whole), all_datasets(killed)
     assert a.keys() == b.keys()
     for name in a:
@@ -150,9 +152,12 @@ def test_rows_measured_in_production_equal_replayed_rows(tmp_path):
     made = strided_measures(path, 3)
     assert made["sample"].tolist() == list(range(0, 94, 3))
     assert strided_measures(path, 2)["sample"].tolist() == list(range(0, 94, 2))  # replayed
-    rows_path(path).rename(tmp_path / "aside.npz")
+    rows_path(path).rename(tmp_path / "kept.npz")
     replayed = strided_measures(path, 3)
     pd.testing.assert_frame_equal(made, replayed, check_exact=True)
+    aside = simulate(cfg, tmp_path / "aside.h5", progress=False, measure_every=3,
+                     measure_aside=True)  # fmt: skip
+    pd.testing.assert_frame_equal(made, strided_measures(aside, 3), check_exact=True)
     assert not made[["W2B0", "W2B1", "r_bc", "Z"]].isna().any().any()
     no_rows = simulate(cfg, tmp_path / "plain.h5", progress=False, measure_every=0)
     assert not rows_path(no_rows).exists()

@@ -280,15 +280,6 @@ def test_w2_of_network_diagrams():
         assert wasserstein(pa[k], pb[k]) == pytest.approx(_w2_reference(pa[k], pb[k]), rel=1e-12)
 
 
-def _kernel_w2(a, b, nearest):
-    from stickslip.measures._topology_kernels import w2_squared_kernel
-
-    cols = [np.ascontiguousarray(x) for x in (a[:, 0], a[:, 1], b[:, 0], b[:, 1])]
-    w2sq, rounds, _ = w2_squared_kernel(*cols, nearest, 1000)
-    assert rounds >= 1
-    return float(np.sqrt(max(w2sq, 0.0))), rounds
-
-
 def test_w2_of_decorrelated_network_diagrams():
     # the hard case: the forces of the second frame are unrelated to the first (inside a
     # slip), so optimal partners are far apart and the certificate needs several rounds
@@ -300,8 +291,9 @@ def test_w2_of_decorrelated_network_diagrams():
         pa, pb = persistence(n, edges, w), persistence(n, eb, wb)
         ref = _w2_reference(pa[0], pb[0])
         assert wasserstein(pa[0], pb[0]) == pytest.approx(ref, rel=1e-12)
+        assert np.any(pa[0][:, 1]) and np.any(pb[0][:, 1])  # the general (certified) solver
         for nearest in (1, 3, 40):  # any candidate set: the same optimum, warm-started rounds
-            assert _kernel_w2(pa[0], pb[0], nearest)[0] == pytest.approx(ref, rel=1e-12)
+            assert wasserstein(pa[0], pb[0], nearest=nearest) == pytest.approx(ref, rel=1e-12)
 
 
 def test_w2_uncorrelated_and_degenerate_diagrams():
@@ -314,6 +306,7 @@ def test_w2_uncorrelated_and_degenerate_diagrams():
     cases = [(big_a, big_b), (ties_a, ties_b), (same, same[:7]), (same[:1], big_a)]
     for a, b in cases:
         ref = _w2_reference(a, b)
+        assert np.any(a[:, 1]) or np.any(b[:, 1])  # the general (certified) solver
         assert wasserstein(a, b) == pytest.approx(ref, rel=1e-12, abs=1e-300)
-        w2, rounds = _kernel_w2(a, b, 1)
+        w2 = wasserstein(a, b, nearest=1)  # one candidate each: the certificate adds the rest
         assert w2 == pytest.approx(ref, rel=1e-12, abs=1e-300)

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import tomli_w
 
-from stickslip.dem.damping import DAMPINGS, fastest_contact_mode, stable_dt
+from stickslip.dem.damping import DAMPINGS, fastest_contact_mode
+from stickslip.dem.damping import stable_dt as _mode_stable_dt
 from stickslip.errors import ConfigError
 
 PRESETS = ("paper", "demo")
@@ -322,9 +323,9 @@ def _checks(cfg: Config):
         ),
     )
     yield "integrator", cfg.integrator in ("gear", "verlet"), "must be 'gear' or 'verlet'"
-    if cfg.integrator in ("gear", "verlet") and cfg.damping in DAMPINGS and 0 < cfg.restitution < 1:
+    if _has_damped_mode(cfg):
         mode = damped_mode(cfg)
-        limit = stable_dt(cfg.integrator, mode)
+        limit = stable_dt(cfg)
         yield (
             "dt",
             cfg.dt <= limit,
@@ -348,6 +349,27 @@ def _checks(cfg: Config):
         cfg.preparation in PREPARATIONS,
         f"must be one of {', '.join(map(repr, PREPARATIONS))}",
     )
+
+
+def stable_dt(cfg: Config) -> float:
+    """The largest dt (tau_c) at which cfg's integrator is stable with its damping: the
+    check that refuses "'dt' = ... is too large for integrator ... with this damping"
+    accepts exactly dt <= stable_dt(cfg) (docs/physics.md, stability). It does not
+    depend on cfg.dt, so it also serves a Config.unchecked. inf where no damped mode
+    bounds dt (damping = "none") or the values it needs are invalid (other checks
+    refuse those). validate also needs dt <= collision_time(cfg) / 10."""
+    if not _has_damped_mode(cfg):
+        return math.inf
+    return _mode_stable_dt(cfg.integrator, damped_mode(cfg))
+
+
+def _has_damped_mode(cfg: Config) -> bool:
+    """Whether damped_mode(cfg) and the integrator's bound are defined: a known
+    integrator and damping, 0 < e < 1, a finite k_n > 0, large_diameter > 0 (validate
+    refuses the last two before it reaches the stability check)."""
+    return (cfg.integrator in ("gear", "verlet") and cfg.damping in DAMPINGS
+            and 0 < cfg.restitution < 1 and 0 < cfg.k_n < math.inf
+            and cfg.large_diameter > 0)  # fmt: skip
 
 
 def damped_mode(cfg: Config) -> float:

@@ -7,7 +7,8 @@ its last row. The table equals `measure_table` over the whole run, bit for bit.
 
 `sweep` runs one simulation per point of a grid over config keys, each a task writing
 its own run file (resumed if a checkpoint exists, skipped if complete), and summarises
-every run's slips and regime in one table.
+every run's slips and regime in one table. `run_trial_seed` is the calibration study's
+task (stickslip.calibrate): one seed of a trial through `run_point`, as a slip record.
 
 Dask (``pip install "stickslip[dask]"``) is imported only when these functions run.
 """
@@ -16,8 +17,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import fcntl
 import itertools
 import logging
+import time
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -212,6 +215,41 @@ def run_point(cfg: Config, path, detection: SlipDetection | None = None) -> dict
         simulate(cfg, path, resume=resume, progress=False)
         status = "resumed" if resume else "ran"
     return {"run": path.name, "status": status} | run_summary(path, detection)
+
+
+def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
+    """One run of a calibration trial (a Dask task of stickslip.calibrate.study):
+    simulate via run_point (resumed from its checkpoint, skipped if complete) and return
+    its slip record (calibrate.objective.run_record) with seed, regime, run status and
+    wall_s (s). A StickslipError or ValueError, e.g. an unstable run, is returned as
+    ``error`` (one line) instead of raised."""
+    # here, not above: stickslip.calibrate imports this module
+    from stickslip.analysis import run_events
+    from stickslip.calibrate.objective import run_record
+    from stickslip.calibrate.spec import counted_time
+
+    start = time.perf_counter()
+    try:
+        with _exclusive(Path(path)):
+            summary = run_point(cfg, path, detection)
+        record = run_record(run_events(path, detection), counted_time(cfg))
+        record |= {"regime": summary["regime"], "run_status": summary["status"], "error": ""}
+    except (StickslipError, ValueError) as exc:
+        record = {"error": f"{type(exc).__name__}: {exc}".replace("\n", " ")}
+    return record | {"seed": cfg.seed, "run": Path(path).name,
+                     "wall_s": time.perf_counter() - start}  # fmt: skip
+
+
+@contextlib.contextmanager
+def _exclusive(path: Path):
+    """Hold an exclusive lock on ``path``.lock: a run a killed study left running on a
+    cluster's worker finishes before its resubmitted task reads or resumes the file."""
+    with open(path.with_name(path.name + ".lock"), "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def _sweep_error(path, message: str) -> StickslipError:

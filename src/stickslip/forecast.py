@@ -22,6 +22,8 @@ import pandas as pd
 from tqdm import tqdm
 
 from stickslip.analysis import run_events, windows
+from stickslip.auc import BATCH as AUC_BATCH
+from stickslip.auc import roc_auc
 from stickslip.checkpoint import atomic_replace
 from stickslip.config import from_dict
 from stickslip.events import SlipEvents
@@ -436,18 +438,13 @@ def _bootstrap(y: np.ndarray, cycle: np.ndarray, scores: dict, n: int = 200,
                seed: int = 0) -> dict:  # fmt: skip
     """95 % intervals of the test AUC by resampling test cycles, and per set the fraction
     of resamples in which it beats both baselines' AUC (same resample)."""
-    from sklearn.metrics import roc_auc_score
-
-    rng = np.random.default_rng(seed)
-    groups = list(pd.Series(np.arange(y.size)).groupby(cycle).indices.values())
     draws = {name: [] for name in scores}
-    for _ in range(n):
-        idx = np.concatenate([groups[i] for i in rng.integers(0, len(groups), len(groups))])
-        if y[idx].min() == y[idx].max():
-            continue
+    for weights in _resample_weights(cycle, n, seed):
         for name, s in scores.items():
-            draws[name].append(roc_auc_score(y[idx], s[idx]))
-    arr = {k: np.asarray(v) for k, v in draws.items()}
+            draws[name].append(roc_auc(y, s, weights))
+    draws = {k: np.concatenate(v) for k, v in draws.items()}
+    both = np.all([np.isfinite(v) for v in draws.values()], axis=0)  # both classes drawn
+    arr = {k: v[both] for k, v in draws.items()}
     if not all(v.size for v in arr.values()):
         return {}
     best_base = np.max([arr[b] for b in BASELINES if b in arr], axis=0)
@@ -456,14 +453,24 @@ def _bootstrap(y: np.ndarray, cycle: np.ndarray, scores: dict, n: int = 200,
             for name, v in arr.items()}  # fmt: skip
 
 
+def _resample_weights(cycle: np.ndarray, n: int, seed: int, batch: int = AUC_BATCH):
+    """n resamples of the cycles with replacement, as (batch, rows) arrays of row weights:
+    how often each row's cycle was drawn (a resample's rows, as a multiset)."""
+    rng = np.random.default_rng(seed)
+    labels, row_cycle = np.unique(cycle, return_inverse=True)
+    counts = np.zeros((n, labels.size))
+    for k in range(n):
+        np.add.at(counts[k], rng.integers(0, labels.size, labels.size), 1.0)
+    for k in range(0, n, batch):
+        yield counts[k : k + batch][:, row_cycle]
+
+
 def grouped_importance(model, X: pd.DataFrame, y: np.ndarray, repeats: int = 3,
                        seed: int = 0) -> dict[str, float]:  # fmt: skip
     """Permutation importance per measure: the mean drop of the AUC on (X, y) when all of
     a measure's features are shuffled together, rows permuted jointly."""
-    from sklearn.metrics import roc_auc_score
-
     rng = np.random.default_rng(seed)
-    base = roc_auc_score(y, model.predict_proba(X)[:, 1])
+    base = roc_auc(y, model.predict_proba(X)[:, 1])
     groups = pd.Series(range(X.shape[1])).groupby([_measure_of(c) for c in X.columns]).indices
     out = {}
     for measure, cols in groups.items():
@@ -472,7 +479,7 @@ def grouped_importance(model, X: pd.DataFrame, y: np.ndarray, repeats: int = 3,
             Xp = X.copy()
             perm = rng.permutation(len(X))
             Xp.iloc[:, cols] = X.iloc[perm, cols].to_numpy()
-            drops.append(base - roc_auc_score(y, model.predict_proba(Xp)[:, 1]))
+            drops.append(base - roc_auc(y, model.predict_proba(Xp)[:, 1]))
         out[str(measure)] = float(np.mean(drops))
     return dict(sorted(out.items(), key=lambda kv: -kv[1]))
 

@@ -26,7 +26,7 @@ from stickslip.config import Config, from_dict, same_physics
 from stickslip.errors import StickslipError
 from stickslip.events import SlipEvents
 from stickslip.measures.pipeline import COLUMNS
-from stickslip.run import MEASURE_EVERY, checkpoint_path, is_complete, simulate
+from stickslip.run import MEASURE_EVERY, checkpoint_path, is_finished, simulate, spare_core
 from stickslip.store import open_run
 
 WINDOW = 100  # samples before each onset (20 tau_c at the paper's sampling)
@@ -61,7 +61,7 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     run_path = out / "run.h5"
-    simulate_stage(cfg, run_path, progress)
+    simulate_stage(cfg, run_path, progress, aside=forecast and spare_core(cfg))
     events = run_events(run_path)
     events.table.to_csv(out / "events.csv", index=False)
     table = window_measures(run_path, out / "measures.parquet", events, progress)
@@ -88,28 +88,22 @@ def run_duration(run_path) -> float:
         return float(t[-1] - t[0]) if len(t) else 0.0
 
 
-def simulate_stage(cfg: Config, run_path: Path, progress: bool) -> str:
+def simulate_stage(cfg: Config, run_path: Path, progress: bool, aside: bool = False) -> str:
     """Simulate into run_path unless it holds the complete run of cfg: 'reused' (complete,
     same config), 'resumed' (from its checkpoint) or 'ran' (from the start; also when a
-    run killed before its first checkpoint left an unreadable file)."""
+    run killed before its first checkpoint left an unreadable file). A finished run that is
+    damaged but in part readable raises (DamagedRunError), so it is salvaged, not lost.
+    aside: measure the forecast's rows in a second process (run.simulate)."""
     ckpt = checkpoint_path(run_path)
     if run_path.exists() and not ckpt.exists():
-        if _complete(run_path):
+        if is_finished(run_path):
             _check_same_config(cfg, run_path)
             return "reused"
-        simulate(cfg, run_path, force=True, progress=progress)
+        simulate(cfg, run_path, force=True, progress=progress, measure_aside=aside)
         return "ran"
     resume = run_path.exists() or ckpt.exists()
-    simulate(cfg, run_path, resume=resume, progress=progress)
+    simulate(cfg, run_path, resume=resume, progress=progress, measure_aside=aside)
     return "resumed" if resume else "ran"
-
-
-def _complete(run_path: Path) -> bool:
-    """Whether the run file holds a finished run (False when it cannot be read)."""
-    try:
-        return is_complete(run_path)
-    except StickslipError:
-        return False
 
 
 def _check_same_config(cfg: Config, run_path: Path) -> None:

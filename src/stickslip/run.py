@@ -26,6 +26,7 @@ Under mpirun every rank runs the protocol; only rank 0 writes the file.
 from __future__ import annotations
 
 import dataclasses
+import os
 import tomllib
 from collections.abc import Callable
 from pathlib import Path
@@ -37,6 +38,7 @@ from stickslip.checkpoint import load_checkpoint, save_checkpoint
 from stickslip.config import Config, from_dict, same_physics
 from stickslip.dem import record
 from stickslip.dem.system import System
+from stickslip.dem.threads import engine_threads
 from stickslip.engine import Engine
 from stickslip.errors import StickslipError
 from stickslip.frame import Frame
@@ -77,7 +79,8 @@ class Simulation:
     engine: "stickslip" (stickslip.dem) or "lammps" (stickslip.backends.lammps).
     measure_every: the stride of the forecast's measure rows, measured during production
     into the run's sidecar (stickslip.measures.strided); 0: none. Only the stickslip
-    engine measures them.
+    engine measures them. measure_aside: measure them in a second process, beside the
+    engine (for a spare core: see `spare_core`); the same rows either way.
     """
 
     def __init__(
@@ -89,6 +92,7 @@ class Simulation:
         progress: bool = True,
         engine: str = "stickslip",
         measure_every: int = MEASURE_EVERY,
+        measure_aside: bool = False,
     ):
         if engine not in ENGINES:
             raise StickslipError(f"unknown engine {engine!r} (choose from {', '.join(ENGINES)})")
@@ -104,6 +108,7 @@ class Simulation:
         self.at = Progress()
         self.measure_every = int(measure_every) if engine == "stickslip" else 0
         self.rows: RowRecorder | None = None
+        self.measure_aside = bool(measure_aside)
         self._phases = {"relax": self._relax, "prepare": self._prepare,
                         "discard": self._discard, "production": self._production}  # fmt: skip
 
@@ -134,7 +139,8 @@ class Simulation:
             except StickslipError as exc:
                 failure = exc
             if self.measure_every and failure is None:
-                self.rows = RowRecorder.fresh(self.path, *self._rows_args())
+                self.rows = RowRecorder.fresh(self.path, *self._rows_args(),
+                                              **self._rows_options())  # fmt: skip
         else:  # an MPI rank other than 0 writes nothing
             self.writer, self.observers, self.show_progress = _NullWriter(), (), False
         self._all_ranks_stop_on(failure)
@@ -178,7 +184,8 @@ class Simulation:
             self.path, self.at.samples, self.at.frames, n_phases=self.at.phase
         )
         if self.measure_every:
-            self.rows = RowRecorder.resumed(self.path, *self._rows_args(), done=self.at.samples)
+            self.rows = RowRecorder.resumed(self.path, *self._rows_args(), done=self.at.samples,
+                                            **self._rows_options())  # fmt: skip
             if self.rows is not None and self.at.name == "production":
                 self.rows.after_sample(self.at.samples, self.system.frame)
 
@@ -186,6 +193,9 @@ class Simulation:
         """What a RowRecorder of this run is made with, after its path."""
         return (self.system.cell, self.measure_every, self.cfg.samples,
                 identity(self.cfg.to_dict()))  # fmt: skip
+
+    def _rows_options(self) -> dict:
+        return {"aside": self.measure_aside}
 
     # ---- running ------------------------------------------------------------------------
     def run(self) -> Path | None:
@@ -196,6 +206,8 @@ class Simulation:
                 self._phases[self.at.name]()
                 self._end_phase()
         finally:
+            if self.rows is not None:
+                self.rows.stop()
             if self.writer is not None:
                 self.writer.close()
         if isinstance(self.writer, _NullWriter):
@@ -235,7 +247,7 @@ class Simulation:
         cfg = self.cfg
         self.system.drive_speed = cfg.v_s
         in_place = self.system.records_in_place and not self.observers
-        if self.rows is not None:
+        if self.rows is not None and not self.measure_aside:
             warm_up()  # compile the measures before the bar starts timing
         with self._bar(cfg.samples * cfg.sample_every) as bar:
             while self.at.samples < cfg.samples:
@@ -368,6 +380,13 @@ def _made_by_lammps(path: Path) -> bool:
         return False
 
 
+def spare_core(cfg: Config) -> bool:
+    """Whether a run of cfg leaves a core of this process's idle: its engine runs one
+    thread (dem.threads) and the process may use more than one core."""
+    usable = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else range(os.cpu_count() or 1)
+    return len(usable) > 1 and engine_threads(cfg.threads, cfg.n_particles) == 1
+
+
 def is_finished(path) -> bool:
     """Whether a run file holds a finished run; False also if nothing in it can be read
     (killed while it was being created, it holds nothing to keep). A damaged file that
@@ -394,12 +413,13 @@ def simulate(
     observers=(),
     engine: str = "stickslip",
     measure_every: int = MEASURE_EVERY,
+    measure_aside: bool = False,
 ) -> Path | None:
     """Run the whole protocol of cfg into the trajectory file `path`; returns the path
-    (None on the MPI ranks of a LAMMPS run that do not write). measure_every: see
-    Simulation."""
+    (None on the MPI ranks of a LAMMPS run that do not write). measure_every,
+    measure_aside: see Simulation."""
     sim = Simulation(cfg, path, observers=observers, progress=progress, engine=engine,
-                     measure_every=measure_every)  # fmt: skip
+                     measure_every=measure_every, measure_aside=measure_aside)  # fmt: skip
     if resume:
         sim.resume()
     else:

@@ -371,6 +371,12 @@ class LammpsSystem:
         frame = self.frame()
         return None if frame is None else frame.contacts
 
+    @property
+    def system_forces(self) -> np.ndarray:
+        """(n_system, 2) force LAMMPS applied to each system disk in the last step (the
+        contacts' sum, as it integrated them), by particle index; on every rank."""
+        return self._gather("f", 3)[: self.n_sys, :2].copy()
+
     def _gather(self, name: str, count: int) -> np.ndarray:
         data = self._lmp.gather_atoms(name, 1, count)
         return np.ctypeslib.as_array(data).reshape(-1, count)

@@ -14,9 +14,8 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from stickslip.config import Config, damped_mode, from_dict, read_study_file
+from stickslip.config import Config, from_dict, read_study_file, stable_dt
 from stickslip.config import load as load_config
-from stickslip.dem.damping import stable_dt
 from stickslip.errors import ConfigError, StickslipError
 from stickslip.events import SlipDetection
 
@@ -37,7 +36,6 @@ DERIVED = ("top_wall_spacing",)
 # config keys a trial's protocol sets: neither searched nor fixed in [set]
 PROTOCOL_CONFIG = ("prepare_steps", "discard_steps", "samples", "frame_every", "threads", "seed")
 CONFIG_KEYS = tuple(f.name for f in dataclasses.fields(Config))
-STABLE_PROBE_DT = 1e-4  # tau_c: stable for any damping a spec can ask for
 
 
 class SpecError(StickslipError, ValueError):
@@ -216,8 +214,8 @@ def _bounds(path, name: str, entry: dict, kind: str) -> tuple[str, list]:
     return form, [low, high]
 
 
-def _param(path, name: str, entry, base: Config, fixed_derived: dict,
-           middles: dict) -> Param:  # fmt: skip
+def _param(path, name: str, entry, base: Config, fixed_derived: dict, middles: dict,
+           dt_cap: float | None) -> Param:  # fmt: skip
     if name not in CONFIG_KEYS and name not in DERIVED:
         raise _fail(path, f"unknown parameter '{name}' (a config key, or one of: "
                           f"{', '.join(DERIVED)})")  # fmt: skip
@@ -255,19 +253,22 @@ def _param(path, name: str, entry, base: Config, fixed_derived: dict,
         except ConfigError as exc:
             raise _fail(path, f"[params.{name}] {str(exc).split(': ', 1)[-1]}") from None
     for end in ends:
-        _check_derived(path, f"[params.{name}]", base, fixed_derived | middles | end)
+        _check_derived(path, f"[params.{name}]", base, fixed_derived | middles | end, dt_cap)
     return param
 
 
-def _check_derived(path, where: str, base: Config, values: dict) -> None:
-    """A config built from `values` on `base` must be valid (a bound or a choice)."""
+def _check_derived(path, where: str, base: Config, values: dict,
+                   dt_cap: float | None = None) -> None:  # fmt: skip
+    """A config built from `values` on `base` must be valid (a bound or a choice; with
+    dt_cap, at the stable dt of apply_values)."""
     try:
-        apply_values(base, values)
+        apply_values(base, values, dt_cap)
     except ConfigError as exc:
         raise _fail(path, f"{where}: {str(exc).split(': ', 1)[-1]}") from None
 
 
-def _params(path, data: dict, base: Config, fixed_derived: dict) -> tuple[Param, ...]:
+def _params(path, data: dict, base: Config, fixed_derived: dict,
+            dt_cap: float | None) -> tuple[Param, ...]:  # fmt: skip
     table = _table(path, data, "params")
     if not table:
         raise _fail(path, "[params] is empty: name at least one parameter to search")
@@ -279,7 +280,7 @@ def _params(path, data: dict, base: Config, fixed_derived: dict) -> tuple[Param,
     # narrow box needs fewer top-wall disks: top_wall_spacing decides how many)
     middles = {name: sum(entry["bounds"]) / 2 for name, entry in table.items()
                if name in DERIVED and _pair_of_numbers(entry)}  # fmt: skip
-    return tuple(_param(path, name, entry, base, fixed_derived, middles)
+    return tuple(_param(path, name, entry, base, fixed_derived, middles, dt_cap)
                  for name, entry in table.items())  # fmt: skip
 
 
@@ -375,8 +376,8 @@ def load_spec(spec_toml) -> Spec:
     data = _read(path)
     base, fixed_derived = _base(path, data)
     shear, count, seeds, stable = _protocol(path, data, base)
-    checked_on = base.replace(dt=STABLE_PROBE_DT) if stable else base  # dt set per trial
-    params = _params(path, data, checked_on, fixed_derived)
+    # dt = "stable": a bound is checked at the dt its trial runs at (see apply_values)
+    params = _params(path, data, base, fixed_derived, base.dt if stable else None)
     search = _search(path, data, params)
     spec = Spec(path=path, name=str(data.get("name", path.stem)), base=base,
                 fixed_derived=fixed_derived, params=params, targets=_targets(path, data),
@@ -421,15 +422,27 @@ def resolve_value(param: Param, value, cfg: Config):
     return round(value * reference) if _field_type(param.name) == "int" else value * reference
 
 
-def apply_values(cfg: Config, values: Mapping) -> Config:
+def apply_values(cfg: Config, values: Mapping, dt_cap: float | None = None) -> Config:
     """``cfg`` with config keys and derived keys (top_wall_spacing: top_wall_particles =
-    round(box_width / spacing), with the new box_width) applied at once; ConfigError if
-    the result is invalid."""
+    round(box_width / spacing), with the new box_width) applied at once; with dt_cap (a
+    spec's dt = "stable"), dt = min(dt_cap, config.stable_dt of the result), so the
+    values are checked at the dt they run at. ConfigError if the result is invalid."""
     plain = {k: v for k, v in values.items() if k not in DERIVED}
     if "top_wall_spacing" in values:
         width = plain.get("box_width", cfg.box_width)
         plain["top_wall_particles"] = max(1, round(width / values["top_wall_spacing"]))
+    if dt_cap is not None:
+        plain["dt"] = min(dt_cap, _stable_dt_with(cfg, plain))
     return from_dict(plain, cfg, source="trial")
+
+
+def _stable_dt_with(cfg: Config, plain: dict) -> float:
+    """config.stable_dt of ``cfg`` with the config keys ``plain`` (whatever its dt); inf
+    if a key is unknown or a value of the wrong type (from_dict then names it)."""
+    try:
+        return stable_dt(Config.unchecked(**(cfg.to_dict() | plain)))
+    except ConfigError:
+        return math.inf
 
 
 def trial_config(spec: Spec, proposal: Mapping, seed: int) -> Config:
@@ -441,14 +454,11 @@ def trial_config(spec: Spec, proposal: Mapping, seed: int) -> Config:
     ConfigError if the combination is invalid."""
     by_name = {p.name: p for p in spec.params}
     direct = {k: v for k, v in proposal.items() if not by_name[k].relative}
-    # with a stable dt, the values are checked at a dt that any damping allows first
-    base = spec.base.replace(dt=STABLE_PROBE_DT) if spec.stable_dt else spec.base
-    cfg = apply_values(base, spec.fixed_derived | direct)
+    dt_cap = spec.base.dt if spec.stable_dt else None  # the stable dt of each step's values
+    cfg = apply_values(spec.base, spec.fixed_derived | direct, dt_cap)
     scaled = {k: resolve_value(by_name[k], v, cfg) for k, v in proposal.items()
               if by_name[k].relative}  # fmt: skip
-    cfg = apply_values(cfg, scaled)
-    if spec.stable_dt:
-        cfg = cfg.replace(dt=min(spec.base.dt, stable_dt(cfg.integrator, damped_mode(cfg))))
+    cfg = apply_values(cfg, scaled, dt_cap)
     samples = max(1, round(spec.count / (cfg.dt * cfg.sample_every)))
     return cfg.replace(prepare_steps=round(spec.shear / cfg.dt), discard_steps=0,
                        samples=samples, frame_every=samples, threads=1, seed=seed)  # fmt: skip

@@ -1,11 +1,12 @@
 """The calibration study: Optuna proposals (ask and tell), trials as Dask tasks, outputs.
 
 A trial is one run per seed of `trial_config(spec, proposal, seed)`, each a Dask task
-that goes through `stickslip.distributed.run_point` (the sweep's task: it resumes a run
-from its checkpoint and skips a finished one) into ``DIR/trials/``. The study is an Optuna
-JournalStorage in ``DIR/journal.log``: finished trials are never run again, and trials
-that were RUNNING when a study was killed are submitted again with their parameters
-(their runs resume from their own checkpoints). Details: docs/calibration.md.
+(`stickslip.distributed.run_trial_seed`) that goes through `run_point` (the sweep's
+task: it resumes a run from its checkpoint and skips a finished one) into
+``DIR/trials/``. The study is an Optuna JournalStorage in ``DIR/journal.log``: finished
+trials are never run again, and trials that were RUNNING when a study was killed are
+submitted again with their parameters (their runs resume from their own checkpoints).
+Details: docs/calibration.md.
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ import dataclasses
 import fcntl
 import json
 import math
-import time
 import zlib
 from collections.abc import Callable
 from pathlib import Path
@@ -23,13 +23,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis import run_events
-from stickslip.calibrate.objective import objective, run_record, statistics
-from stickslip.calibrate.spec import STATISTICS, Spec, SpecError, counted_time, trial_config
+from stickslip.calibrate.objective import objective, statistics
+from stickslip.calibrate.spec import STATISTICS, Spec, SpecError, trial_config
 from stickslip.config import Config, from_dict
-from stickslip.distributed import dask_client, run_point
+from stickslip.distributed import dask_client, run_trial_seed
 from stickslip.errors import ConfigError, StickslipError
-from stickslip.events import SlipDetection
 
 STUDY_NAME = "calibrate"
 JOURNAL = "journal.log"
@@ -38,35 +36,6 @@ STATUS = {"COMPLETE": "complete", "FAIL": "failed", "RUNNING": "running"}
 
 
 # ----------------------------------------------------------------------------- the task
-
-
-def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
-    """One run of a trial (a Dask task): simulate via run_point (resumed from its
-    checkpoint, skipped if complete) and return its slip record (run_record) with seed,
-    regime, run status and wall_s (s). A StickslipError or ValueError, e.g. an unstable
-    run, is returned as ``error`` (one line) instead of raised."""
-    start = time.perf_counter()
-    try:
-        with _exclusive(Path(path)):
-            summary = run_point(cfg, path, detection)
-        record = run_record(run_events(path, detection), counted_time(cfg))
-        record |= {"regime": summary["regime"], "run_status": summary["status"], "error": ""}
-    except (StickslipError, ValueError) as exc:
-        record = {"error": f"{type(exc).__name__}: {exc}".replace("\n", " ")}
-    return record | {"seed": cfg.seed, "run": Path(path).name,
-                     "wall_s": time.perf_counter() - start}  # fmt: skip
-
-
-@contextlib.contextmanager
-def _exclusive(path: Path):
-    """Hold an exclusive lock on ``path``.lock: a run a killed study left running on a
-    cluster's worker finishes before its resubmitted task reads or resumes the file."""
-    with open(path.with_name(path.name + ".lock"), "a") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def run_path(out: Path, number: int, seed: int) -> Path:

@@ -252,19 +252,18 @@ def _pair_and_wall_forces(a, hist, parallel):
 
 @njit(cache=True, nogil=True)
 def _predict(a, gear, parallel, particles_done):
-    """Predict particles (unless `particles_done`: the last correction predicted them)
-    and wall; the largest squared displacement since the rebuild (the particles' part
-    left to the caller when done)."""
+    """Predict the particles (unless `particles_done`: the last correction predicted
+    them), then the clock, the top wall and the free wall spins; the largest squared
+    displacement since the rebuild (without the particles' when done: the caller has it)."""
     dt, lx = a.par[DT], a.par[LX]
     worst = 0.0
-    if particles_done:
-        pass
-    elif parallel:
-        predict(a.g, gear)
-        worst = place_particles(a.g, a.pos, a.vel, a.omg, a.ref_pos, lx, dt)
-    else:
-        predict_serial(a.g, gear)
-        worst = place_particles_serial(a.g, a.pos, a.vel, a.omg, a.ref_pos, lx, dt)
+    if not particles_done:
+        if parallel:
+            predict(a.g, gear)
+            worst = place_particles(a.g, a.pos, a.vel, a.omg, a.ref_pos, lx, dt)
+        else:
+            predict_serial(a.g, gear)
+            worst = place_particles_serial(a.g, a.pos, a.vel, a.omg, a.ref_pos, lx, dt)
     a.clock[TIME] += dt
     a.clock[ANCHOR] += a.drive[V_S] * dt
     if a.top_off.shape[0] > 0:

@@ -7,6 +7,8 @@ system.positions, system.wall, system.contacts()
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from stickslip.config import Config, collision_time
@@ -14,6 +16,7 @@ from stickslip.dem import engine_fingerprint, neighbors, record, step
 from stickslip.dem.contact import MU, MU_WALL, N_COEFFICIENTS, N_PARAMS, pair_coefficients
 from stickslip.dem.damping import gamma_coefficients
 from stickslip.dem.packing import build_cell
+from stickslip.dem.space import min_image_array
 from stickslip.dem.threads import set_threads
 from stickslip.errors import InstabilityError, StickslipError
 from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
@@ -243,9 +246,21 @@ class System:
     def drive_speed(self, v: float) -> None:
         self.drive[step.V_S] = v
 
-    def attach_spring(self) -> None:
-        """Put the spring's end at the wall's x (zero stretch)."""
-        self.clock[step.ANCHOR] = self.gw[0, 0, 0] if self.gw.shape[1] else 0.0
+    def attach_spring(self, stretch: float = 0.0) -> None:
+        """Put the spring's end at the wall's x (zero stretch), or `stretch` (d) ahead of
+        it: the spring then pulls with k_s * stretch."""
+        x = self.gw[0, 0, 0] if self.gw.shape[1] else 0.0
+        self.clock[step.ANCHOR] = x + stretch if stretch else x  # the same bits at 0
+
+    def set_wall_derivative(self, order: int, value) -> None:
+        """Set the top wall's `order`-th time derivative (x, y), order 2 to 4 (units
+        d / tau_c^order): an exact start of the integrator on a known motion of the wall
+        (set_accelerations sets order 2 from the forces; Verlet uses no higher order)."""
+        if not 2 <= order <= 4 or not self.gw.shape[1]:
+            raise ValueError(f"the top wall's derivatives of order 2 to 4, not {order} "
+                             "(or the cell has no top wall)")  # fmt: skip
+        scale = self.cfg.dt**order / math.factorial(order)  # the integrator's dt^k / k!
+        self.gw[order, 0] = np.asarray(value, float) * scale
 
     def set_friction(self, on: bool) -> None:
         """Coulomb friction as configured (on), or none: mu = mu_wall = 0, so every
@@ -301,6 +316,30 @@ class System:
     def max_contacts(self) -> int:
         """An upper bound of len(self.contacts()): the listed pairs."""
         return len(self.pi)
+
+    @property
+    def pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """(i, j) of the neighbour list, copies: every pair (i < j, i a system disk) closer
+        than R_i + R_j + skin when the list was last built, sorted by (i, j); contacts()
+        are those of them that touched in the last step."""
+        return self.pi.copy(), self.pj.copy()
+
+    @property
+    def displacement_since_rebuild(self) -> float:
+        """Largest distance (d) a system disk has moved since the neighbour list was
+        built, at its position of the last force evaluation (minimum image in x); a step
+        rebuilds the list before a disk (or the top wall) would move more than skin / 2."""
+        n, lx = self.n_sys, self.cfg.box_width
+        dx = min_image_array(np.ascontiguousarray(self.pos[:n, 0] - self.ref_pos[:, 0]), lx)
+        dy = self.pos[:n, 1] - self.ref_pos[:, 1]
+        return math.sqrt(float(np.max(dx * dx + dy * dy, initial=0.0)))
+
+    @property
+    def accelerations(self) -> np.ndarray:
+        """(n_sys, 3) accelerations of the system disks, (a_x, a_y) and the angular one,
+        as the integrator holds them after the last step (those of the forces it evaluated
+        then; after set_accelerations, of the current forces). The top wall's: `wall`."""
+        return self.g[2] * 2 / self.cfg.dt**2
 
     def frame(self) -> Frame:
         """The current sample: kinematics after the last step, contacts as evaluated in it."""

@@ -7,11 +7,17 @@ import numba
 PARALLEL_FROM = 2000  # threads = 0 (auto) uses every core from this many system disks on
 
 
-def set_threads(threads: int, n_sys: int) -> int:
-    """Thread count of the kernels (returned): `threads`, or for 0 every core for large
-    cells and one for small ones (where waking threads costs more than it saves)."""
+def engine_threads(threads: int, n_sys: int) -> int:
+    """Thread count of the kernels for a config's `threads` and n_sys system disks:
+    `threads` (at most the cores), or for 0 every core for large cells and one for small
+    ones (where waking threads costs more than it saves)."""
     cores = numba.config.NUMBA_NUM_THREADS
-    want = min(threads, cores) if threads else (cores if n_sys >= PARALLEL_FROM else 1)
+    return min(threads, cores) if threads else (cores if n_sys >= PARALLEL_FROM else 1)
+
+
+def set_threads(threads: int, n_sys: int) -> int:
+    """Set the kernels' thread count to engine_threads(threads, n_sys) (returned)."""
+    want = engine_threads(threads, n_sys)
     if _THREADS.get("set") != want:  # numba.get_num_threads() itself costs tens of us
         numba.set_num_threads(want)
         _THREADS["set"] = want

@@ -11,6 +11,10 @@ atomically at every checkpoint. A resumed run keeps the rows whose two frames ca
 its checkpoint and measures the rest again, so a killed and resumed run ends with the
 rows of an uninterrupted one. A sidecar that does not match the run (another config or
 stride, rows missing) is ignored, and the forecast replays the run instead.
+
+With `aside`, the rows are measured in a second process beside the engine (for a spare
+core: the engine keeps its own), with the same code and so the same bits; at most
+`MAX_PENDING` rows wait for it, so memory stays bounded if it falls behind.
 """
 
 from __future__ import annotations
@@ -25,7 +29,10 @@ import pandas as pd
 from ..checkpoint import atomic_replace
 from ..frame import Cell, Frame
 from .networks import system_contacts
+from .aside import AsideMeasurer
 from .pipeline import COLUMNS, frame_diagrams, frame_measures, pair_measures
+
+MAX_PENDING = 64  # rows measured aside that may wait for their measuring process
 
 
 def rows_path(run_path) -> Path:
@@ -77,45 +84,45 @@ class RowRecorder:
 
     Call `after_sample(done, frame_of)` whenever the engine has completed `done`
     production samples (frame_of() gives the current frame), `save()` before every
-    checkpoint. identity: `identity(cfg.to_dict())` of the run.
+    checkpoint, `stop()` at the end. identity: `identity(cfg.to_dict())` of the run;
+    aside: measure in a second process (see the module).
     """
 
-    def __init__(self, path, cell: Cell, stride: int, n_samples: int, identity: dict):
+    def __init__(self, path, cell: Cell, stride: int, n_samples: int, identity: dict,
+                 aside: bool = False):  # fmt: skip
         if int(stride) != stride or stride < 1:
             raise ValueError(f"the measure stride must be a positive integer, got {stride}")
         self.path = rows_path(path)
         self.cell, self.stride, self.n_samples = cell, int(stride), int(n_samples)
         self.identity = identity
         self.samples: list[int] = []
-        self.values: list[np.ndarray] = []
-        self._open = None  # (sample, measured) of a row waiting for its next frame
+        self.values: list[np.ndarray | None] = []  # None: measured aside, not collected yet
+        self._open = None  # (sample, measured or frame) of a row waiting for its next frame
         self._saved = -1
+        self._aside = AsideMeasurer(cell) if aside else None
 
     @classmethod
-    def fresh(cls, path, cell, stride, n_samples, identity) -> RowRecorder:
+    def fresh(cls, path, cell, stride, n_samples, identity, aside=False) -> RowRecorder:
         """A new run: any old sidecar is removed."""
         rows_path(path).unlink(missing_ok=True)
-        return cls(path, cell, stride, n_samples, identity)
+        return cls(path, cell, stride, n_samples, identity, aside)
 
     @classmethod
-    def resumed(cls, path, cell, stride, n_samples, identity, done: int):
+    def resumed(cls, path, cell, stride, n_samples, identity, done: int, aside=False):
         """A run resumed after `done` production samples: the sidecar's rows whose two
         frames both came before (the rest are measured again). None if the sidecar
         lacks some of them or belongs to another run: the run then records no rows."""
-        rec = cls(path, cell, stride, n_samples, identity)
-        keep = expected_samples(rec.stride, done)  # rows with s + 1 < done
-        loaded = _load(rec.path)
-        if keep.size == 0:
-            return rec
-        if loaded is None or loaded[2] != identity or loaded[3] != rec.stride:
-            rec.path.unlink(missing_ok=True)
+        loaded = _load(rows_path(path))
+        keep = expected_samples(int(stride), done)  # rows with s + 1 < done
+        if keep.size and (loaded is None or loaded[2] != identity or loaded[3] != int(stride)
+                          or loaded[0].size < keep.size
+                          or not np.array_equal(loaded[0][: keep.size], keep)):  # fmt: skip
+            rows_path(path).unlink(missing_ok=True)
             return None
-        samples, values = loaded[0], loaded[1]
-        if samples.size < keep.size or not np.array_equal(samples[: keep.size], keep):
-            rec.path.unlink(missing_ok=True)
-            return None
-        rec.samples = samples[: keep.size].tolist()
-        rec.values = list(values[: keep.size])
+        rec = cls(path, cell, stride, n_samples, identity, aside)
+        if keep.size:
+            rec.samples = loaded[0][: keep.size].tolist()
+            rec.values = list(loaded[1][: keep.size])
         return rec
 
     def next_stop(self, done: int) -> int:
@@ -130,15 +137,40 @@ class RowRecorder:
         """The engine has completed `done` production samples: measure if a row needs it."""
         s = done - 1
         if self._open is not None and self._open[0] == s - 1:
-            cur = measured(self.cell, frame_of())
             self.samples.append(s - 1)
-            self.values.append(pair_row(self.cell, self._open[1], cur))
+            self.values.append(self._row(self._open[1], frame_of()))
             self._open = None
         if wanted(s, self.stride, self.n_samples):
-            self._open = (s, measured(self.cell, frame_of()))
+            frame = frame_of()
+            self._open = (s, frame if self._aside else measured(self.cell, frame))
+
+    def _row(self, first, frame: Frame) -> np.ndarray | None:
+        """The row of `first` (measured, or a frame if aside) against `frame`; None if it
+        is measured aside (collected by `_collect`)."""
+        if self._aside is None:
+            return pair_row(self.cell, first, measured(self.cell, frame))
+        if self._aside.pending >= MAX_PENDING:
+            self._collect(MAX_PENDING // 2)
+        self._aside.submit(first, frame)
+        return None
+
+    def _collect(self, keep: int = 0) -> None:
+        """Collect the rows measured aside, all but the newest `keep`."""
+        if self._aside is None:
+            return
+        n = len(self.values)
+        for k in range(n - self._aside.pending, n - keep):
+            self.values[k] = self._aside.result()
+
+    def stop(self) -> None:
+        """Stop the measuring process, if any (rows not collected yet are dropped)."""
+        if self._aside is not None:
+            self._aside.stop()
+            self._aside = None
 
     def save(self) -> None:
         """Write the rows so far (whole file, atomic replace), if any were added."""
+        self._collect()
         if len(self.samples) == self._saved:
             return
         values = np.array(self.values, dtype=np.float64).reshape(-1, len(COLUMNS))

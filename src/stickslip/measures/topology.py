@@ -67,14 +67,18 @@ def _as_diagram(pd) -> np.ndarray:
     return pd
 
 
-def wasserstein(pd_a, pd_b) -> float:
+def wasserstein(pd_a, pd_b, *, nearest: int = _NEAREST) -> float:
     """Exact 2-Wasserstein distance between two (k, 2) diagrams, L-infinity ground metric.
 
     sqrt(min over partial matchings of sum of squared costs): a matched pair costs
     max(|b1 - b2|, |d1 - d2|), an unmatched point |b - d| / 2. The optimal matching comes
     with an LP-duality certificate checked against every pair of points, so the result is
     the optimum (to floating-point rounding), not an approximation. Units of the diagrams.
+    nearest (>= 1): the first round's candidate partners of each point (docs/topology.md);
+    it changes the work only, never the result (diagrams with every death 0 do not use it).
     """
+    if nearest < 1:
+        raise ValueError(f"nearest must be >= 1, got {nearest}")
     a = _as_diagram(pd_a)
     b = _as_diagram(pd_b)
     if len(a) == 0 or len(b) == 0:
@@ -88,7 +92,7 @@ def wasserstein(pd_a, pd_b) -> float:
         np.ascontiguousarray(a[:, 1]),
         np.ascontiguousarray(b[:, 0]),
         np.ascontiguousarray(b[:, 1]),
-        _NEAREST,
+        int(nearest),
         _MAX_ROUNDS,
     )
     if rounds < 0:

@@ -150,7 +150,8 @@ class Run:
         self.wall = WallSeries(self)
         if problem and not self.salvage:
             intact = _intact_counts(self._h5, block.size, verify=False)
-            raise DamagedRunError(
+            kind = DamagedRunError if any(intact) else UnreadableRunError
+            raise kind(
                 f"{self.path}: {problem}; {_readable(self.path, intact, _totals(self._h5))}"
             )
         self._count()
