@@ -161,7 +161,7 @@ def test_warm_up_measures_a_tiny_frame_pair():
 def test_rows_measured_aside_raise_what_measuring_raises():
     """A row measured in the second process raises the error measuring it here raises
     (a negative normal force names the contact), and the next rows are still measured."""
-    from stickslip.measures.aside import AsideMeasurer
+    from stickslip.measures.aside import Aside
     from stickslip.measures.strided import measured, pair_row
 
     cell, frames = lattice_frames(n_frames=2, seed=3)
@@ -169,10 +169,12 @@ def test_rows_measured_aside_raise_what_measuring_raises():
         frames[1].contacts, fn=-frames[1].contacts.fn))  # fmt: skip
     with pytest.raises(MeasureError) as here:
         measured(cell, bad)
-    aside = AsideMeasurer(cell)
+    aside = Aside()
     try:
-        aside.submit(frames[0], bad)
-        aside.submit(frames[0], frames[1])
+        aside.submit("stickslip.measures.strided:start_aside", cell)
+        aside.submit("stickslip.measures.strided:row_aside", frames[0], bad)
+        aside.submit("stickslip.measures.strided:row_aside", frames[0], frames[1])
+        assert aside.result() is None
         with pytest.raises(MeasureError) as there:
             aside.result()
         assert str(there.value) == str(here.value)

@@ -332,6 +332,9 @@ def test_window_measures_by_replay_equal_measures_of_stored_frames(tmp_path):
                                rtol=1e-6, atol=1e-12)  # fmt: skip
     np.testing.assert_array_equal(table.loc[rows, "W2B0"], full.loc[rows, "W2B0"])
     assert table["wall_vx"].notna().all()
+    # the later window measured in a second process: the same table, bit for bit
+    aside = measure_windows(path, onsets=[30, 90], window=10, aside=True)
+    pd.testing.assert_frame_equal(aside, table, check_exact=True)
 
 
 def test_replay_that_differs_from_the_run_fails_loudly(tmp_path):

@@ -77,28 +77,62 @@ def run_measures(path, *, workers: int = 1, scheduler: str | None = None,
 
 
 def measure_windows(path, onsets, window: int = 100, *, progress: bool = False,
-                    triangles: bool = True) -> pd.DataFrame:  # fmt: skip
+                    triangles: bool = True, aside: bool = False) -> pd.DataFrame:  # fmt: skip
     """Measure table of a run (a row per sample): wall columns everywhere, every network
-    measure in the `window` samples before each onset and at the onset (NaN elsewhere)."""
+    measure in the `window` samples before each onset and at the onset (NaN elsewhere).
+    aside: measure the later half of the windows in a second process (a spare core)."""
     table = wall_table(path)
+    spans = windows(onsets, window, len(table))
+    mine, theirs = _halves(spans) if aside else (spans, [])
+    helper = None
+    if theirs:
+        from stickslip.measures.aside import Aside
+
+        helper = Aside()
+        helper.submit("stickslip.analysis:measure_spans", str(path), theirs, triangles)
+    try:
+        if progress and spans:
+            warm_up()  # compile the measures first: the bar's rate is then the real one
+        bar = tqdm(total=sum(b - a for a, b in spans), desc="  measures", unit="frame",
+                   disable=not progress, mininterval=1.0)  # fmt: skip
+        parts = measure_spans(path, mine, triangles, bar.update)
+        if helper is not None:
+            parts += helper.result()
+            bar.update(sum(b - a for a, b in theirs))
+        bar.close()
+    finally:
+        if helper is not None:
+            helper.stop()
+    for a, values in parts:
+        last = a + len(values) - 1 if a + len(values) < len(table) else a + len(values)
+        table.iloc[a:last] = values[: last - a]  # the extra sample's pair measures: unknown
+    return table
+
+
+def measure_spans(path, spans, triangles: bool = True, done=None) -> list:
+    """[(a, values)] for each span (a, b) of samples: the measure rows of samples a..b-1
+    (`MeasureAccumulator`, table columns), frames replayed or stored. done(1): per frame."""
     frames = frame_source(path)
     with open_run(path) as run:
         cell = run.cell
-    spans = windows(onsets, window, len(table))
-    if progress and spans:
-        warm_up()  # compile the measures first: the bar's rate is then the real one
-    bar = tqdm(total=sum(b - a for a, b in spans), desc="  measures", unit="frame",
-               disable=not progress, mininterval=1.0)  # fmt: skip
+    parts = []
     for a, b in spans:
         acc = MeasureAccumulator(cell, triangles=triangles, source=path, first=a)
         for frame in frames(a, b):
             acc.add(frame)
-            bar.update(1)
-        rows = acc.table()
-        last = b - 1 if b < len(table) else b  # the extra sample's pair measures are unknown
-        table.iloc[a:last] = rows.iloc[: last - a].to_numpy()
-    bar.close()
-    return table
+            if done is not None:
+                done(1)
+        parts.append((a, acc.table().to_numpy()))
+    return parts
+
+
+def _halves(spans):
+    """The spans split in two runs of consecutive spans with about as many samples each."""
+    if len(spans) < 2:
+        return spans, []
+    sizes = np.cumsum([b - a for a, b in spans])
+    cut = min(int(np.searchsorted(sizes, sizes[-1] / 2)) + 1, len(spans) - 1)
+    return spans[:cut], spans[cut:]
 
 
 # ----------------------------------------------------------------------------- statistics

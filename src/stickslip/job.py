@@ -61,16 +61,28 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     run_path = out / "run.h5"
-    simulate_stage(cfg, run_path, progress, aside=forecast and spare_core(cfg))
+    spare = spare_core(cfg)
+    simulate_stage(cfg, run_path, progress, aside=forecast and spare)
     events = run_events(run_path)
     events.table.to_csv(out / "events.csv", index=False)
-    table = window_measures(run_path, out / "measures.parquet", events, progress)
+    table = window_measures(run_path, out / "measures.parquet", events, progress, aside=spare)
     forecast_dir = out / "report" / "forecast"
-    result = cached_forecast([run_path], forecast_dir, progress) if forecast else None
     from stickslip.report import write_report
 
-    report = write_report(run_path, out / "report", table=table, events=events)
-    return JobResult(report, events, run_duration(run_path), result)
+    def report(before_page=None):
+        return write_report(run_path, out / "report", table=table, events=events,
+                            before_page=before_page)  # fmt: skip
+
+    if forecast and spare:  # the forecast in a second process while the figures are drawn
+        from stickslip.measures.aside import call_aside
+
+        with call_aside("stickslip.job:cached_forecast", [run_path], forecast_dir, False) as fc:
+            page = report(before_page=fc.wait)
+        result = fc.wait()
+    else:
+        result = cached_forecast([run_path], forecast_dir, progress) if forecast else None
+        page = report()
+    return JobResult(page, events, run_duration(run_path), result)
 
 
 def check_counts(realizations: int, workers: int | None) -> None:
@@ -131,15 +143,16 @@ def cached_table(path: Path, source: Path, compute, valid=None) -> pd.DataFrame:
     return table
 
 
-def window_measures(run_path: Path, path: Path, events: SlipEvents,
-                    progress: bool) -> pd.DataFrame:  # fmt: skip
+def window_measures(run_path: Path, path: Path, events: SlipEvents, progress: bool,
+                    aside: bool = False) -> pd.DataFrame:  # fmt: skip
     """The window measure table (a row per sample), cached beside the run (recomputed if
-    the run is newer or the cache is damaged or of another length)."""
+    the run is newer or the cache is damaged or of another length). aside: measure half
+    of it in a second process (analysis.measure_windows)."""
     with open_run(run_path) as run:
         n = run.n_samples
 
     def compute():
-        return measure_windows(run_path, events.onsets, WINDOW, progress=progress)
+        return measure_windows(run_path, events.onsets, WINDOW, progress=progress, aside=aside)
 
     return cached_table(path, run_path, compute, lambda t: _has(t, COLUMNS) and len(t) == n)
 

@@ -73,13 +73,15 @@ def read_table(path) -> pd.DataFrame:
     return pd.read_parquet(path) if path.suffix.lower() == ".parquet" else pd.read_csv(path)
 
 
-def write_report(run_path, out_dir, *, table=None, events=None, animate=True) -> Path:
+def write_report(run_path, out_dir, *, table=None, events=None, animate=True,
+                 before_page=None) -> Path:  # fmt: skip
     """Write the report folder of a run and return its index.html.
 
     table: the run's measure table (one row per frame; computed if None); events: slips
-    detected in the run's wall series (detected if None). Contents: PNG figures, their
-    PDFs in pdf/, slip.gif (``animate``), events.csv, epoch.csv, rise.csv, verdict.csv,
-    index.html.
+    detected in the run's wall series (detected if None); before_page: called before the
+    page is written (it shows the forecast in out_dir/forecast, if there: e.g. wait for
+    it). Contents: PNG figures, their PDFs in pdf/, slip.gif (``animate``), events.csv,
+    epoch.csv, rise.csv, verdict.csv, index.html.
     """
     out = _folder(out_dir)
     if table is None:
@@ -95,6 +97,8 @@ def write_report(run_path, out_dir, *, table=None, events=None, animate=True) ->
         summary = run_summary(run, wall, events, stats)
     events.to_csv(out / "events.csv")
     figures, rise, verdict = statistics_outputs(out, stats)
+    if before_page is not None:
+        before_page()
     title = html.escape(str(summary.pop("Run file")))
     page = out / "index.html"
     page.write_text(render_page(title, summary, before + figures + after, rise, stats,

@@ -1,13 +1,15 @@
-"""Measure rows in a second process, beside the engine: `python -m stickslip.measures.aside`.
+"""Work in a second process, beside this one: `python -m stickslip.measures.aside`.
 
-The parent sends the cell, then pairs of frames; the child answers each pair with its row
-(`strided.pair_row`), in order. A plain child process with pipes, not multiprocessing:
-it never imports the caller's main module, so a script without a main guard works too.
-Messages are pickles, each after its length (8 bytes, little-endian).
+The parent sends calls (a module-level function by name, and its arguments); the child
+answers each with the function's result, in order. A plain child process with pipes, not
+multiprocessing: it never imports the caller's main module, so a script without a main
+guard works too. Messages are pickles, each after its length (8 bytes, little-endian).
 """
 
 from __future__ import annotations
 
+import contextlib
+import importlib
 import os
 import pickle
 import struct
@@ -15,44 +17,42 @@ import subprocess
 import sys
 from typing import BinaryIO
 
-import numpy as np
-
 from ..errors import StickslipError
-from ..frame import Cell, Frame
 
 _LENGTH = struct.Struct("<Q")
 
 
-class AsideMeasurer:
-    """A child process measuring rows of one cell; results come back in submission order."""
+class Aside:
+    """A child process running calls in submission order; `result` returns the oldest."""
 
-    def __init__(self, cell: Cell):
+    def __init__(self):
         self._child = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
                                        stdout=subprocess.PIPE)  # fmt: skip
         self.pending = 0
-        self._send(cell)
 
-    def submit(self, first: Frame, frame: Frame) -> None:
-        """Ask for the row of `first` against `frame` (collect it with `result`)."""
-        self._send((first, frame))
+    def submit(self, function: str, *args) -> None:
+        """Call `function` ('package.module:name') with args in the child."""
+        try:
+            _write(self._child.stdin, (function, args))
+        except BrokenPipeError:
+            raise self._ended() from None
         self.pending += 1
 
-    def result(self) -> np.ndarray:
-        """The oldest pending row (waits for it); raises what measuring it raised."""
+    def result(self):
+        """The oldest pending call's result (waits for it); raises what the call raised."""
         if not self.pending:
-            raise RuntimeError("no row is pending")
+            raise RuntimeError("no call is pending")
         self.pending -= 1
         message = _read(self._child.stdout)
         if message is None:
-            raise StickslipError(f"the measuring process ended (exit status "
-                                 f"{self._child.wait()})")  # fmt: skip
+            raise self._ended()
         ok, value = message
         if not ok:
             raise value
         return value
 
     def stop(self) -> None:
-        """End the child (pending rows are dropped)."""
+        """End the child (pending calls are dropped)."""
         if self._child.poll() is None:
             self._child.stdin.close()
             try:
@@ -62,12 +62,34 @@ class AsideMeasurer:
                 self._child.wait()
         self._child.stdout.close()
 
-    def _send(self, value) -> None:
-        try:
-            _write(self._child.stdin, value)
-        except BrokenPipeError:
-            raise StickslipError(f"the measuring process ended (exit status "
-                                 f"{self._child.wait()})") from None  # fmt: skip
+    def _ended(self) -> StickslipError:
+        return StickslipError(f"the second process ended (exit status {self._child.wait()})")
+
+
+class Call:
+    """One call running aside (`call_aside`); `wait()` gives its result (once computed)."""
+
+    def __init__(self, aside: Aside):
+        self._aside, self._done, self._value = aside, False, None
+
+    def wait(self):
+        if not self._done:
+            self._value, self._done = self._aside.result(), True
+        return self._value
+
+
+@contextlib.contextmanager
+def call_aside(function: str, *args):
+    """Run `function(*args)` in a second process while the body runs; yields its `Call`.
+    Leaving the body waits for the result (unless the body raised), then ends the process."""
+    aside = Aside()
+    try:
+        aside.submit(function, *args)
+        call = Call(aside)
+        yield call
+        call.wait()
+    finally:
+        aside.stop()
 
 
 def _write(stream: BinaryIO, value) -> None:
@@ -85,15 +107,10 @@ def _read(stream: BinaryIO):
 
 
 def _serve(stdin: BinaryIO, stdout: BinaryIO) -> None:
-    from .pipeline import warm_up
-    from .strided import measured, pair_row
-
-    cell = _read(stdin)
-    warm_up()
-    while (pair := _read(stdin)) is not None:
+    while (call := _read(stdin)) is not None:
+        module, name = call[0].split(":")
         try:
-            row = pair_row(cell, measured(cell, pair[0]), measured(cell, pair[1]))
-            _write(stdout, (True, row))
+            _write(stdout, (True, getattr(importlib.import_module(module), name)(*call[1])))
         except Exception as exc:  # noqa: BLE001 (sent to the parent, which raises it)
             try:
                 _write(stdout, (False, exc))

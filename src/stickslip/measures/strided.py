@@ -29,8 +29,8 @@ import pandas as pd
 from ..checkpoint import atomic_replace
 from ..frame import Cell, Frame
 from .networks import system_contacts
-from .aside import AsideMeasurer
-from .pipeline import COLUMNS, frame_diagrams, frame_measures, pair_measures
+from .aside import Aside
+from .pipeline import COLUMNS, frame_diagrams, frame_measures, pair_measures, warm_up
 
 MAX_PENDING = 64  # rows measured aside that may wait for their measuring process
 
@@ -99,7 +99,10 @@ class RowRecorder:
         self.values: list[np.ndarray | None] = []  # None: measured aside, not collected yet
         self._open = None  # (sample, measured or frame) of a row waiting for its next frame
         self._saved = -1
-        self._aside = AsideMeasurer(cell) if aside else None
+        self._aside, self._started = None, False
+        if aside:
+            self._aside = Aside()
+            self._aside.submit(f"{__name__}:start_aside", cell)
 
     @classmethod
     def fresh(cls, path, cell, stride, n_samples, identity, aside=False) -> RowRecorder:
@@ -151,13 +154,16 @@ class RowRecorder:
             return pair_row(self.cell, first, measured(self.cell, frame))
         if self._aside.pending >= MAX_PENDING:
             self._collect(MAX_PENDING // 2)
-        self._aside.submit(first, frame)
+        self._aside.submit(f"{__name__}:row_aside", first, frame)
         return None
 
     def _collect(self, keep: int = 0) -> None:
         """Collect the rows measured aside, all but the newest `keep`."""
         if self._aside is None:
             return
+        if not self._started:  # the start call's (None) result comes first
+            self._aside.result()
+            self._started = True
         n = len(self.values)
         for k in range(n - self._aside.pending, n - keep):
             self.values[k] = self._aside.result()
@@ -182,6 +188,21 @@ class RowRecorder:
         tmp.write_bytes(buf.getvalue())
         atomic_replace(tmp, self.path)
         self._saved = len(self.samples)
+
+
+_ASIDE: dict[str, Cell] = {}
+
+
+def start_aside(cell: Cell) -> None:
+    """In the second process: the cell of the rows to come; compile the measures."""
+    _ASIDE["cell"] = cell
+    warm_up()
+
+
+def row_aside(first: Frame, frame: Frame) -> np.ndarray:
+    """In the second process: the row of frame `first` against `frame`."""
+    cell = _ASIDE["cell"]
+    return pair_row(cell, measured(cell, first), measured(cell, frame))
 
 
 def identity(config: dict) -> str:
