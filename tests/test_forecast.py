@@ -148,7 +148,7 @@ def test_forecast_run_end_to_end_on_a_tiny_run(tmp_path):
         assert data["n_events"] < 6
         assert headline_lines(result) == [f"forecast: {data['message']}"]
         assert data["message"] in forecast_html(result)
-    measured = pd.read_csv(tmp_path / "fc" / "forecast_measures.csv")
+    measured = pd.read_parquet(tmp_path / "fc" / "forecast_measures.parquet")
     assert measured["sample"].tolist() == table["sample"].tolist()
     np.testing.assert_allclose(measured[list(COLUMNS)].to_numpy(float),
                                table[list(COLUMNS)].to_numpy(float), rtol=1e-12)  # fmt: skip
@@ -164,8 +164,8 @@ def test_forecast_run_end_to_end_on_a_tiny_run(tmp_path):
                             horizons=(1, 2, 5))  # fmt: skip
     assert data["status"] == pooled["status"] == twice["status"]
     assert data["split_kind"] == "realization"
-    csv = pd.read_csv(tmp_path / "two" / "forecast_measures.csv")
-    assert csv["realization"].tolist() == [0] * len(table) + [1] * len(table)
+    rows = pd.read_parquet(tmp_path / "two" / "forecast_measures.parquet")
+    assert rows["realization"].tolist() == [0] * len(table) + [1] * len(table)
     assert all({"auc", "ap"} <= set(e) for e in data["horizons"]["2"].values())
 
 

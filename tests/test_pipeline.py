@@ -161,7 +161,7 @@ def test_warm_up_measures_a_tiny_frame_pair():
 def test_rows_measured_aside_raise_what_measuring_raises():
     """A row measured in the second process raises the error measuring it here raises
     (a negative normal force names the contact), and the next rows are still measured."""
-    from stickslip.measures.aside import Aside
+    from stickslip.aside import Aside
     from stickslip.measures.strided import measured, pair_row
 
     cell, frames = lattice_frames(n_frames=2, seed=3)

@@ -86,7 +86,7 @@ def measure_windows(path, onsets, window: int = 100, *, progress: bool = False,
     mine, theirs = _halves(spans) if aside else (spans, [])
     helper = None
     if theirs:
-        from stickslip.measures.aside import Aside
+        from stickslip.aside import Aside
 
         helper = Aside()
         helper.submit("stickslip.analysis:measure_spans", str(path), theirs, triangles)

@@ -786,7 +786,7 @@ def _too_few(horizons, n_cycles: int, min_events: int) -> dict:
 
 # ----------------------------------------------------------------------------- the run
 
-MEASURES_CSV = "forecast_measures.csv"
+MEASURES_TABLE = "forecast_measures.parquet"
 ROC_PNG = "forecast_roc.png"
 LEAD_PNG = "forecast_lead_times.png"
 
@@ -805,7 +805,7 @@ def forecast_run(run_path, out_dir, *, horizons=(1, 2, 5), stride: int = 5,
 def forecast_runs(run_paths, out_dir, *, stride: int = 10, horizons=(1, 2, 5),
                   progress: bool = True, tables=None) -> dict:  # fmt: skip
     """Forecast the slips of one or more realizations (run files, index = realization);
-    write forecast.json, the strided measures as CSV (with a `realization` column) and
+    write forecast.json, the strided measures as Parquet (with a `realization` column) and
     the figures into `out_dir`; return the result (see `forecast_tables`).
 
     tables: the realizations' `strided_measures(run_path, stride)` tables, if already
@@ -828,8 +828,8 @@ def forecast_runs(run_paths, out_dir, *, stride: int = 10, horizons=(1, 2, 5),
         delays.append(float(np.median(np.diff(time))) if time.size > 1 else 0.0)
         cycles.append(slip_cycles(events, time))
         n_slips.append(len(events))
-    pd.concat([t.assign(realization=r) for r, t in enumerate(tables)]).to_csv(
-        out / MEASURES_CSV, index=False)  # fmt: skip
+    pd.concat([t.assign(realization=r) for r, t in enumerate(tables)]).to_parquet(
+        out / MEASURES_TABLE, index=False)  # fmt: skip
     usable = [len(t) >= 2 for t in tables]
     if any(usable):
         keep = [r for r, ok in enumerate(usable) if ok]
@@ -839,7 +839,7 @@ def forecast_runs(run_paths, out_dir, *, stride: int = 10, horizons=(1, 2, 5),
         result = _too_few(horizons, 0, 6)
     result.update(run=paths[0].name if len(paths) == 1 else [p.name for p in paths],
                   stride=int(stride), sample_spacing=delays[0], n_slips=int(sum(n_slips)),
-                  measures_csv=MEASURES_CSV)  # fmt: skip
+                  measures_table=MEASURES_TABLE)  # fmt: skip
     from stickslip.plots import forecast_figures
 
     result["figures"] = forecast_figures(result, out, {"roc": ROC_PNG, "lead_times": LEAD_PNG},

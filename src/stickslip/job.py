@@ -74,7 +74,7 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
                             before_page=before_page)  # fmt: skip
 
     if forecast and spare:  # the forecast in a second process while the figures are drawn
-        from stickslip.measures.aside import call_aside
+        from stickslip.aside import call_aside
 
         with call_aside("stickslip.job:cached_forecast", [run_path], forecast_dir, False) as fc:
             page = report(before_page=fc.wait)

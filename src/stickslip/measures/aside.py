@@ -1,4 +1,4 @@
-"""Work in a second process, beside this one: `python -m stickslip.measures.aside`.
+"""Work in a second process, beside this one: `python -m stickslip.aside`.
 
 The parent sends calls (a module-level function by name, and its arguments); the child
 answers each with the function's result, in order. A plain child process with pipes, not
@@ -17,7 +17,7 @@ import subprocess
 import sys
 from typing import BinaryIO
 
-from ..errors import StickslipError
+from stickslip.errors import StickslipError
 
 _LENGTH = struct.Struct("<Q")
 

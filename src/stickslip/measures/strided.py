@@ -29,7 +29,7 @@ import pandas as pd
 from ..checkpoint import atomic_replace
 from ..frame import Cell, Frame
 from .networks import system_contacts
-from .aside import Aside
+from ..aside import Aside
 from .pipeline import COLUMNS, frame_diagrams, frame_measures, pair_measures, warm_up
 
 MAX_PENDING = 64  # rows measured aside that may wait for their measuring process
