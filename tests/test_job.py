@@ -79,12 +79,12 @@ def test_main_job_refuses_a_damaged_finished_run_instead_of_overwriting_it(tmp_p
 
 @pytest.mark.slow
 def test_demo_preset_sticks_and_slips(tmp_path):
-    """The demo cell, half its production (5e4 tau_c; the whole preset gives 91-114
-    onsets, a third of them above 1e-2, docs/reproduction.md): quiet sticks below v*_f
-    broken by slips, at least ten of them an order of magnitude above it (the paper's
-    rule also counts the smaller crossings)."""
+    """The demo cell over 5e4 tau_c (1e5 tau_c give 91-114 onsets, a third of them above
+    1e-2, docs/reproduction.md): quiet sticks below v*_f broken by slips, at least ten of
+    them an order of magnitude above it (the paper's rule also counts the smaller
+    crossings)."""
     cfg = load_preset("demo")
-    path = simulate(cfg.replace(samples=cfg.samples // 2), tmp_path / "run.h5", progress=False)
+    path = simulate(cfg.replace(samples=250_000), tmp_path / "run.h5", progress=False)
     with open_run(path) as run:
         events = detect_slips(run.wall["time"], run.wall["vx"])
     assert len(events) >= 30

@@ -337,6 +337,26 @@ def test_window_measures_by_replay_equal_measures_of_stored_frames(tmp_path):
     pd.testing.assert_frame_equal(aside, table, check_exact=True)
 
 
+def test_a_call_aside_reports_its_progress_and_result(tmp_path):
+    from stickslip.analysis import measure_spans
+    from stickslip.aside import Aside
+
+    path = simulate(tiny(), tmp_path / "run.h5", progress=False)
+    spans = [(20, 31), (80, 91)]
+    reported = []
+    helper = Aside(on_progress=reported.append)
+    try:
+        helper.submit("stickslip.analysis:measure_spans", str(path), spans, True, progress=True)
+        parts = helper.result()
+    finally:
+        helper.stop()
+    assert sum(reported) == 22  # every frame, in one or more messages
+    here = measure_spans(path, spans)
+    assert [a for a, _ in parts] == [20, 80]
+    for (_, got), (_, want) in zip(parts, here, strict=True):
+        np.testing.assert_array_equal(got, want)
+
+
 def test_replay_that_differs_from_the_run_fails_loudly(tmp_path):
     from stickslip.errors import StickslipError
     from stickslip.replay import Replayer

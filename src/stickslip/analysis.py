@@ -84,21 +84,28 @@ def measure_windows(path, onsets, window: int = 100, *, progress: bool = False,
     table = wall_table(path)
     spans = windows(onsets, window, len(table))
     mine, theirs = _halves(spans) if aside else (spans, [])
+    bar = tqdm(total=sum(b - a for a, b in spans), desc="  measures", unit="frame",
+               disable=not progress, mininterval=1.0)  # fmt: skip
     helper = None
     if theirs:
         from stickslip.aside import Aside
 
-        helper = Aside()
-        helper.submit("stickslip.analysis:measure_spans", str(path), theirs, triangles)
+        helper = Aside(on_progress=bar.update)
+        helper.submit("stickslip.analysis:measure_spans", str(path), theirs, triangles,
+                      progress=True)  # fmt: skip
     try:
         if progress and spans:
             warm_up()  # compile the measures first: the bar's rate is then the real one
-        bar = tqdm(total=sum(b - a for a, b in spans), desc="  measures", unit="frame",
-                   disable=not progress, mininterval=1.0)  # fmt: skip
-        parts = measure_spans(path, mine, triangles, bar.update)
+            bar.reset()
+
+        def done(n=1):
+            bar.update(n)
+            if helper is not None:
+                helper.poll()
+
+        parts = measure_spans(path, mine, triangles, done)
         if helper is not None:
             parts += helper.result()
-            bar.update(sum(b - a for a, b in theirs))
         bar.close()
     finally:
         if helper is not None:

@@ -12,44 +12,72 @@ import contextlib
 import importlib
 import os
 import pickle
+import select
 import struct
 import subprocess
 import sys
+import time
 from typing import BinaryIO
 
 from stickslip.errors import StickslipError
 
 _LENGTH = struct.Struct("<Q")
+PROGRESS_INTERVAL = 0.5  # seconds between progress messages of a call
 
 
 class Aside:
-    """A child process running calls in submission order; `result` returns the oldest."""
+    """A child process running calls in submission order; `result` returns the oldest.
 
-    def __init__(self):
+    on_progress(n): called with the work a call reports done (see `submit`), from `poll`
+    and while `result` waits.
+    """
+
+    def __init__(self, on_progress=None):
         self._child = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
-                                       stdout=subprocess.PIPE)  # fmt: skip
+                                       stdout=subprocess.PIPE, bufsize=0)  # fmt: skip
         self.pending = 0
+        self._on_progress = on_progress
+        self._results: list = []  # (ok, value) read while polling
 
-    def submit(self, function: str, *args) -> None:
-        """Call `function` ('package.module:name') with args in the child."""
+    def submit(self, function: str, *args, progress: bool = False) -> None:
+        """Call `function` ('package.module:name') with args in the child; with progress,
+        also with done=callable, which the function calls with the work it has done."""
         try:
-            _write(self._child.stdin, (function, args))
+            _write(self._child.stdin, (function, args, progress))
         except BrokenPipeError:
             raise self._ended() from None
         self.pending += 1
+
+    def poll(self) -> None:
+        """Pass on the progress reported so far, without waiting."""
+        while select.select([self._child.stdout], [], [], 0)[0]:
+            if not self._take():
+                return
 
     def result(self):
         """The oldest pending call's result (waits for it); raises what the call raised."""
         if not self.pending:
             raise RuntimeError("no call is pending")
+        while not self._results:
+            if not self._take():
+                raise self._ended()
         self.pending -= 1
-        message = _read(self._child.stdout)
-        if message is None:
-            raise self._ended()
-        ok, value = message
+        ok, value = self._results.pop(0)
         if not ok:
             raise value
         return value
+
+    def _take(self) -> bool:
+        """Read one message (False at the end of the stream)."""
+        message = _read(self._child.stdout)
+        if message is None:
+            return False
+        if message[0] == "progress":
+            if self._on_progress is not None:
+                self._on_progress(message[1])
+        else:
+            self._results.append(message[1:])
+        return True
 
     def stop(self) -> None:
         """End the child (pending calls are dropped)."""
@@ -100,22 +128,62 @@ def _write(stream: BinaryIO, value) -> None:
 
 def _read(stream: BinaryIO):
     """The next message, or None at the end of the stream."""
-    head = stream.read(_LENGTH.size)
-    if len(head) < _LENGTH.size:
+    head = _exactly(stream, _LENGTH.size)
+    if head is None:
         return None
-    return pickle.loads(stream.read(_LENGTH.unpack(head)[0]))
+    data = _exactly(stream, _LENGTH.unpack(head)[0])
+    return None if data is None else pickle.loads(data)
+
+
+def _exactly(stream: BinaryIO, n: int) -> bytes | None:
+    """n bytes from the stream (an unbuffered pipe may give fewer per read); None at its
+    end."""
+    parts, left = [], n
+    while left:
+        part = stream.read(left)
+        if not part:
+            return None
+        parts.append(part)
+        left -= len(part)
+    return b"".join(parts)
+
+
+class _Reporter:
+    """The `done` callable of a call run with progress: sends the work done, at most every
+    PROGRESS_INTERVAL seconds (and the rest when the call ends)."""
+
+    def __init__(self, stdout: BinaryIO):
+        self.stdout, self.count, self.sent = stdout, 0, time.monotonic()
+
+    def __call__(self, n: int = 1) -> None:
+        self.count += n
+        if time.monotonic() - self.sent >= PROGRESS_INTERVAL:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.count:
+            _write(self.stdout, ("progress", self.count))
+        self.count, self.sent = 0, time.monotonic()
 
 
 def _serve(stdin: BinaryIO, stdout: BinaryIO) -> None:
     while (call := _read(stdin)) is not None:
-        module, name = call[0].split(":")
+        function, args, progress = call
+        module, name = function.split(":")
+        reporter = _Reporter(stdout) if progress else None
+        kwargs = {"done": reporter} if progress else {}
         try:
-            _write(stdout, (True, getattr(importlib.import_module(module), name)(*call[1])))
+            value = getattr(importlib.import_module(module), name)(*args, **kwargs)
+            message = ("result", True, value)
         except Exception as exc:  # noqa: BLE001 (sent to the parent, which raises it)
-            try:
-                _write(stdout, (False, exc))
-            except (pickle.PicklingError, TypeError, AttributeError):
-                _write(stdout, (False, StickslipError(f"{type(exc).__name__}: {exc}")))
+            message = ("result", False, exc)
+        if reporter is not None:
+            reporter.flush()
+        try:
+            _write(stdout, message)
+        except (pickle.PicklingError, TypeError, AttributeError):
+            exc = message[2]
+            _write(stdout, ("result", False, StickslipError(f"{type(exc).__name__}: {exc}")))
 
 
 if __name__ == "__main__":
