@@ -1,5 +1,6 @@
 """The run protocol: phases, checkpoints, bitwise resume after kill -9, bad input."""
 
+import json
 import re
 import subprocess
 import sys
@@ -90,6 +91,7 @@ def all_datasets(path):
 
 
 KILLER = """
+import json
 import os, sys
 from stickslip.config import Config, apply_overrides, from_dict, load_preset
 from stickslip.dem.system import System
@@ -407,3 +409,15 @@ def test_a_run_killed_while_its_file_was_created_starts_again_on_resume(tmp_path
         np.testing.assert_array_equal(all_datasets(cut)[name], data)
     with pytest.raises(RunFileError, match="already complete"):
         simulate(cfg, cut, resume=True, progress=False)
+
+
+def test_sidecars_from_before_a_config_key_was_added_stay_valid(tmp_path):
+    """A run's rows sidecar written before `preparation` existed (its identity lacks the
+    key) is used by a run of preparation = "standard", not by one of "frictionless"."""
+    from stickslip.measures.strided import identity
+
+    cfg = tiny().to_dict()
+    kept = {k: v for k, v in cfg.items() if k not in ("samples", "threads", "preparation")}
+    older = json.dumps(kept, sort_keys=True)
+    assert identity(cfg | {"preparation": "standard"}) == older
+    assert identity(cfg | {"preparation": "frictionless"}) != older

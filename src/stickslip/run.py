@@ -383,8 +383,11 @@ def _made_by_lammps(path: Path) -> bool:
 def spare_core(cfg: Config) -> bool:
     """Whether a run of cfg leaves a core of this process's idle: its engine runs one
     thread (dem.threads) and the process may use more than one core."""
-    usable = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else range(os.cpu_count() or 1)
-    return len(usable) > 1 and engine_threads(cfg.threads, cfg.n_particles) == 1
+    if hasattr(os, "sched_getaffinity"):
+        cores = len(os.sched_getaffinity(0))
+    else:
+        cores = os.cpu_count() or 1
+    return cores > 1 and engine_threads(cfg.threads, cfg.n_particles) == 1
 
 
 def is_finished(path) -> bool:

@@ -26,10 +26,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..aside import Aside
 from ..checkpoint import atomic_replace
 from ..frame import Cell, Frame
 from .networks import system_contacts
-from ..aside import Aside
 from .pipeline import COLUMNS, frame_diagrams, frame_measures, pair_measures, warm_up
 
 MAX_PENDING = 64  # rows measured aside that may wait for their measuring process
@@ -205,11 +205,17 @@ def row_aside(first: Frame, frame: Frame) -> np.ndarray:
     return pair_row(cell, measured(cell, first), measured(cell, frame))
 
 
+# Config keys added after sidecars were first written, with the value that gives the runs
+# made before them: left out of the identity at that value, so those sidecars stay valid.
+ADDED_KEYS = {"preparation": "standard"}
+
+
 def identity(config: dict) -> str:
     """The config values that make a trajectory, all but its length and thread count, as
-    JSON (config: a Config's to_dict())."""
-    return json.dumps({k: v for k, v in config.items() if k not in ("samples", "threads")},
-                      sort_keys=True)  # fmt: skip
+    JSON (config: a Config's to_dict(); ADDED_KEYS at their old value left out)."""
+    kept = {k: v for k, v in config.items() if k not in ("samples", "threads")
+            and not (k in ADDED_KEYS and v == ADDED_KEYS[k])}  # fmt: skip
+    return json.dumps(kept, sort_keys=True)
 
 
 def _load(path: Path):
