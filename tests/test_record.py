@@ -48,14 +48,12 @@ def test_record_through_tiny_buffers_equals_one_pass(tmp_path):
     nothing: the kernel stops, the writer makes room, the kernel goes on."""
     cfg = tiny(frame_every=2)
     files = {}
-    for name, options in (("big", {}), ("tiny", {"block_frames": 2, "block_samples": 3})):
+    tiny_blocks = {"block_frames": 2, "block_samples": 3, "block_contacts": 5}  # grown
+    for name, options in (("big", {}), ("tiny", tiny_blocks)):
         system = sheared(cfg)
         path = tmp_path / f"{name}.h5"
         with RunWriter.create(path, system.cell, cfg.to_toml(), cfg.to_dict(), cfg.seed,
                               frame_every=2, **options) as writer:  # fmt: skip
-            if name == "tiny":
-                for block in writer._blocks:  # room for 5 contacts: grown on demand
-                    block.contacts = {c: a[:5].copy() for c, a in block.contacts.items()}
             for n in (7, 1, 12, 5):
                 record_samples(system, writer, n, cfg.sample_every)
             assert (writer.n_samples, writer.n_frames) == (25, 13)

@@ -49,7 +49,7 @@ class _Block:
     """In-memory buffer of up to ``n_frames`` frames and ``n_samples`` wall samples, in
     the arrays that the engine's production kernel writes into (dem.record.Buffers)."""
 
-    def __init__(self, n: int, n_frames: int, n_samples: int):
+    def __init__(self, n: int, n_frames: int, n_samples: int, n_contacts: int | None = None):
         self.wall_step = np.empty(n_samples, np.int64)
         self.wall = np.empty((len(WALL_COLUMNS) - 1, n_samples))  # rows: time, x, ...
         self.step = np.empty(n_frames, np.int64)
@@ -59,7 +59,8 @@ class _Block:
         self.velocity = np.empty((n_frames, n, 2), np.float32)
         self.omega = np.empty((n_frames, n), np.float32)
         self.n_contacts = np.empty(n_frames, np.int64)
-        self.contacts = {c: np.empty(3 * n * n_frames, d) for c, d in CONTACT_DTYPES.items()}
+        room = 3 * n * n_frames if n_contacts is None else n_contacts  # grown on demand
+        self.contacts = {c: np.empty(room, d) for c, d in CONTACT_DTYPES.items()}
         self.fill = np.zeros(3, np.int64)  # wall rows, frames, contacts held
 
     @property
@@ -133,7 +134,8 @@ class RunWriter:
     `n_samples` and `n_frames`). Use as a context manager or call `close`.
 
     Options (for `create` and `reopen`): ``block_frames`` frames (default 128) or
-    ``block_samples`` samples (default 8192) per block, ``flush_interval`` seconds
+    ``block_samples`` samples (default 8192) per block, ``block_contacts`` contacts a
+    block holds before it grows (default 3 N per frame), ``flush_interval`` seconds
     between flushes at most (default 10), ``background`` writes blocks in a thread
     (default True). Memory is two blocks: about 70 MB at N = 2500 with the defaults.
     """
@@ -144,6 +146,7 @@ class RunWriter:
         *,
         block_frames: int = 128,
         block_samples: int = 8192,
+        block_contacts: int | None = None,
         flush_interval: float = 10.0,
         background: bool = True,
     ):
@@ -159,7 +162,8 @@ class RunWriter:
         self._file_contacts = int(self._ds["contacts/offsets"][self._file_frames])
         self.n_samples, self.n_frames = self._file_samples, self._file_frames
         self._last_step = int(self._ds["wall/step"][-1]) if self.n_samples else None
-        self._blocks = [_Block(self._n, block_frames, block_samples) for _ in range(2)]
+        self._blocks = [_Block(self._n, block_frames, block_samples, block_contacts)
+                        for _ in range(2)]  # fmt: skip
         self._block = self._blocks[0]
         self._interval, self._last_flush = flush_interval, time.monotonic()
         self._io = ThreadPoolExecutor(1, "stickslip-store") if background else None
