@@ -23,6 +23,7 @@ import pandas as pd
 from stickslip.analysis import measure_windows, run_events
 from stickslip.checkpoint import atomic_replace
 from stickslip.config import Config, from_dict, same_physics
+from stickslip.dem.threads import usable_cores
 from stickslip.errors import StickslipError
 from stickslip.events import SlipEvents
 from stickslip.measures.pipeline import COLUMNS
@@ -253,7 +254,8 @@ def report_run(run_path, out_dir=None, *, progress: bool = True, animate: bool =
     run_path = Path(run_path)
     out = Path(out_dir) if out_dir else run_path.with_name(run_path.stem + "-report")
     events = run_events(run_path)
-    table = measure_windows(run_path, events.onsets, WINDOW, progress=progress)
+    table = measure_windows(run_path, events.onsets, WINDOW, progress=progress,
+                            aside=usable_cores() > 1)  # fmt: skip
     from stickslip.report import write_report
 
     return write_report(run_path, out, table=table, events=events, animate=animate)

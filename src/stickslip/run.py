@@ -26,7 +26,6 @@ Under mpirun every rank runs the protocol; only rank 0 writes the file.
 from __future__ import annotations
 
 import dataclasses
-import os
 import tomllib
 from collections.abc import Callable
 from pathlib import Path
@@ -38,7 +37,7 @@ from stickslip.checkpoint import load_checkpoint, save_checkpoint
 from stickslip.config import Config, from_dict, same_physics
 from stickslip.dem import record
 from stickslip.dem.system import System
-from stickslip.dem.threads import engine_threads
+from stickslip.dem.threads import engine_threads, usable_cores
 from stickslip.engine import Engine
 from stickslip.errors import StickslipError
 from stickslip.frame import Frame
@@ -383,11 +382,7 @@ def _made_by_lammps(path: Path) -> bool:
 def spare_core(cfg: Config) -> bool:
     """Whether a run of cfg leaves a core of this process's idle: its engine runs one
     thread (dem.threads) and the process may use more than one core."""
-    if hasattr(os, "sched_getaffinity"):
-        cores = len(os.sched_getaffinity(0))
-    else:
-        cores = os.cpu_count() or 1
-    return cores > 1 and engine_threads(cfg.threads, cfg.n_particles) == 1
+    return usable_cores() > 1 and engine_threads(cfg.threads, cfg.n_particles) == 1
 
 
 def is_finished(path) -> bool:

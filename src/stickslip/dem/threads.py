@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
+import os
+
 import numba
 
 PARALLEL_FROM = 2000  # threads = 0 (auto) uses every core from this many system disks on
+
+
+def usable_cores() -> int:
+    """How many cores this process may run on."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
 
 
 def engine_threads(threads: int, n_sys: int) -> int:
