@@ -227,3 +227,19 @@ def test_too_few_test_slips_gives_no_number():
     assert lines and all("too few test slips" in line for line in lines)
     assert not any("AUC" in line for line in lines)
     assert "too few test slips" in forecast_html(result)
+
+
+def test_importance_uses_every_test_row_up_to_its_cap_then_a_fixed_subset():
+    from stickslip.forecast import IMPORTANCE_ROWS, importance_rows
+
+    small = np.arange(5, 500)
+    y_small = (small % 7 == 0).astype(int)
+    np.testing.assert_array_equal(importance_rows(small, y_small), small)
+    big = np.arange(3 * IMPORTANCE_ROWS) + 11
+    y = (big % 10 == 0).astype(int)
+    rows = importance_rows(big, y)
+    assert rows.size == IMPORTANCE_ROWS and np.all(np.diff(rows) > 0)
+    assert set(rows) <= set(big) and 0 < y[rows - 11].sum() < rows.size
+    np.testing.assert_array_equal(rows, importance_rows(big, y))  # reproducible
+    none = np.zeros_like(y)  # one class only: the subset cannot help, all rows are used
+    np.testing.assert_array_equal(importance_rows(big, none), big)

@@ -515,12 +515,28 @@ def evaluate_horizon(setup: Setup, horizon: float, *, importance: bool = True) -
         "roc": {n: _roc_points(y[te], s) for n, s in scores.items()},
     }  # fmt: skip
     if importance:
+        rows = importance_rows(te, y[te])
         with _one_thread():
             out["importance"] = {
-                n: grouped_importance(fits[n]["model"], setup.features[n].iloc[te], y[te])
+                n: grouped_importance(fits[n]["model"], setup.features[n].iloc[rows],
+                                      y[rows])  # fmt: skip
                 for n in FEATURE_SETS
             }
     return out
+
+
+IMPORTANCE_ROWS = 20_000  # test rows the permutation importance uses at most
+
+
+def importance_rows(test: np.ndarray, y_test: np.ndarray, seed: int = 0) -> np.ndarray:
+    """The test rows of the permutation importance: all of them, or a fixed random subset
+    of IMPORTANCE_ROWS (in order) when there are more (pooled ensembles) and the subset
+    keeps both classes."""
+    if test.size <= IMPORTANCE_ROWS:
+        return test
+    pick = np.sort(np.random.default_rng(seed).choice(test.size, IMPORTANCE_ROWS,
+                                                       replace=False))  # fmt: skip
+    return test[pick] if 0 < y_test[pick].sum() < pick.size else test
 
 
 def _mark_winners(sets: dict) -> None:
