@@ -9,6 +9,7 @@ guard works too. Messages are pickles, each after its length (8 bytes, little-en
 from __future__ import annotations
 
 import contextlib
+import functools
 import importlib
 import os
 import pickle
@@ -94,28 +95,17 @@ class Aside:
         return StickslipError(f"the second process ended (exit status {self._child.wait()})")
 
 
-class Call:
-    """One call running aside (`call_aside`); `wait()` gives its result (once computed)."""
-
-    def __init__(self, aside: Aside):
-        self._aside, self._done, self._value = aside, False, None
-
-    def wait(self):
-        if not self._done:
-            self._value, self._done = self._aside.result(), True
-        return self._value
-
-
 @contextlib.contextmanager
 def call_aside(function: str, *args):
-    """Run `function(*args)` in a second process while the body runs; yields its `Call`.
-    Leaving the body waits for the result (unless the body raised), then ends the process."""
+    """Run `function(*args)` in a second process while the body runs; yields `wait()`,
+    which gives its result (waiting once). Leaving the body waits for the result (unless
+    the body raised), then ends the process."""
     aside = Aside()
     try:
         aside.submit(function, *args)
-        call = Call(aside)
-        yield call
-        call.wait()
+        wait = functools.cache(aside.result)
+        yield wait
+        wait()
     finally:
         aside.stop()
 

@@ -318,11 +318,11 @@ def _one_thread():
 
 
 def _auc_ap(y: np.ndarray, score: np.ndarray) -> dict:
-    from sklearn.metrics import average_precision_score, roc_auc_score
+    from sklearn.metrics import average_precision_score
 
     if y.min() == y.max():
         return {"auc": None, "ap": None}
-    return {"auc": float(roc_auc_score(y, score)), "ap": float(average_precision_score(y, score))}
+    return {"auc": roc_auc(y, score), "ap": float(average_precision_score(y, score))}
 
 
 def _choose_model(X, y, labels, train_rows, min_gap) -> tuple[str, dict]:
@@ -458,9 +458,9 @@ def _resample_weights(cycle: np.ndarray, n: int, seed: int, batch: int = AUC_BAT
     how often each row's cycle was drawn (a resample's rows, as a multiset)."""
     rng = np.random.default_rng(seed)
     labels, row_cycle = np.unique(cycle, return_inverse=True)
-    counts = np.zeros((n, labels.size))
-    for k in range(n):
-        np.add.at(counts[k], rng.integers(0, labels.size, labels.size), 1.0)
+    m = labels.size
+    counts = np.array([np.bincount(rng.integers(0, m, m), minlength=m) for _ in range(n)],
+                      dtype=float)  # fmt: skip
     for k in range(0, n, batch):
         yield counts[k : k + batch][:, row_cycle]
 

@@ -62,8 +62,8 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     run_path = out / "run.h5"
-    spare = spare_core(cfg)
-    simulate_stage(cfg, run_path, progress, aside=forecast and spare)
+    spare = usable_cores() > 1  # after the simulation: whatever its engine's threads
+    simulate_stage(cfg, run_path, progress, aside=forecast and spare_core(cfg))
     events = run_events(run_path)
     events.table.to_csv(out / "events.csv", index=False)
     table = window_measures(run_path, out / "measures.parquet", events, progress, aside=spare)
@@ -78,8 +78,8 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
         from stickslip.aside import call_aside
 
         with call_aside("stickslip.job:cached_forecast", [run_path], forecast_dir, False) as fc:
-            page = report(before_page=fc.wait)
-        result = fc.wait()
+            page = report(before_page=fc)
+        result = fc()
     else:
         result = cached_forecast([run_path], forecast_dir, progress) if forecast else None
         page = report()

@@ -139,7 +139,7 @@ class Simulation:
                 failure = exc
             if self.measure_every and failure is None:
                 self.rows = RowRecorder.fresh(self.path, *self._rows_args(),
-                                              **self._rows_options())  # fmt: skip
+                                              aside=self.measure_aside)  # fmt: skip
         else:  # an MPI rank other than 0 writes nothing
             self.writer, self.observers, self.show_progress = _NullWriter(), (), False
         self._all_ranks_stop_on(failure)
@@ -184,7 +184,7 @@ class Simulation:
         )
         if self.measure_every:
             self.rows = RowRecorder.resumed(self.path, *self._rows_args(), done=self.at.samples,
-                                            **self._rows_options())  # fmt: skip
+                                            aside=self.measure_aside)  # fmt: skip
             if self.rows is not None and self.at.name == "production":
                 self.rows.after_sample(self.at.samples, self.system.frame)
 
@@ -192,9 +192,6 @@ class Simulation:
         """What a RowRecorder of this run is made with, after its path."""
         return (self.system.cell, self.measure_every, self.cfg.samples,
                 identity(self.cfg.to_dict()))  # fmt: skip
-
-    def _rows_options(self) -> dict:
-        return {"aside": self.measure_aside}
 
     # ---- running ------------------------------------------------------------------------
     def run(self) -> Path | None:
@@ -390,15 +387,10 @@ def is_finished(path) -> bool:
     (killed while it was being created, it holds nothing to keep). A damaged file that
     can still be read in part raises, so that it is salvaged, not overwritten."""
     try:
-        return is_complete(path)
+        with open_run(path) as run:
+            return any(p["name"] == "production" for p in run.phases)
     except UnreadableRunError:
         return False
-
-
-def is_complete(path) -> bool:
-    """True if the run file holds a finished production phase."""
-    with open_run(path) as run:
-        return any(p["name"] == "production" for p in run.phases)
 
 
 def simulate(
