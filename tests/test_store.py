@@ -16,6 +16,7 @@ from stickslip.store import (
     COMPRESSIONS,
     WALL_COLUMNS,
     WALL_FIELDS,
+    DamagedRunError,
     RunFileError,
     RunWriter,
     open_run,
@@ -197,6 +198,41 @@ def test_reopen_truncate_append_equals_uninterrupted(tmp_path):
         assert (w.n_samples, w.n_frames) == (17, 6)
         write_samples(w, 17, 40)
         w.mark_phase("production", 0, 390)
+    assert_same_datasets(whole, resumed)
+
+
+def tear_last_chunk(path, names) -> None:
+    """What a writer killed while rewriting a chunk in place leaves: its new bytes landed
+    but not its checksum (the chunk's last 4 bytes)."""
+    with h5py.File(path, "r") as h5:
+        spans = []
+        for name in names:
+            ds = h5[name]
+            info = ds.id.get_chunk_info(ds.id.get_num_chunks() - 1)
+            spans.append(info.byte_offset + info.size - 4)
+    with open(path, "r+b") as fh:
+        for end in spans:
+            fh.seek(end)
+            fh.write(b"torn")
+
+
+def test_reopen_writes_back_the_chunks_a_killed_writer_tore(tmp_path):
+    whole, resumed = tmp_path / "whole.h5", tmp_path / "resumed.h5"
+    with create(whole) as w:
+        write_samples(w, 0, 40)
+    with create(resumed) as w:
+        write_samples(w, 0, 17)
+        tail = w.tail()  # kept with the checkpoint
+        checkpoint = (w.n_samples, w.n_frames)
+        write_samples(w, 17, 19)  # rewrites the chunks that hold samples 0-16 in place
+    torn = ["wall/step", "frames/position", "frames/contacts/i", "frames/contacts/offsets"]
+    tear_last_chunk(resumed, torn)
+    plain = tmp_path / "plain.h5"
+    plain.write_bytes(resumed.read_bytes())
+    with pytest.raises(DamagedRunError, match="fails its checksum"):
+        RunWriter.reopen(plain, *checkpoint)  # without the kept chunks: samples 0-16 lost
+    with RunWriter.reopen(resumed, *checkpoint, tail=tail) as w:
+        write_samples(w, 17, 40)
     assert_same_datasets(whole, resumed)
 
 

@@ -180,7 +180,7 @@ class Simulation:
         self.system.restore(arrays, source=str(ckpt))
         self.at = Progress(**meta["progress"])
         self.writer = RunWriter.reopen(
-            self.path, self.at.samples, self.at.frames, n_phases=self.at.phase
+            self.path, self.at.samples, self.at.frames, n_phases=self.at.phase, tail=arrays
         )
         if self.measure_every:
             self.rows = RowRecorder.resumed(self.path, *self._rows_args(), done=self.at.samples,
@@ -311,7 +311,7 @@ class Simulation:
         if self.rows is not None:  # the rows, then the checkpoint that vouches for them
             self.rows.save()
         meta = {"config": self.cfg.to_toml(), "progress": dataclasses.asdict(self.at)}
-        save_checkpoint(checkpoint_path(self.path), state, meta)
+        save_checkpoint(checkpoint_path(self.path), state | self.writer.tail(), meta)
 
     def _bar(self, total):
         return tqdm(

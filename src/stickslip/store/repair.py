@@ -19,8 +19,10 @@ from stickslip.h5check import (
 from .reader import open_run
 from .schema import (
     _ENDLESS,
+    _SERIES,
     _WRITE_CACHE,
     LIBVER,
+    _append,
     DamagedRunError,
     RunFileError,
     _counts,
@@ -67,6 +69,50 @@ def _rebuild(path: Path) -> None:
     atomic_replace(tmp, path)
 
 
+
+TAIL = "file:"  # checkpoint entries that keep the run file's last, partly filled chunks
+
+
+def _growing(h5) -> list[str]:
+    """The datasets that appending grows: the series, the snapshots and the phases."""
+    snapshots = [f"snapshots/{name}" for name in ("sample", "offsets", "bytes")]
+    return [*_SERIES, *(snapshots if "snapshots" in h5 else ()), "parameters/phases"]
+
+
+def chunk_tail(h5) -> dict[str, np.ndarray]:
+    """The rows of every growing dataset in its last, partly filled chunk, keyed
+    ``file:<dataset>``, with its first row under ``file:<dataset>:start``.
+
+    Appending rewrites that chunk in place (rows already there included), so a writer
+    killed in mid-write can leave it failing its checksum: a checkpoint keeps this copy
+    (at most one chunk, 256 KiB, a dataset) and `_restore_tail` writes it back."""
+    tail = {}
+    for name in _growing(h5):
+        ds = h5[name]
+        n = ds.shape[0]
+        start = n - n % ds.chunks[0]
+        rows = ds[start:n]
+        if rows.dtype.names:  # h5py's string metadata, which .npz does not keep
+            rows = rows.astype([(f, rows.dtype[f].str) for f in rows.dtype.names])
+        tail[f"{TAIL}{name}"] = rows
+        tail[f"{TAIL}{name}:start"] = np.int64(start)
+    return tail
+
+
+def _restore_tail(h5, path, arrays) -> None:
+    """Write back the chunks a checkpoint kept (`chunk_tail`; other ``arrays`` are
+    ignored). Each dataset is first cut to its kept chunk's first row, which drops that
+    chunk unread, whatever a killed writer left of it."""
+    for key, rows in arrays.items():
+        if not key.startswith(TAIL) or key.endswith(":start"):
+            continue
+        name, start = key[len(TAIL) :], int(arrays[f"{key}:start"])
+        ds = h5[name]
+        if ds.shape[0] < start + len(rows):
+            raise RunFileError(f"{path}: {name} holds {ds.shape[0]} rows, fewer than the "
+                               f"{start + len(rows)} its checkpoint vouches for")  # fmt: skip
+        ds.resize(start, axis=0)
+        _append(ds, start, rows)
 
 
 def _truncate(h5, path, n_samples: int, n_frames: int, n_phases: int | None) -> None:

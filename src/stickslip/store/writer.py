@@ -22,7 +22,7 @@ import numpy as np
 from stickslip.dem import record
 from stickslip.frame import Cell, Frame, Wall
 
-from .repair import _open_for_append, _truncate
+from .repair import _open_for_append, _restore_tail, _truncate, chunk_tail
 from .schema import (
     _WRITE_CACHE,
     COMPRESSIONS,
@@ -218,19 +218,30 @@ class RunWriter:
 
     @classmethod
     def reopen(
-        cls, path, n_samples: int, n_frames: int, *, n_phases: int | None = None, **options
+        cls,
+        path,
+        n_samples: int,
+        n_frames: int,
+        *,
+        n_phases: int | None = None,
+        tail: Mapping[str, np.ndarray] | None = None,
+        **options,
     ) -> RunWriter:
         """Open an existing run to continue it, truncated to exactly the given counts.
 
         The wall series is cut to ``n_samples``, frames and their contacts to
-        ``n_frames``, and (if given) the phases table to ``n_phases`` rows. A file left by
-        a killed writer is first rebuilt by a copy (HDF5 refuses to reopen it in place).
+        ``n_frames``, and (if given) the phases table to ``n_phases`` rows. ``tail``: the
+        checkpoint's arrays, whose ``file:`` entries (`tail`) are written back first (what a killed
+        writer left of those chunks is dropped). A file left by a killed writer is first
+        rebuilt by a copy (HDF5 refuses to reopen it in place).
         """
         path = Path(path)
         h5 = _open_for_append(path)
         try:
             with _damage(path, "cannot resume"):
                 _check_format(h5, path)
+                if tail is not None:
+                    _restore_tail(h5, path, tail)
                 _truncate(h5, path, n_samples, n_frames, n_phases)
                 return cls(h5, **options)
         except BaseException:
@@ -317,6 +328,13 @@ class RunWriter:
         """Write everything buffered, flush the file, and wait until it is done."""
         self._dispatch()
         self._wait()
+
+    def tail(self) -> dict[str, np.ndarray]:
+        """Flush, then copy the file's last, partly filled chunks, to keep with a
+        checkpoint (keys ``file:...``) and hand to `reopen`: appending rewrites them in
+        place, so a writer killed in mid-write can leave one failing its checksum."""
+        self.flush()
+        return chunk_tail(self._h5)
 
     def close(self) -> None:
         """Flush (unless a write failed) and close the file. Idempotent."""
