@@ -20,6 +20,7 @@ CHANGED = dict(
     pressure=0.0225, k_s=math.pi**2 / 2 / 333, v_s=1.7e-3, dt=0.01, integrator="verlet",
     skin=0.15, threads=2, relax_ratio=3e-4, relax_max_steps=12_000, prepare_steps=700,
     discard_steps=70, samples=321, sample_every=7, frame_every=3, checkpoint_every=11,
+    snapshot_every=5,
     max_overlap=0.2, preparation="frictionless",
 )  # fmt: skip
 

@@ -118,15 +118,16 @@ else:  # die in the per-sample production that observers get
 """
 
 
-@pytest.mark.parametrize("kill_at,compiled,every,aside", [
-    (5, False, 20, False), (57, False, 20, False), (20, True, 20, False), (20, True, 21, False),
-    (20, True, 21, True)])  # fmt: skip
-def test_resume_after_kill_equals_uninterrupted_run(tmp_path, kill_at, compiled, every, aside):
+@pytest.mark.parametrize("kill_at,compiled,every,aside,snapshots", [
+    (5, False, 20, False, 0), (57, False, 20, False, 0), (20, True, 20, False, 0),
+    (20, True, 21, False, 8), (20, True, 21, True, 0)])  # fmt: skip
+def test_resume_after_kill_equals_uninterrupted_run(tmp_path, kill_at, compiled, every, aside,
+                                                    snapshots):  # fmt: skip
     # checkpoint_every 21: a checkpoint falls between the two frames of a measure row
-    cfg = tiny(checkpoint_every=every)
+    cfg = tiny(checkpoint_every=every, snapshot_every=snapshots)
     whole = simulate(cfg, tmp_path / "whole.h5", progress=False)
     killed = tmp_path / "killed.h5"
-    changed = TINY | {"checkpoint_every": every}
+    changed = TINY | {"checkpoint_every": every, "snapshot_every": snapshots}
     script = textwrap.dedent(KILLER.format(cfg=changed, kill_at=kill_at, compiled=compiled,
                                            aside=aside))  # fmt: skip
     proc = subprocess.run([sys.executable, "-c", script, str(killed)], capture_output=True)
@@ -316,6 +317,24 @@ def test_replay_recomputes_stored_frames_bit_for_bit(tmp_path):
             np.testing.assert_array_equal(getattr(old.contacts, column),
                                           getattr(new.contacts, column))  # fmt: skip
         assert old.wall == new.wall
+
+
+def test_snapshots_between_checkpoints_change_only_the_snapshots(tmp_path):
+    from stickslip.replay import replay
+
+    plain = simulate(tiny(frame_every=7), tmp_path / "plain.h5", progress=False)
+    dense = simulate(tiny(frame_every=7, snapshot_every=8), tmp_path / "dense.h5",
+                     progress=False)  # fmt: skip
+    with open_run(dense) as run:  # multiples of 8, the checkpoints (of 20) and the end
+        assert list(run.snapshot_samples) == sorted({*range(0, 120, 8), *range(0, 121, 20)})
+    a, b = all_datasets(plain), all_datasets(dense)
+    assert a.keys() == b.keys()
+    for name in a:
+        if not name.startswith("snapshots/"):
+            np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    for old, new in zip(replay(plain, 50, 60), replay(dense, 50, 60), strict=True):
+        np.testing.assert_array_equal(old.positions, new.positions)  # from 48, not from 40
+        np.testing.assert_array_equal(old.contacts.ft, new.contacts.ft)
 
 
 def test_window_measures_by_replay_equal_measures_of_stored_frames(tmp_path):

@@ -57,6 +57,7 @@ GROUPS = {
         "sample_every",
         "frame_every",
         "checkpoint_every",
+        "snapshot_every",
         "max_overlap",
         "preparation",
     ),
@@ -103,6 +104,7 @@ class Config:
     sample_every: int = 10  # steps between samples
     frame_every: int = 1  # store particles and contacts every k-th sample
     checkpoint_every: int = 5_000  # samples between checkpoints
+    snapshot_every: int = 0  # production samples between replay snapshots; 0: at checkpoints
     max_overlap: float = 0.25  # blow-up if an overlap exceeds this fraction of d
     preparation: str = "standard"  # "frictionless": mu = mu_wall = 0 while relaxing
 
@@ -144,7 +146,8 @@ class Config:
 
 
 _FIELDS = {f.name: f for f in fields(Config)}
-RUN_OPTIONS = ("threads",)  # how a run is computed, not what: never changes a trajectory
+# How a run is computed, and what it keeps for replay: never changes a trajectory.
+RUN_OPTIONS = ("threads", "snapshot_every")
 
 
 def physics(cfg: Config, *, ignore: tuple[str, ...] = ()) -> dict:
@@ -343,6 +346,7 @@ def _checks(cfg: Config):
         yield key, getattr(cfg, key) >= 0, "must be >= 0"
     for key in ("sample_every", "frame_every", "checkpoint_every"):
         yield key, getattr(cfg, key) >= 1, "must be >= 1"
+    yield "snapshot_every", cfg.snapshot_every >= 0, "must be >= 0 (0: at checkpoints only)"
     yield "max_overlap", 0 < cfg.max_overlap < 1, "must lie in (0, 1)"
     yield (
         "preparation",

@@ -247,8 +247,7 @@ class Simulation:
             warm_up()  # compile the measures before the bar starts timing
         with self._bar(cfg.samples * cfg.sample_every) as bar:
             while self.at.samples < cfg.samples:
-                n = min(RECORD_CHUNK, cfg.samples - self.at.samples,
-                        cfg.checkpoint_every - self.at.samples % cfg.checkpoint_every)  # fmt: skip
+                n = min(RECORD_CHUNK, cfg.samples - self.at.samples, self._to_next_state())
                 if self.rows is not None:  # end the chunk where a measure row needs a frame
                     n = min(n, self.rows.next_stop(self.at.samples) - self.at.samples)
                 if in_place:  # compiled: the engine writes into the file's buffer
@@ -262,7 +261,25 @@ class Simulation:
                 self.at.samples += n
                 self.at.phase_steps += n * cfg.sample_every
                 bar.update(n * cfg.sample_every)
+                self._snapshot_if_due()
                 self._checkpoint_if_due(n * cfg.sample_every)
+
+    def _snapshot_every(self) -> int:
+        """Production samples between replay snapshots (0: only checkpoints store them)."""
+        return self.cfg.snapshot_every if self.system.can_checkpoint else 0
+
+    def _to_next_state(self) -> int:
+        """Samples until production next takes the engine's state (checkpoint, snapshot)."""
+        at = self.at.samples
+        every = [e for e in (self.cfg.checkpoint_every, self._snapshot_every()) if e]
+        return min(e - at % e for e in every)
+
+    def _snapshot_if_due(self) -> None:
+        """Store a replay snapshot at a multiple of `snapshot_every` where no checkpoint
+        (which stores its own) falls, nor the end of production."""
+        at, cfg, every = self.at.samples, self.cfg, self._snapshot_every()
+        if every and at % every == 0 and at % cfg.checkpoint_every and at < cfg.samples:
+            self.writer.append_snapshot(at, self.system.state())
 
     def _sample(self, sample: int) -> None:
         """One production sample the generic way (any engine; observers get every Frame)."""

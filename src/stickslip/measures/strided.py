@@ -28,6 +28,7 @@ import pandas as pd
 
 from ..aside import Aside
 from ..checkpoint import atomic_replace
+from ..config import RUN_OPTIONS
 from ..frame import Cell, Frame
 from .networks import system_contacts
 from .pipeline import COLUMNS, frame_diagrams, frame_measures, pair_measures, warm_up
@@ -211,9 +212,9 @@ ADDED_KEYS = {"preparation": "standard"}
 
 
 def identity(config: dict) -> str:
-    """The config values that make a trajectory, all but its length and thread count, as
+    """The config values that make a trajectory, all but its length and the run options, as
     JSON (config: a Config's to_dict(); ADDED_KEYS at their old value left out)."""
-    kept = {k: v for k, v in config.items() if k not in ("samples", "threads")
+    kept = {k: v for k, v in config.items() if k not in ("samples", *RUN_OPTIONS)
             and not (k in ADDED_KEYS and v == ADDED_KEYS[k])}  # fmt: skip
     return json.dumps(kept, sort_keys=True)
 
