@@ -33,6 +33,7 @@ def test_main_job_writes_report_and_reuses_finished_stages(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert f"report: {out / 'report' / 'index.html'}" in printed
     assert "slips:" in printed
+    assert "time: simulation " in printed  # the wall time of every stage
     for name in ("run.h5", "events.csv", "measures.parquet", "report/index.html",
                  "report/verdict.csv", "report/forecast/forecast.json"):  # fmt: skip
         assert (out / name).exists(), name

@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import json
 import shutil
+import time
 import tomllib
-from dataclasses import dataclass
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +42,17 @@ class JobResult:
     events: SlipEvents
     duration: float  # production time, tau_c
     forecast: dict | None = None  # stickslip.forecast result, if it ran
+    stage_seconds: dict[str, float] = field(default_factory=dict)  # wall time of each stage
+
+
+@contextmanager
+def _timed(seconds: dict[str, float], stage: str):
+    """Add the wall time (s) of the block to seconds[stage]."""
+    start = time.perf_counter()
+    try:
+        yield
+    finally:
+        seconds[stage] = seconds.get(stage, 0.0) + time.perf_counter() - start
 
 
 def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
@@ -63,10 +76,14 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
     out.mkdir(parents=True, exist_ok=True)
     run_path = out / "run.h5"
     spare = usable_cores() > 1  # after the simulation: whatever its engine's threads
-    simulate_stage(cfg, run_path, progress, aside=forecast and spare_core(cfg))
-    events = run_events(run_path)
-    events.table.to_csv(out / "events.csv", index=False)
-    table = window_measures(run_path, out / "measures.parquet", events, progress, aside=spare)
+    seconds: dict[str, float] = {}
+    with _timed(seconds, "simulation"):
+        simulate_stage(cfg, run_path, progress, aside=forecast and spare_core(cfg))
+    with _timed(seconds, "measures before the slips"):
+        events = run_events(run_path)
+        events.table.to_csv(out / "events.csv", index=False)
+        table = window_measures(run_path, out / "measures.parquet", events, progress,
+                                aside=spare)  # fmt: skip
     forecast_dir = out / "report" / "forecast"
     from stickslip.report import write_report
 
@@ -77,13 +94,17 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
     if forecast and spare:  # the forecast in a second process while the figures are drawn
         from stickslip.aside import call_aside
 
-        with call_aside("stickslip.job:cached_forecast", [run_path], forecast_dir, False) as fc:
-            page = report(before_page=fc)
-        result = fc()
+        with _timed(seconds, "forecast beside the report"):
+            with call_aside("stickslip.job:cached_forecast", [run_path], forecast_dir,
+                            False) as fc:  # fmt: skip
+                page = report(before_page=fc)
+            result = fc()
     else:
-        result = cached_forecast([run_path], forecast_dir, progress) if forecast else None
-        page = report()
-    return JobResult(page, events, run_duration(run_path), result)
+        with _timed(seconds, "forecast"):
+            result = cached_forecast([run_path], forecast_dir, progress) if forecast else None
+        with _timed(seconds, "report"):
+            page = report()
+    return JobResult(page, events, run_duration(run_path), result, seconds)
 
 
 def check_counts(realizations: int, workers: int | None) -> None:
@@ -245,7 +266,16 @@ def headline(result) -> str:
         lines.append(f"mean force drop {drop:.3g}, median peak v_x {peak:.3g}, "
                      f"v_f {result.events.v_fine:.3g}")  # fmt: skip
     lines += headline_lines(result.forecast)
+    if result.stage_seconds:
+        lines.append("time: " + ", ".join(f"{stage} {_duration(s)}"
+                                          for stage, s in result.stage_seconds.items()))  # fmt: skip
     return "\n".join(lines)
+
+
+def _duration(seconds: float) -> str:
+    """'42 s', '3 min 05 s'."""
+    minutes, rest = divmod(round(seconds), 60)
+    return f"{minutes} min {rest:02d} s" if minutes else f"{rest} s"
 
 
 def report_run(run_path, out_dir=None, *, progress: bool = True, animate: bool = True) -> Path:
