@@ -5,8 +5,8 @@ in a 50 d wide periodic box between a bottom and a top row of wall disks; contac
 overlapping pairs, with random positive normal forces and tangential forces up to mu fn.
 Consecutive frames move the disks by STEP, lasting forces drift by DRIFT (relative) and new
 contacts start weak. Group cases reuse the frame's SystemContacts; `pipeline` is
-`measure_table` per frame; `pipeline_processes_k` runs `measure_table_parallel` on k
-processes (pool start-up included).
+`measure_table` per frame. (On several processes or a cluster, from a run file:
+benchmarks/distributed.py.)
 
     python benchmarks/measures.py [--frames 10] [--repeat 3]
 """
@@ -33,7 +33,6 @@ from stickslip.measures import (
     frame_diagrams,
     friction_measures,
     measure_table,
-    measure_table_parallel,
     speed_stats,
     system_contacts,
     total_persistence,
@@ -156,9 +155,6 @@ def main() -> None:
         _emit(name, _ms(fn, args.repeat))
     nf = len(frames)
     _emit("pipeline", _ms(lambda: measure_table(cell, frames), args.repeat, nf))
-    for workers in (1, 2):
-        run = lambda w=workers: measure_table_parallel(cell, frames, workers=w)  # noqa: E731
-        _emit(f"pipeline_processes_{workers}", _ms(run, 1, nf))
     cell, frames = engine_frames(60)
     _emit("pipeline_engine_frames", _ms(lambda: measure_table(cell, frames), 1, len(frames)))
 

@@ -15,7 +15,6 @@ from stickslip.measures import (
     force_network,
     frame_measures,
     measure_table,
-    measure_table_parallel,
     pair_measures,
     percolation_thresholds,
     persistence,
@@ -117,12 +116,6 @@ def test_plain_graph_option_changes_tp1_only_via_triangles(run):
     plain = measure_table(cell, frames[:2], triangles=False)
     pd.testing.assert_series_equal(flag.TP0, plain.TP0)
     assert (plain.TP1 >= flag.TP1).all()
-
-
-def test_parallel_equals_serial(run, table):
-    cell, frames = run
-    par = measure_table_parallel(cell, frames, workers=2)
-    pd.testing.assert_frame_equal(par, table)
 
 
 @pytest.mark.parametrize("suffix", [".parquet", ".csv"])

@@ -24,7 +24,6 @@ from .pipeline import (
     frame_diagrams,
     frame_measures,
     measure_table,
-    measure_table_parallel,
     pair_measures,
     write_table,
 )
@@ -55,7 +54,6 @@ __all__ = [
     "friction_measures",
     "kinetic_energy",
     "measure_table",
-    "measure_table_parallel",
     "pair_measures",
     "percolation_thresholds",
     "persistence",

@@ -11,8 +11,7 @@ Persistence is computed once per frame and reused for both pairs the frame belon
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -192,31 +191,6 @@ def measure_table(
     for frame in frames:
         acc.add(frame)
     return acc.table()
-
-
-def _chunk_table(cell: Cell, frames: Sequence[Frame], last: bool, triangles: bool, first: int):
-    table = measure_table(cell, frames, triangles=triangles, first=first)
-    return table if last else table.iloc[:-1]
-
-
-def measure_table_parallel(
-    cell: Cell, frames: Sequence[Frame], *, workers: int = 2, triangles: bool = True
-) -> pd.DataFrame:
-    """`measure_table` over `workers` processes, one contiguous chunk of frames each.
-
-    `frames` must support len() and slicing (a list, or a lazy reader that pickles cheaply);
-    each chunk also measures the first frame of the next one for its last pair. Persistence
-    of a frame at a chunk boundary is computed twice.
-    """
-    n = len(frames)
-    workers = max(1, min(workers, n))
-    bounds = np.linspace(0, n, workers + 1).round().astype(int)
-    chunks = [frames[s : min(e + 1, n)] for s, e in zip(bounds[:-1], bounds[1:], strict=True)]
-    lasts = [e >= n for e in bounds[1:]]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        parts = list(pool.map(_chunk_table, [cell] * workers, chunks, lasts,
-                              [triangles] * workers, bounds[:-1].tolist()))  # fmt: skip
-    return pd.concat(parts, ignore_index=True)
 
 
 def write_table(df: pd.DataFrame, path) -> Path:
