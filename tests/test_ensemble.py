@@ -1,6 +1,7 @@
 """Ensembles of realizations (stickslip.ensemble), pooling and the verdict (stickslip.verdict)."""
 
 import io
+import json
 import os
 import shutil
 import signal
@@ -185,6 +186,15 @@ def test_ensemble_layout_and_report(ensemble, capsys):
     page = (report / "index.html").read_text()
     assert page.index("Does it reproduce the paper?") < page.index("Realizations")
     assert page.index("Realizations") < page.index("What changes before a slip")
+
+
+def test_pooled_forecast_reads_back(ensemble):
+    from stickslip.forecast import ForecastResult
+
+    data = json.loads((ensemble / "report" / "forecast" / "forecast.json").read_text())
+    result = ForecastResult.from_json(data)
+    assert result.to_json() == data and result.run == ["run.h5", "run.h5"]
+    assert '<section id="forecast">' in (ensemble / "report" / "index.html").read_text()
 
 
 def test_pooled_events_are_the_single_runs(ensemble, tmp_path):

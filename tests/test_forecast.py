@@ -12,6 +12,8 @@ from stickslip.forecast import (
     FEATURE_SETS,
     MIN_TEST_SLIPS,
     SETS,
+    ForecastResult,
+    SetScore,
     forecast_run,
     forecast_runs,
     forecast_table,
@@ -65,23 +67,23 @@ def noise():
 
 
 def test_planted_precursor_is_forecast_nearly_perfectly(planted):
-    assert planted["status"] == "ok"
+    assert planted.status == "ok"
+    h2 = planted.primary.horizons["2"]
     for name in ("local", "all"):
-        assert planted["horizons"]["2"][name]["auc"] > 0.95
-        assert planted["horizons"]["2"][name]["beats_baselines"]
-    assert planted["horizons"]["2"]["global"]["auc"] < 0.8  # no precursor there
-    assert next(iter(planted["importance"]["2"]["local"])) == "W2B0"
-    leads = planted["lead_times"]["2"]["local"]
-    assert leads["n_warned"] >= 0.9 * leads["n_events"]
+        assert h2.sets[name].auc > 0.95
+        assert h2.sets[name].beats_baselines
+    assert h2.sets["global"].auc < 0.8  # no precursor there
+    assert next(iter(h2.importance["local"])) == "W2B0"
+    leads = h2.lead_times["local"]
+    assert leads.n_warned >= 0.9 * leads.n_events
 
 
 def test_no_information_gives_auc_near_one_half(noise):
+    h2 = noise.primary.horizons["2"]
     for name in FEATURE_SETS:
         for model in ("logistic", "boosted"):
-            assert abs(noise["models"]["2"][name][model]["auc"] - 0.5) < 0.1
-        assert not noise["horizons"]["2"][name]["beats_baselines"] or (
-            noise["horizons"]["2"][name]["p_beats_baselines"] < 0.99
-        )
+            assert abs(h2.models[name][model].auc - 0.5) < 0.1
+        assert not h2.sets[name].beats_baselines or h2.sets[name].p_beats_baselines < 0.99
 
 
 def test_time_split_leaks_nothing():
@@ -106,19 +108,48 @@ def test_time_split_leaks_nothing():
 
 
 def test_result_has_the_forecast_json_shape(planted):
-    data = json.loads(json.dumps(planted))
+    data = json.loads(json.dumps(planted.to_json()))
     assert set(data["horizons"]["2"]) == set(SETS)
     for entry in data["horizons"]["2"].values():
         assert 0.0 <= entry["auc"] <= 1.0 and 0.0 <= entry["ap"] <= 1.0
-    assert set(data["models"]["2"]["local"]) >= {"logistic", "boosted"}
+    assert set(data["models"]["2"]["local"]) == {"logistic", "boosted", "validation_auc"}
+    assert set(data["horizons"]["2"]["local"]) == {
+        "auc", "ap", "model", "auc_ci", "p_beats_baselines", "auc_over_baselines",
+        "ap_over_baselines", "beats_baselines"}  # fmt: skip
+    assert data["horizon_status"] == {"2": "ok"} and data["split_kind"] == "time"
+    assert data["counts"]["2"]["test_slips"] == planted.primary.horizons["2"].counts.test_slips
     assert "<table>" in forecast_html(planted)
+
+
+def round_trips(result: ForecastResult) -> bool:
+    """forecast.json of `result`, read back as a ForecastResult, gives the same JSON."""
+    data = json.loads(json.dumps(result.to_json()))
+    again = ForecastResult.from_json(data)
+    return again.to_json() == data and headline_lines(again) == headline_lines(result)
+
+
+def test_forecast_json_reads_back_to_the_same_result(planted):
+    assert round_trips(planted)
+    table, cycles = synthetic(n_cycles=16, seed=5)
+    few = forecast_table(table, cycles, horizons=(0.01, 1), importance=False)
+    statuses = [h.status for h in few.primary.horizons.values()]
+    assert statuses == ["no_positives", "too_few_test_slips"] and round_trips(few)
+    runs = [synthetic(n_cycles=20, seed=8), synthetic(n_cycles=2, seed=9)]  # too few to split
+    tables, cycles = [t for t, _ in runs], [c for _, c in runs]  # by realization
+    result = forecast_tables(tables, cycles, [0.0, 0.0], horizons=(2,), importance=False)
+    assert result.split_kind == "realization" and result.status == "too_few_slips"
+    assert result.other_splits["time"].split["kind"] == "time" and round_trips(result)
+    with pytest.raises(ValueError, match="not a forecast.json"):
+        ForecastResult.from_json({"stride": 10})
 
 
 def test_too_few_slips_is_a_clear_result():
     table, cycles = synthetic(n_cycles=4)
     result = forecast_table(table, cycles, horizons=(1, 2, 5))
-    assert result["status"] == "too_few_slips" and "more slips" in result["message"]
-    assert result["horizons"]["5"]["local"] == {"auc": None, "ap": None}
+    assert result.status == "too_few_slips" and "more slips" in result.message
+    assert result.primary.horizons["5"].sets["local"] == SetScore(None, None)
+    assert result.to_json()["horizons"]["5"]["local"] == {"auc": None, "ap": None}
+    assert round_trips(result)
     assert "more slips" in forecast_html(result)
 
 
@@ -129,6 +160,7 @@ def test_forecast_run_end_to_end_on_a_tiny_run(tmp_path):
     path = simulate(cfg, tmp_path / "run.h5", progress=False)
     result = forecast_run(path, tmp_path / "fc", stride=5)
     data = json.loads((tmp_path / "fc" / "forecast.json").read_text())
+    assert data == result.to_json() == ForecastResult.from_json(data).to_json()
     assert set(data["horizons"]) == {"1", "2", "5"}
     # the same forecast made step by step from the run's own wall series and measures
     with open_run(path) as run:
@@ -140,10 +172,10 @@ def test_forecast_run_end_to_end_on_a_tiny_run(tmp_path):
     assert table["sample"].tolist() == list(range(0, n_samples - 1, 5))
     by_hand = forecast_table(table, slip_cycles(events, time), horizons=(1, 2, 5),
                              delay=float(np.median(np.diff(time))))  # fmt: skip
-    assert data["n_slips"] == result["n_slips"] == len(events)
-    assert data["status"] == result["status"] == by_hand["status"]
-    assert data["n_events"] == by_hand["n_events"]
-    assert data.get("message", "") == by_hand.get("message", "")
+    assert data["n_slips"] == result.n_slips == len(events)
+    assert data["status"] == result.status == by_hand.status
+    assert data["n_events"] == by_hand.n_events
+    assert data["message"] == by_hand.message
     if data["status"] == "too_few_slips":  # the tiny cell slips rarely, if at all
         assert data["n_events"] < 6
         assert headline_lines(result) == [f"forecast: {data['message']}"]
@@ -156,13 +188,14 @@ def test_forecast_run_end_to_end_on_a_tiny_run(tmp_path):
 
     pooled = forecast_runs([path, path], tmp_path / "two", stride=5, progress=False)
     data = json.loads((tmp_path / "two" / "forecast.json").read_text())
+    assert data == pooled.to_json() == ForecastResult.from_json(data).to_json()
     assert data["n_realizations"] == 2 and data["run"] == ["run.h5", "run.h5"]
-    assert data["n_slips"] == pooled["n_slips"] == 2 * len(events)
+    assert data["n_slips"] == pooled.n_slips == 2 * len(events)
     cycles = slip_cycles(events, time)
     delay = float(np.median(np.diff(time)))
     twice = forecast_tables([table, table], [cycles, cycles], [delay, delay],
                             horizons=(1, 2, 5))  # fmt: skip
-    assert data["status"] == pooled["status"] == twice["status"]
+    assert data["status"] == pooled.status == twice.status
     assert data["split_kind"] == "realization"
     rows = pd.read_parquet(tmp_path / "two" / "forecast_measures.parquet")
     assert rows["realization"].tolist() == [0] * len(table) + [1] * len(table)
@@ -181,18 +214,19 @@ def test_forecast_by_realization_trains_and_tests_on_different_runs():
     runs = [synthetic(n_cycles=25, seed=s) for s in range(3)]
     tables, cycles = [t for t, _ in runs], [c for _, c in runs]
     result = forecast_tables(tables, cycles, [0.0] * 3, horizons=(2,), importance=False)
-    assert result["split_kind"] == "realization" and result["status"] == "ok"
-    split = result["split"]
+    assert result.split_kind == "realization" and result.status == "ok"
+    split = result.primary.split
     assert split["train_realizations"] == [0] and split["test_realizations"] == [1, 2]
     labels = pool(tables, cycles, [0.0] * 3).labels
     real_of = labels.groupby("cycle")["realization"].first()
     assert set(real_of[split["train_events"]]) == {0}
     assert set(real_of[split["test_events"]]) == {1, 2}
-    assert result["horizons"]["2"]["local"]["auc"] > 0.95  # the planted precursor
-    assert result["counts"]["2"]["test_slips"] >= MIN_TEST_SLIPS
-    time = result["other_splits"]["time"]  # kept beside it, within each realization
-    assert time["split"]["kind"] == "time" and time["status"] == "ok"
-    assert not set(time["split"]["train_events"]) & set(time["split"]["test_events"])
+    assert result.primary.horizons["2"].sets["local"].auc > 0.95  # the planted precursor
+    assert result.primary.horizons["2"].counts.test_slips >= MIN_TEST_SLIPS
+    time = result.other_splits["time"]  # kept beside it, within each realization
+    assert time.split["kind"] == "time" and time.status == "ok"
+    assert not set(time.split["train_events"]) & set(time.split["test_events"])
+    assert list(result.splits) == ["realization", "time"] and round_trips(result)
     lines = headline_lines(result)
     assert any("split by realization" in line and "test slips" in line and "[" in line
                for line in lines)  # fmt: skip
@@ -202,27 +236,29 @@ def test_forecast_by_realization_trains_and_tests_on_different_runs():
 
 def test_time_to_failure_regression_finds_it_and_not_noise():
     table, cycles = synthetic(n_cycles=40, ramp=False, seed=3, ttf=True)
-    found = forecast_table(table, cycles, horizons=(2,), importance=False)["ttf"]
-    assert found["status"] == "ok" and found["test_slips"] >= MIN_TEST_SLIPS
-    assert found["sets"]["global"]["r2"] > 0.9  # Z is the time to failure
-    assert found["sets"]["all"]["r2"] > 0.9
-    lo, hi = found["sets"]["global"]["r2_ci"]
-    assert lo <= found["sets"]["global"]["r2"] <= hi
+    found = forecast_table(table, cycles, horizons=(2,), importance=False).primary.ttf
+    assert found.status == "ok" and found.test_slips >= MIN_TEST_SLIPS
+    assert found.sets["global"].r2 > 0.9  # Z is the time to failure
+    assert found.sets["all"].r2 > 0.9
+    lo, hi = found.sets["global"].r2_ci
+    assert lo <= found.sets["global"].r2 <= hi
     table, cycles = synthetic(n_cycles=80, ramp=False, seed=4)  # enough slips not to overfit
-    noise = forecast_table(table, cycles, horizons=(2,), importance=False)["ttf"]
+    noise = forecast_table(table, cycles, horizons=(2,), importance=False).primary.ttf
     for name in FEATURE_SETS:
-        assert abs(noise["sets"][name]["r2"]) < 0.1
+        assert abs(noise.sets[name].r2) < 0.1
 
 
 def test_too_few_test_slips_gives_no_number():
     table, cycles = synthetic(n_cycles=16, seed=5)  # about 5 test slips
     result = forecast_table(table, cycles, horizons=(1, 2), importance=False)
-    assert result["status"] == "too_few_test_slips"
+    assert result.status == "too_few_test_slips"
     for h in ("1", "2"):
-        assert result["horizon_status"][h].startswith("too few test slips")
-        assert 0 < result["counts"][h]["test_slips"] < MIN_TEST_SLIPS
-        assert result["horizons"][h]["all"]["auc"] is None
-    assert result["ttf"]["status"] == "too_few_test_slips"
+        horizon = result.primary.horizons[h]
+        assert horizon.status == "too_few_test_slips"
+        assert horizon.note.startswith("too few test slips")
+        assert 0 < horizon.counts.test_slips < MIN_TEST_SLIPS
+        assert horizon.sets["all"].auc is None
+    assert result.primary.ttf.status == "too_few_test_slips"
     lines = headline_lines(result)
     assert lines and all("too few test slips" in line for line in lines)
     assert not any("AUC" in line for line in lines)

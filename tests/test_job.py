@@ -14,6 +14,7 @@ from stickslip.events import SlipDetection, detect_slips
 from stickslip.job import (
     WINDOW,
     cached_table,
+    forecast_is_fresh,
     read_json,
     simulate_stage,
     window_measures,
@@ -45,6 +46,16 @@ def test_main_job_writes_report_and_reuses_finished_stages(tmp_path, capsys):
     assert _identity(out / "run.h5") == run  # the finished run and forecast are reused
     assert _identity(forecast_json) == forecast
     pd.testing.assert_frame_equal(pd.read_parquet(out / "measures.parquet"), table)
+    reused = capsys.readouterr().out  # the forecast read back from forecast.json
+    assert _forecast_lines(reused) == _forecast_lines(printed) != []
+    assert forecast_is_fresh([out / "run.h5"], forecast_json.parent)
+    forecast_json.write_text('{"stride": 10}')  # not a forecast: made again, not shown
+    assert not forecast_is_fresh([out / "run.h5"], forecast_json.parent)
+
+
+def _forecast_lines(printed: str) -> list[str]:
+    return [line for line in printed.splitlines()
+            if line.startswith(("forecast", "time to failure"))]  # fmt: skip
 
 
 def test_main_job_refuses_a_folder_of_another_config(tmp_path, capsys):

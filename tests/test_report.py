@@ -313,16 +313,17 @@ def test_too_few_events_still_renders(run_file, tmp_path, n_slips):
 
 
 def test_forecast_section_is_embedded_when_present(run_file, tmp_path):
-    from stickslip.forecast import _too_few
+    from stickslip.forecast import ForecastResult, _too_few
 
     path, table_path = run_file
     out = tmp_path / "rep"
     (out / "forecast").mkdir(parents=True)
-    result = _too_few((1.0, 2.0), 3, 6) | {"figures": {}}
-    (out / "forecast" / "forecast.json").write_text(json.dumps(result))
+    result = ForecastResult(_too_few((1.0, 2.0), 3, 6), n_events=3, figures={})
+    (out / "forecast" / "forecast.json").write_text(json.dumps(result.to_json()))
     page = report_main(path, out, table_path=table_path)
     text = page.read_text()
     assert '<section id="forecast">' in text and "Forecasting slips" in text
+    assert result.message in text
 
 
 def test_report_command_measures_by_replay_and_writes_the_report(run_file, tmp_path, capsys):

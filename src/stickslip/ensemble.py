@@ -27,6 +27,7 @@ import tomllib
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -48,6 +49,9 @@ from stickslip.job import (
     window_measures,
 )
 from stickslip.run import PHASES, checkpoint_path
+
+if TYPE_CHECKING:
+    from stickslip.forecast import ForecastResult
 
 CONFIG_FILE = "ensemble.toml"
 STAGE_FILE = "stage"
@@ -93,7 +97,7 @@ class EnsembleResult:
     events: pd.DataFrame  # every onset, with its realization
     stats: EpochStats  # pooled over the realizations that finished
     verdict: pd.DataFrame
-    forecast: dict | None = None
+    forecast: ForecastResult | None = None
 
 
 # ----------------------------------------------------------------------------- one realization
@@ -328,7 +332,7 @@ def _forecast_is_fresh(realizations: list[Realization], out: Path) -> bool:
     return forecast_is_fresh([Path(r.run) for r in realizations], out)
 
 
-def _forecast(realizations: list[Realization], out: Path, progress: bool) -> dict:
+def _forecast(realizations: list[Realization], out: Path, progress: bool) -> ForecastResult:
     """The forecast over the finished realizations (index = position among them), with the
     main job's cache rule (`job.cached_forecast`)."""
     return cached_forecast([Path(r.run) for r in realizations], out, progress,

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -317,12 +317,12 @@ def _one_thread():
     return threadpool_limits(1)
 
 
-def _auc_ap(y: np.ndarray, score: np.ndarray) -> dict:
+def _auc_ap(y: np.ndarray, score: np.ndarray) -> SetScore:
     from sklearn.metrics import average_precision_score
 
     if y.min() == y.max():
-        return {"auc": None, "ap": None}
-    return {"auc": roc_auc(y, score), "ap": float(average_precision_score(y, score))}
+        return SetScore(None, None)
+    return SetScore(roc_auc(y, score), float(average_precision_score(y, score)))
 
 
 def _choose_model(X, y, labels, train_rows, min_gap) -> tuple[str, dict]:
@@ -335,9 +335,270 @@ def _choose_model(X, y, labels, train_rows, min_gap) -> tuple[str, dict]:
     fit_rows, val_rows = inner
     if y[fit_rows].min() == y[fit_rows].max() or y[val_rows].min() == y[val_rows].max():
         return "logistic", {}
-    scores = {k: _auc_ap(y[val_rows], _fit_score(k, X, y, fit_rows, val_rows)[1])["auc"]
+    scores = {k: _auc_ap(y[val_rows], _fit_score(k, X, y, fit_rows, val_rows)[1]).auc
               for k in MODELS}  # fmt: skip
     return max(MODELS, key=lambda k: scores[k]), scores
+
+
+# ----------------------------------------------------------------------------- results
+# The results are frozen dataclasses; to_json() gives each one's forecast.json object
+# (docs/forecast.md, its layout at the end) and from_json(obj) reads it back.
+
+
+def _plain(obj) -> dict:
+    """A result's fields in order, those that default to None only when set."""
+    out = {}
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        if value is not None or f.default is not None:
+            out[f.name] = value
+    return out
+
+
+def _each(mapping: dict | None, convert) -> dict | None:
+    """`convert` applied to each value of `mapping` (None stays None)."""
+    return None if mapping is None else {k: convert(v) for k, v in mapping.items()}
+
+
+class _Plain:
+    """A result whose forecast.json object is its fields (see `_plain`)."""
+
+    def to_json(self) -> dict:
+        return _plain(self)
+
+    @classmethod
+    def from_json(cls, data: dict):
+        return cls(**data)
+
+
+@dataclass(frozen=True)
+class SetScore(_Plain):
+    """Test scores of a feature set (or of one model) at one horizon; the fields after ap
+    only for a set's chosen model on a scored horizon."""
+
+    auc: float | None  # ROC AUC
+    ap: float | None  # average precision
+    model: str | None = None  # the chosen model, one of MODELS
+    auc_ci: list[float] | None = None  # 95 % interval over resampled test slips
+    p_beats_baselines: float | None = None  # fraction of resamples above both baselines
+    auc_over_baselines: float | None = None  # auc minus the better baseline's
+    ap_over_baselines: float | None = None  # ap minus the better baseline's
+    beats_baselines: bool | None = None  # auc and ap above both baselines'
+
+
+@dataclass(frozen=True)
+class Counts(_Plain):
+    """Rows (train, test) and positive rows at one horizon; slips with a positive row."""
+
+    train: int
+    train_positive: int
+    test: int
+    test_positive: int
+    train_slips: int
+    test_slips: int
+
+
+@dataclass(frozen=True)
+class LeadTimes(_Plain):
+    """Warnings on the test slips at the training threshold (`lead_times`; tau_c)."""
+
+    threshold: float  # model score
+    test_false_alarm_rate: float  # fraction of the negative test rows with an alarm
+    n_events: int  # test slips
+    n_warned: int  # test slips with a sustained warning
+    median_sustained: float | None
+    first: list[float | None]  # per test slip
+    sustained: list[float | None]  # per test slip
+
+
+@dataclass(frozen=True)
+class Roc(_Plain):
+    """A test ROC curve on a grid of false-positive rates (for the figure)."""
+
+    fpr: list[float]
+    tpr: list[float]
+
+
+@dataclass(frozen=True)
+class TtfScore(_Plain):
+    """A feature set's time-to-failure regression on the test rows."""
+
+    r2: float | None
+    r2_ci: list[float] | None  # 95 % interval over resampled test slips
+    model: str  # the chosen regressor, one of TTF_MODELS
+    validation_r2: dict[str, float | None]  # per regressor, on the inner time split
+
+
+@dataclass(frozen=True)
+class TtfResult:
+    """The time-to-failure regression on one split (`evaluate_ttf`)."""
+
+    target: str  # what is regressed, with its unit
+    test: int  # test rows
+    test_slips: int
+    status: str  # "ok" or "too_few_test_slips"
+    message: str  # why there are no scores ("" when ok)
+    sets: dict[str, TtfScore]  # per feature set (SETS), when ok
+
+    def to_json(self) -> dict:
+        return {**_plain(self), "sets": _each(self.sets, TtfScore.to_json)}
+
+    @classmethod
+    def from_json(cls, data: dict) -> TtfResult:
+        return cls(**{**data, "sets": _each(data["sets"], TtfScore.from_json)})
+
+
+PARTS = ("counts", "models", "lead_times", "roc", "importance")  # per-horizon tables
+NO_POSITIVES = "no positive (or no negative) samples in the training or test rows"
+
+
+@dataclass(frozen=True)
+class HorizonResult:
+    """Every set and model at one horizon (`evaluate_horizon`); the fields after counts
+    only on a scored horizon (importance: if asked for)."""
+
+    status: str  # "ok", "no_positives", "too_few_test_slips" or "too_few_slips"
+    message: str  # why there are no scores ("" when ok)
+    sets: dict[str, SetScore]  # per set (SETS): the chosen model's test scores
+    counts: Counts | None = None
+    models: dict[str, dict[str, SetScore]] | None = None  # per set, per model: test scores
+    validation_auc: dict[str, dict[str, float | None]] | None = None  # per set, per model
+    lead_times: dict[str, LeadTimes] | None = None  # per set
+    roc: dict[str, Roc] | None = None  # per set
+    importance: dict[str, dict[str, float]] | None = None  # per set: measure -> AUC drop
+
+    @property
+    def note(self) -> str:
+        """forecast.json's horizon_status: "ok" or why there are no scores."""
+        return "ok" if self.status == "ok" else self.message
+
+    def parts(self) -> dict:
+        """This horizon's entries of the per-horizon tables of forecast.json (PARTS)."""
+        models = None if self.models is None else {
+            n: {**_each(per, SetScore.to_json), "validation_auc": self.validation_auc[n]}
+            for n, per in self.models.items()}  # fmt: skip
+        parts = {"counts": None if self.counts is None else self.counts.to_json(),
+                 "models": models, "lead_times": _each(self.lead_times, LeadTimes.to_json),
+                 "roc": _each(self.roc, Roc.to_json), "importance": self.importance}  # fmt: skip
+        return {k: v for k, v in parts.items() if v is not None}
+
+    @classmethod
+    def from_json(cls, data: dict, h: str) -> HorizonResult:
+        """Horizon `h` (its key) of a split's forecast.json object."""
+        note = data.get("horizon_status", {}).get(h)
+        part = {k: data.get(k, {}).get(h) for k in PARTS}
+        return cls(*_status_of(note, data), _each(data["horizons"][h], SetScore.from_json),
+                   counts=None if part["counts"] is None else Counts.from_json(part["counts"]),
+                   models=_each(part["models"], _model_scores),
+                   validation_auc=_each(part["models"], lambda per: per["validation_auc"]),
+                   lead_times=_each(part["lead_times"], LeadTimes.from_json),
+                   roc=_each(part["roc"], Roc.from_json),
+                   importance=part["importance"])  # fmt: skip
+
+
+def _model_scores(per: dict) -> dict[str, SetScore]:
+    """Each model's test scores from a set's forecast.json "models" entry."""
+    return {m: SetScore.from_json(s) for m, s in per.items() if m != "validation_auc"}
+
+
+def _status_of(note: str | None, split: dict) -> tuple[str, str]:
+    """A horizon's (status, message) from its horizon_status note; a split without notes
+    (too few slips) gives its own."""
+    if note is None:
+        return split["status"], split["message"]
+    if note == "ok":
+        return "ok", ""
+    return ("no_positives" if note == NO_POSITIVES else "too_few_test_slips"), note
+
+
+@dataclass(frozen=True)
+class SplitResult:
+    """The forecast on one split (by time or by realization). Horizons are keyed as in
+    forecast.json ("1", "2", "0.5": tau_c). A split with too few slips has no scores, no
+    split description and no ttf, but its n_events."""
+
+    status: str  # "ok", "too_few_slips", "too_few_test_slips" or "no_positives"
+    message: str  # why there are no scores ("" when ok)
+    horizons: dict[str, HorizonResult]
+    split: dict | None = None  # the split's description (forecast.json "split")
+    ttf: TtfResult | None = None
+    false_alarm: float | None = None  # training false-alarm rate of the lead-time threshold
+    n_events: int | None = None  # slip cycles with stick rows, when too few
+
+    def to_json(self) -> dict:
+        head = {"status": self.status, "message": self.message}
+        sets = {h: _each(r.sets, SetScore.to_json) for h, r in self.horizons.items()}
+        if self.split is None:
+            return {**head, "n_events": self.n_events, "horizons": sets}
+        parts = [(h, r.parts()) for h, r in self.horizons.items()]
+        tables = {k: {h: p[k] for h, p in parts if k in p} for k in PARTS}
+        return {**head, "horizons": sets, **tables,
+                "horizon_status": {h: r.note for h, r in self.horizons.items()},
+                "split": self.split, "ttf": self.ttf.to_json(),
+                "false_alarm": self.false_alarm}  # fmt: skip
+
+    @classmethod
+    def from_json(cls, data: dict) -> SplitResult:
+        horizons = {h: HorizonResult.from_json(data, h) for h in data["horizons"]}
+        if "split" not in data:
+            return cls(data["status"], data["message"], horizons, n_events=data["n_events"])
+        return cls(data["status"], data["message"], horizons, data["split"],
+                   TtfResult.from_json(data["ttf"]), data["false_alarm"])  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ForecastResult:
+    """The forecast of one or more realizations (`forecast_tables`, `forecast_runs`).
+
+    primary: the results of the split by realization when there are several, else by
+    time; other_splits: the other one's. forecast.json holds the primary's keys at its
+    top level, then these fields in this order (None: absent, as for a forecast made
+    without any usable measure table)."""
+
+    primary: SplitResult
+    split_kind: str | None = None  # the primary's split: "realization" or "time"
+    other_splits: dict[str, SplitResult] | None = None
+    n_realizations: int | None = None
+    false_alarm: float | None = None  # training false-alarm rate of the lead-time threshold
+    train_fraction: float | None = None  # of the cycles (time) or realizations
+    n_events: int | None = None  # slip cycles with stick rows, all realizations
+    features: dict | None = None  # lag_rows, row_spacing and delay (tau_c), sets (names)
+    run: str | list[str] | None = None  # the run file's name (several: a list)
+    stride: int | None = None  # production samples between measured rows
+    sample_spacing: float | None = None  # tau_c
+    n_slips: int | None = None  # slips detected in the runs
+    measures_table: str | None = None  # file name of the strided measure tables
+    figures: dict[str, str] | None = None  # figure ("roc", "lead_times") -> file name
+
+    @property
+    def status(self) -> str:
+        return self.primary.status
+
+    @property
+    def message(self) -> str:
+        return self.primary.message
+
+    @property
+    def splits(self) -> dict[str, SplitResult]:
+        """Every split's results by kind, the primary first."""
+        return {self.split_kind or "time": self.primary, **(self.other_splits or {})}
+
+    def to_json(self) -> dict:
+        """The forecast.json object (numbers as Python numbers, NaN and inf as null)."""
+        meta = {**_plain(self), "other_splits": _each(self.other_splits, SplitResult.to_json)}
+        meta = {k: v for k, v in meta.items() if k != "primary" and v is not None}
+        return _jsonable({**self.primary.to_json(), **meta})
+
+    @classmethod
+    def from_json(cls, data: dict) -> ForecastResult:
+        """The result a forecast.json object holds; ValueError if it holds none."""
+        try:
+            meta = {f.name: data[f.name] for f in fields(cls) if f.name in data}
+            meta.pop("primary", None)
+            meta["other_splits"] = _each(meta.get("other_splits"), SplitResult.from_json)
+            return cls(SplitResult.from_json(data), **meta)
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise ValueError(f"not a forecast.json object: {exc!r}") from exc
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -411,27 +672,24 @@ def lead_times(labels: pd.DataFrame, alarm: np.ndarray) -> dict:
     return {"first": first, "sustained": sustained}
 
 
-def _lead_summary(setup: Setup, y_test: np.ndarray, fit: dict) -> dict:
+def _lead_summary(setup: Setup, y_test: np.ndarray, fit: dict) -> LeadTimes:
     alarm = fit["score"] >= fit["threshold"]
     leads = lead_times(setup.labels.iloc[setup.test_rows], alarm)
     found = [v for v in leads["sustained"] if v is not None]
-    return {
-        "threshold": fit["threshold"],
-        "test_false_alarm_rate": float(alarm[y_test == 0].mean()),
-        "n_events": len(leads["first"]),
-        "n_warned": len(found),
-        "median_sustained": float(np.median(found)) if found else None,
-        **leads,
-    }
+    return LeadTimes(threshold=fit["threshold"],
+                     test_false_alarm_rate=float(alarm[y_test == 0].mean()),
+                     n_events=len(leads["first"]), n_warned=len(found),
+                     median_sustained=float(np.median(found)) if found else None,
+                     first=leads["first"], sustained=leads["sustained"])  # fmt: skip
 
 
-def _roc_points(y: np.ndarray, score: np.ndarray, n: int = 101) -> dict:
+def _roc_points(y: np.ndarray, score: np.ndarray, n: int = 101) -> Roc:
     """The ROC curve on a grid of n false-positive rates (for plotting)."""
     from sklearn.metrics import roc_curve
 
     fpr, tpr, _ = roc_curve(y, score)
     grid = np.linspace(0.0, 1.0, n)
-    return {"fpr": grid.round(4).tolist(), "tpr": np.interp(grid, fpr, tpr).round(4).tolist()}
+    return Roc(grid.round(4).tolist(), np.interp(grid, fpr, tpr).round(4).tolist())
 
 
 def _bootstrap(y: np.ndarray, cycle: np.ndarray, scores: dict, n: int = 200,
@@ -484,45 +742,42 @@ def grouped_importance(model, X: pd.DataFrame, y: np.ndarray, repeats: int = 3,
     return dict(sorted(out.items(), key=lambda kv: -kv[1]))
 
 
-def evaluate_horizon(setup: Setup, horizon: float, *, importance: bool = True) -> dict:
-    """Every set and model at one horizon (tau_c); see `forecast_table` for the keys."""
+def evaluate_horizon(setup: Setup, horizon: float, *, importance: bool = True) -> HorizonResult:
+    """Every set and model at one horizon (tau_c), scored on the test rows."""
     y = horizon_labels(setup.labels, horizon)
     tr, te = setup.train_rows, setup.test_rows
-    counts = {"train": int(tr.size), "train_positive": int(y[tr].sum()),
-              "test": int(te.size), "test_positive": int(y[te].sum()),
-              "train_slips": _slips(setup.labels, tr, y),
-              "test_slips": _slips(setup.labels, te, y)}  # fmt: skip
-    if min(counts["train_positive"], counts["test_positive"]) == 0 or y[te].all():
-        reason = "no positive (or no negative) samples in the training or test rows"
-        return {"status": "no_positives", "message": reason, "counts": counts}
-    if counts["test_slips"] < MIN_TEST_SLIPS:
-        reason = f"too few test slips ({counts['test_slips']} < {MIN_TEST_SLIPS})"
-        return {"status": "too_few_test_slips", "message": reason, "counts": counts}
+    counts = Counts(train=int(tr.size), train_positive=int(y[tr].sum()),
+                    test=int(te.size), test_positive=int(y[te].sum()),
+                    train_slips=_slips(setup.labels, tr, y),
+                    test_slips=_slips(setup.labels, te, y))  # fmt: skip
+    if min(counts.train_positive, counts.test_positive) == 0 or y[te].all():
+        return HorizonResult("no_positives", NO_POSITIVES, _empty_sets(), counts)
+    if counts.test_slips < MIN_TEST_SLIPS:
+        reason = f"too few test slips ({counts.test_slips} < {MIN_TEST_SLIPS})"
+        return HorizonResult("too_few_test_slips", reason, _empty_sets(), counts)
     fits = {name: _evaluate_set(setup, X, y) for name, X in setup.features.items()}
     scores = {name: f["score"] for name, f in fits.items()}
     cycle = setup.labels["cycle"].to_numpy()[te]
     boot = _bootstrap(y[te], cycle, scores)
-    sets = {name: {**f["models"][f["chosen"]], "model": f["chosen"], **boot.get(name, {})}
+    sets = {name: replace(f["models"][f["chosen"]], model=f["chosen"], **boot.get(name, {}))
             for name, f in fits.items()}  # fmt: skip
-    _mark_winners(sets)
-    out = {
-        "status": "ok",
-        "counts": counts,
-        "sets": sets,
-        "models": {n: {**f["models"], "validation_auc": f["validation_auc"]}
-                   for n, f in fits.items()},
-        "lead_times": {n: _lead_summary(setup, y[te], f) for n, f in fits.items()},
-        "roc": {n: _roc_points(y[te], s) for n, s in scores.items()},
-    }  # fmt: skip
-    if importance:
-        rows = importance_rows(te, y[te])
-        with _one_thread():
-            out["importance"] = {
-                n: grouped_importance(fits[n]["model"], setup.features[n].iloc[rows],
-                                      y[rows])  # fmt: skip
-                for n in FEATURE_SETS
-            }
-    return out
+    return HorizonResult(
+        "ok", "", _mark_winners(sets), counts,
+        models={n: f["models"] for n, f in fits.items()},
+        validation_auc={n: f["validation_auc"] for n, f in fits.items()},
+        lead_times={n: _lead_summary(setup, y[te], f) for n, f in fits.items()},
+        roc={n: _roc_points(y[te], s) for n, s in scores.items()},
+        importance=_importance(setup, fits, y) if importance else None,
+    )  # fmt: skip
+
+
+def _importance(setup: Setup, fits: dict, y: np.ndarray) -> dict[str, dict[str, float]]:
+    """`grouped_importance` of each set in FEATURE_SETS on (at most IMPORTANCE_ROWS of)
+    the test rows."""
+    rows = importance_rows(setup.test_rows, y[setup.test_rows])
+    with _one_thread():
+        return {n: grouped_importance(fits[n]["model"], setup.features[n].iloc[rows], y[rows])
+                for n in FEATURE_SETS}  # fmt: skip
 
 
 IMPORTANCE_ROWS = 20_000  # test rows the permutation importance uses at most
@@ -539,16 +794,18 @@ def importance_rows(test: np.ndarray, y_test: np.ndarray, seed: int = 0) -> np.n
     return test[pick] if 0 < y_test[pick].sum() < pick.size else test
 
 
-def _mark_winners(sets: dict) -> None:
-    """beats_baselines: the set's test AUC and AP are above both baselines'."""
-    for metric in ("auc", "ap"):
-        best = max(sets[b][metric] for b in BASELINES)
-        for entry in sets.values():
-            entry[f"{metric}_over_baselines"] = entry[metric] - best
-    for name, entry in sets.items():
-        entry["beats_baselines"] = name not in BASELINES and (
-            entry["auc_over_baselines"] > 0 and entry["ap_over_baselines"] > 0
-        )
+def _mark_winners(sets: dict[str, SetScore]) -> dict[str, SetScore]:
+    """The sets with their AUC and AP over the better baseline's, and beats_baselines:
+    both above both baselines'."""
+    best_auc = max(sets[b].auc for b in BASELINES)
+    best_ap = max(sets[b].ap for b in BASELINES)
+    out = {}
+    for name, s in sets.items():
+        auc_over, ap_over = s.auc - best_auc, s.ap - best_ap
+        beats = name not in BASELINES and (auc_over > 0 and ap_over > 0)
+        out[name] = replace(s, auc_over_baselines=auc_over, ap_over_baselines=ap_over,
+                            beats_baselines=beats)  # fmt: skip
+    return out
 
 
 def _slips(labels: pd.DataFrame, rows: np.ndarray, y: np.ndarray) -> int:
@@ -586,7 +843,7 @@ def _fit_predict(kind, X, y, train, test) -> np.ndarray:
         return make_regressor(kind).fit(X.iloc[train], y[train]).predict(X.iloc[test])
 
 
-def evaluate_ttf(setup: Setup) -> dict:
+def evaluate_ttf(setup: Setup) -> TtfResult:
     """Time-to-failure regression: per set, the time to the next onset (tau_c) of each
     stick row, fitted on the training rows by the regressor (TTF_MODELS) with the better
     R^2 on an inner time split of them; R^2 on the test rows with its 95 % interval over
@@ -598,8 +855,8 @@ def evaluate_ttf(setup: Setup) -> dict:
     out = {"target": "time to the next onset (tau_c)", "test": int(te.size),
            "test_slips": n_slips}  # fmt: skip
     if n_slips < MIN_TEST_SLIPS:
-        return {**out, "status": "too_few_test_slips",
-                "message": f"too few test slips ({n_slips} < {MIN_TEST_SLIPS})", "sets": {}}
+        reason = f"too few test slips ({n_slips} < {MIN_TEST_SLIPS})"
+        return TtfResult(**out, status="too_few_test_slips", message=reason, sets={})
     inner = time_split_rows(setup.labels, tr, 0.7, setup.min_gap)
     sets = {}
     for name, X in setup.features.items():
@@ -610,9 +867,9 @@ def evaluate_ttf(setup: Setup) -> dict:
         chosen = max(validation, key=lambda k: validation[k] or -np.inf) if validation \
             else "boosted"
         pred = _fit_predict(chosen, X, target, tr, te)
-        sets[name] = {"r2": _r2(target[te], pred), "r2_ci": _r2_interval(target[te], pred, cycle),
-                      "model": chosen, "validation_r2": validation}  # fmt: skip
-    return {**out, "status": "ok", "message": "", "sets": sets}
+        sets[name] = TtfScore(_r2(target[te], pred), _r2_interval(target[te], pred, cycle),
+                              chosen, validation)  # fmt: skip
+    return TtfResult(**out, status="ok", message="", sets=sets)
 
 
 def _r2(y: np.ndarray, pred: np.ndarray) -> float | None:
@@ -656,48 +913,50 @@ def pool(tables, cycles, delays) -> Pooled:
 
 
 def forecast_table(table: pd.DataFrame, cycles: pd.DataFrame, *, horizons=(1, 2, 5),
-                   delay: float = 0.0, **options) -> dict:  # fmt: skip
+                   delay: float = 0.0, **options) -> ForecastResult:  # fmt: skip
     """`forecast_tables` of one realization (so the time split only)."""
     return forecast_tables([table], [cycles], [delay], horizons=horizons, **options)
 
 
 def forecast_tables(tables, cycles, delays, *, horizons=(1, 2, 5), train_fraction: float = 0.6,
                     false_alarm: float = 0.05, min_events: int = 6,
-                    importance: bool = True) -> dict:  # fmt: skip
+                    importance: bool = True) -> ForecastResult:  # fmt: skip
     """Forecast the slips of one or more realizations from their strided measure tables.
 
     tables: per realization, a row per measured sample with `time` (tau_c) and the measure
     columns, evenly spaced in time; cycles: per realization, `slip_cycles`; delays: per
     realization, how long after its time a row is known (tau_c). Two splits: by time
-    within each realization, and (two or more realizations) by realization. The result
-    (forecast.json, docs/forecast.md) holds the primary split's results at the top level
-    (by realization when there is one, else by time): status, message, split, features,
-    horizons[H][set] = {auc, ap, model, auc_ci, p_beats_baselines, beats_baselines, ...},
-    counts, models, lead_times, roc, importance, ttf; the other split's in other_splits.
+    within each realization, and (two or more realizations) by realization; the primary
+    one is by realization when there is one, else by time (`ForecastResult`; its
+    forecast.json: docs/forecast.md).
     """
     data = pool(tables, cycles, delays)
     gap = max(TRAILING) + max(horizons)
     opts = dict(horizons=horizons, false_alarm=false_alarm, importance=importance)
-    results = {"time": _time_result(data, train_fraction, gap, min_events, opts)}
+    splits = {"time": _time_result(data, train_fraction, gap, min_events, opts)}
     if len(tables) > 1:
-        results["realization"] = _realization_result(data, train_fraction, gap, opts)
-    primary = "realization" if "realization" in results else "time"
-    result = results.pop(primary)
-    result.update(split_kind=primary, other_splits=results, n_realizations=len(tables),
-                  false_alarm=false_alarm, train_fraction=train_fraction)  # fmt: skip
+        splits["realization"] = _realization_result(data, train_fraction, gap, opts)
+    kind = "realization" if "realization" in splits else "time"
+    primary = splits.pop(kind)
     n_cycles = int(data.labels["cycle"].nunique()) if len(data.labels) else 0
-    result["n_events"] = n_cycles
-    if len(data.labels):
-        spacing = [row_spacing(t) for t in tables if len(t) >= 2]
-        result["features"] = {
-            "lag_rows": list(lag_rows(spacing[0])), "row_spacing": spacing[0],
+    return ForecastResult(primary, split_kind=kind, other_splits=splits,
+                          n_realizations=len(tables), false_alarm=false_alarm,
+                          train_fraction=train_fraction, n_events=n_cycles,
+                          features=_features(data, tables, delays))  # fmt: skip
+
+
+def _features(data: Pooled, tables, delays) -> dict | None:
+    """forecast.json "features": the trailing lags (rows), the row spacing and delay of
+    the first realization (tau_c), each set's feature names; None without stick rows."""
+    if not len(data.labels):
+        return None
+    spacing = [row_spacing(t) for t in tables if len(t) >= 2]
+    return {"lag_rows": list(lag_rows(spacing[0])), "row_spacing": spacing[0],
             "delay": float(delays[0]),
-            "sets": {n: list(X.columns) for n, X in data.features.items()},
-        }  # fmt: skip
-    return result
+            "sets": {n: list(X.columns) for n, X in data.features.items()}}  # fmt: skip
 
 
-def _time_result(data: Pooled, train_fraction, gap, min_events, opts) -> dict:
+def _time_result(data: Pooled, train_fraction, gap, min_events, opts) -> SplitResult:
     """The forecast with a time split in each realization (cycles: train | gap | test)."""
     labels = data.labels
     n_cycles = int(labels["cycle"].nunique()) if len(labels) else 0
@@ -732,7 +991,7 @@ def _time_description(labels: pd.DataFrame, sides, splits) -> dict:
     return desc
 
 
-def _realization_result(data: Pooled, train_fraction, gap, opts) -> dict:
+def _realization_result(data: Pooled, train_fraction, gap, opts) -> SplitResult:
     """The forecast trained on the first realizations, tested on the others."""
     labels = data.labels
     n = len(data.cycles)
@@ -742,10 +1001,9 @@ def _realization_result(data: Pooled, train_fraction, gap, opts) -> dict:
     cyc = labels["cycle"].to_numpy() if len(labels) else np.empty(0, int)
     n_train, n_test = np.unique(cyc[sides[0]]).size, np.unique(cyc[sides[1]]).size
     if min(n_train, n_test) < 2:
-        out = _too_few(opts["horizons"], int(n_train + n_test), 2)
-        out["message"] = (f"the split by realization needs at least two slip cycles on each "
-                          f"side: {n_train} in training, {n_test} in test")  # fmt: skip
-        return out
+        return _too_few(opts["horizons"], int(n_train + n_test), 2,
+                        message=f"the split by realization needs at least two slip cycles on "
+                                f"each side: {n_train} in training, {n_test} in test")  # fmt: skip
     if set(real[sides[0]]) & set(real[sides[1]]):
         raise RuntimeError("realization split leaks: a realization is on both sides")
     desc = {"kind": "realization", "train_realizations": list(train_r),
@@ -755,30 +1013,22 @@ def _realization_result(data: Pooled, train_fraction, gap, opts) -> dict:
     return _evaluate(data, sides, desc, gap, opts)
 
 
-def _evaluate(data: Pooled, sides, desc: dict, gap: float, opts: dict) -> dict:
+def _evaluate(data: Pooled, sides, desc: dict, gap: float, opts: dict) -> SplitResult:
     """Every horizon and the time-to-failure regression on one split."""
     setup = Setup(data.labels, data.features, desc, np.sort(sides[0]), np.sort(sides[1]), gap,
                   opts["false_alarm"])  # fmt: skip
     per = {_key(h): evaluate_horizon(setup, h, importance=opts["importance"])
            for h in opts["horizons"]}  # fmt: skip
-    result = _assemble(per, opts["horizons"])
-    result.update(split=desc, ttf=evaluate_ttf(setup), false_alarm=opts["false_alarm"])
-    return result
+    return SplitResult(*_overall(per), per, desc, evaluate_ttf(setup), opts["false_alarm"])
 
 
-def _assemble(per: dict, horizons) -> dict:
-    """Re-key the per-horizon results into the forecast.json layout."""
-    result = {"status": "ok", "message": "", "horizons": {}}
-    for key in ("counts", "models", "lead_times", "roc", "importance"):
-        result[key] = {h: r[key] for h, r in per.items() if key in r}
-    result["horizons"] = {h: r.get("sets") or _empty_sets() for h, r in per.items()}
-    result["horizon_status"] = {h: r.get("message", "ok") for h, r in per.items()}
-    if all(r["status"] != "ok" for r in per.values()):
-        too_few = any(r["status"] == "too_few_test_slips" for r in per.values())
-        result["status"] = "too_few_test_slips" if too_few else "no_positives"
-        result["message"] = ("too few test slips at every horizon" if too_few else
-                             "no horizon has positive and negative samples on both sides")
-    return result
+def _overall(per: dict[str, HorizonResult]) -> tuple[str, str]:
+    """A split's status and message from its horizons'."""
+    if any(r.status == "ok" for r in per.values()):
+        return "ok", ""
+    if any(r.status == "too_few_test_slips" for r in per.values()):
+        return "too_few_test_slips", "too few test slips at every horizon"
+    return "no_positives", "no horizon has positive and negative samples on both sides"
 
 
 def _key(horizon) -> str:
@@ -786,18 +1036,18 @@ def _key(horizon) -> str:
     return f"{float(horizon):g}"
 
 
-def _empty_sets() -> dict:
-    return {name: {"auc": None, "ap": None} for name in SETS}
+def _empty_sets() -> dict[str, SetScore]:
+    return {name: SetScore(None, None) for name in SETS}
 
 
-def _too_few(horizons, n_cycles: int, min_events: int) -> dict:
-    return {
-        "status": "too_few_slips",
-        "message": f"the forecast needs more slips: {n_cycles} slip cycles with stick "
-                   f"samples, at least {min_events} (and two on each side of the split)",
-        "n_events": n_cycles,
-        "horizons": {_key(h): _empty_sets() for h in horizons},
-    }  # fmt: skip
+def _too_few(horizons, n_cycles: int, min_events: int, message: str = "") -> SplitResult:
+    """A split with too few slips (n_cycles with stick rows): no scores."""
+    message = message or (
+        f"the forecast needs more slips: {n_cycles} slip cycles with stick samples, at least "
+        f"{min_events} (and two on each side of the split)"
+    )
+    horizons = {_key(h): HorizonResult("too_few_slips", message, _empty_sets()) for h in horizons}
+    return SplitResult("too_few_slips", message, horizons, n_events=n_cycles)
 
 
 # ----------------------------------------------------------------------------- the run
@@ -807,8 +1057,8 @@ ROC_PNG = "forecast_roc.png"
 LEAD_PNG = "forecast_lead_times.png"
 
 
-def forecast_run(run_path, out_dir, *, horizons=(1, 2, 5), stride: int = 5,
-                 progress: bool = False, table: pd.DataFrame | None = None) -> dict:  # fmt: skip
+def forecast_run(run_path, out_dir, *, horizons=(1, 2, 5), stride: int = 5, progress: bool = False,
+                 table: pd.DataFrame | None = None) -> ForecastResult:  # fmt: skip
     """Forecast the slips of one run: `forecast_runs` of one realization.
 
     stride: samples between measured rows (5 = 1 tau_c at the paper's spacing);
@@ -819,7 +1069,7 @@ def forecast_run(run_path, out_dir, *, horizons=(1, 2, 5), stride: int = 5,
 
 
 def forecast_runs(run_paths, out_dir, *, stride: int = 10, horizons=(1, 2, 5),
-                  progress: bool = True, tables=None) -> dict:  # fmt: skip
+                  progress: bool = True, tables=None) -> ForecastResult:  # fmt: skip
     """Forecast the slips of one or more realizations (run files, index = realization);
     write forecast.json, the strided measures as Parquet (with a `realization` column) and
     the figures into `out_dir`; return the result (see `forecast_tables`).
@@ -852,16 +1102,16 @@ def forecast_runs(run_paths, out_dir, *, stride: int = 10, horizons=(1, 2, 5),
         result = forecast_tables([tables[r] for r in keep], [cycles[r] for r in keep],
                                  [delays[r] for r in keep], horizons=horizons)  # fmt: skip
     else:
-        result = _too_few(horizons, 0, 6)
-    result.update(run=paths[0].name if len(paths) == 1 else [p.name for p in paths],
-                  stride=int(stride), sample_spacing=delays[0], n_slips=int(sum(n_slips)),
-                  measures_table=MEASURES_TABLE)  # fmt: skip
+        result = ForecastResult(_too_few(horizons, 0, 6), n_events=0)
+    result = replace(result, run=paths[0].name if len(paths) == 1 else [p.name for p in paths],
+                     stride=int(stride), sample_spacing=delays[0], n_slips=int(sum(n_slips)),
+                     measures_table=MEASURES_TABLE)  # fmt: skip
     from stickslip.plots import forecast_figures
 
-    result["figures"] = forecast_figures(result, out, {"roc": ROC_PNG, "lead_times": LEAD_PNG},
-                                         BASELINES)  # fmt: skip
+    figures = forecast_figures(result, out, {"roc": ROC_PNG, "lead_times": LEAD_PNG}, BASELINES)
+    result = replace(result, figures=figures)
     tmp = out / "forecast.json.tmp"  # whole or absent, even if killed while writing
-    tmp.write_text(json.dumps(_jsonable(result), indent=1) + "\n")
+    tmp.write_text(json.dumps(result.to_json(), indent=1) + "\n")
     atomic_replace(tmp, out / "forecast.json")
     return result
 
@@ -869,52 +1119,51 @@ def forecast_runs(run_paths, out_dir, *, stride: int = 10, horizons=(1, 2, 5),
 HEADLINE_SETS = ("all", "local", "spring_force")
 
 
-def headline_lines(result: dict | None) -> list[str]:
+def headline_lines(result: ForecastResult | None) -> list[str]:
     """The forecast's lines of the job's headline: per split and horizon, the test AUC
     [95 % interval] of all measures, the local ones and the spring-force baseline, with
     the number of test slips ("too few test slips" below MIN_TEST_SLIPS); then the
     time-to-failure R^2 of the same sets."""
-    if not result:
+    if result is None:
         return []
-    if result.get("status") == "too_few_slips":
-        return [f"forecast: {result.get('message', 'too few slips')}"]
-    splits = {result.get("split_kind", "time"): result, **result.get("other_splits", {})}
+    if result.status == "too_few_slips":
+        return [f"forecast: {result.message}"]
     lines = []
-    for kind, res in splits.items():
+    for kind, res in result.splits.items():
         lines += _split_lines(kind, res)
     return lines
 
 
-def _split_lines(kind: str, res: dict) -> list[str]:
+def _split_lines(kind: str, res: SplitResult) -> list[str]:
     name = f"split by {kind}"
-    if res.get("status") == "too_few_slips":
-        return [f"forecast ({name}): {res.get('message', '')}"]
+    if res.status == "too_few_slips":
+        return [f"forecast ({name}): {res.message}"]
     lines = []
-    for h, sets in res.get("horizons", {}).items():
-        counts = res.get("counts", {}).get(h, {})
+    for h, hr in res.horizons.items():
         head = f"forecast ({name}) H = {h} tau_c"
-        status = res.get("horizon_status", {}).get(h, "ok")
-        if status != "ok":
-            lines.append(f"{head}: {status}")
+        if hr.status != "ok":
+            lines.append(f"{head}: {hr.note}")
             continue
-        cells = [f"{k.replace('_', ' ')} {with_interval(sets.get(k, {}), 'auc')}"
-                 for k in HEADLINE_SETS]  # fmt: skip
-        lines.append(f"{head}, {counts.get('test_slips')} test slips: test AUC "
-                     + ", ".join(cells))  # fmt: skip
-    ttf = res.get("ttf") or {}
-    if ttf.get("status") == "ok":
-        cells = [f"{k.replace('_', ' ')} {with_interval(ttf['sets'].get(k, {}), 'r2')}"
-                 for k in HEADLINE_SETS]  # fmt: skip
-        lines.append(f"time to failure ({name}), {ttf['test_slips']} test slips: R^2 "
-                     + ", ".join(cells))  # fmt: skip
-    elif ttf:
-        lines.append(f"time to failure ({name}): {ttf.get('message', '')}")
+        lines.append(f"{head}, {hr.counts.test_slips} test slips: test AUC "
+                     + _headline_cells(hr.sets, "auc"))  # fmt: skip
+    if res.ttf is not None and res.ttf.status == "ok":
+        lines.append(f"time to failure ({name}), {res.ttf.test_slips} test slips: R^2 "
+                     + _headline_cells(res.ttf.sets, "r2"))  # fmt: skip
+    elif res.ttf is not None:
+        lines.append(f"time to failure ({name}): {res.ttf.message}")
     return lines
 
 
-def with_interval(entry: dict, key: str) -> str:
-    """'0.85 [0.71, 0.95]', or 'n/a' without a value."""
-    value, ci = entry.get(key), entry.get(f"{key}_ci")
+def _headline_cells(sets: dict, key: str) -> str:
+    """'all 0.85 [0.71, 0.95], local ..., spring force ...' (HEADLINE_SETS)."""
+    return ", ".join(f"{k.replace('_', ' ')} {with_interval(sets.get(k), key)}"
+                     for k in HEADLINE_SETS)  # fmt: skip
+
+
+def with_interval(entry: SetScore | TtfScore | None, key: str) -> str:
+    """'0.85 [0.71, 0.95]' for entry's `key` ("auc" or "r2") and its interval, or 'n/a'
+    without a value."""
+    value, ci = getattr(entry, key, None), getattr(entry, f"{key}_ci", None)
     if value is None:
         return "n/a"
     return f"{value:.2f}" + (f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci else "")

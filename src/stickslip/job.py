@@ -18,6 +18,7 @@ import tomllib
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -32,6 +33,9 @@ from stickslip.measures.pipeline import COLUMNS
 from stickslip.run import MEASURE_EVERY, checkpoint_path, is_finished, simulate, spare_core
 from stickslip.store import open_run
 
+if TYPE_CHECKING:
+    from stickslip.forecast import ForecastResult
+
 WINDOW = 100  # samples before each onset (20 tau_c at the paper's sampling)
 FORECAST_STRIDE = MEASURE_EVERY  # samples between the forecast's rows, made in production
 
@@ -41,7 +45,7 @@ class JobResult:
     report: Path
     events: SlipEvents
     duration: float  # production time, tau_c
-    forecast: dict | None = None  # stickslip.forecast result, if it ran
+    forecast: ForecastResult | None = None  # if it ran
     stage_seconds: dict[str, float] = field(default_factory=dict)  # wall time of each stage
 
 
@@ -214,13 +218,19 @@ def _forecast_inputs(runs: list[Path]) -> dict:
     return {"runs": [str(p) for p in runs], "stride": FORECAST_STRIDE}
 
 
-def _fresh_forecast(runs: list[Path], out: Path) -> dict | None:
-    """The forecast in `out` if it is newer than every run and made from these runs."""
+def _fresh_forecast(runs: list[Path], out: Path) -> ForecastResult | None:
+    """The forecast in `out` if it is newer than every run, made from these runs and
+    readable."""
+    from stickslip.forecast import ForecastResult
+
     newest = max((Path(p) for p in runs), key=lambda p: p.stat().st_mtime)
     done = read_json(out / "forecast.json", newest)
-    if done is not None and read_json(out / "inputs.json", newest) == _forecast_inputs(runs):
-        return done
-    return None
+    if done is None or read_json(out / "inputs.json", newest) != _forecast_inputs(runs):
+        return None
+    try:
+        return ForecastResult.from_json(done)
+    except ValueError:  # not a forecast's layout: made again
+        return None
 
 
 def forecast_is_fresh(runs: list[Path], out: Path) -> bool:
@@ -228,7 +238,8 @@ def forecast_is_fresh(runs: list[Path], out: Path) -> bool:
     return _fresh_forecast(runs, out) is not None
 
 
-def cached_forecast(runs: list[Path], out: Path, progress: bool, tables=None) -> dict:
+def cached_forecast(runs: list[Path], out: Path, progress: bool,
+                    tables=None) -> ForecastResult:  # fmt: skip
     """`stickslip.forecast.forecast_runs` over the run files `runs` into `out`, reused when
     out/forecast.json is newer than every run and was made from the same runs at the same
     stride (recorded in out/inputs.json). `tables`: a callable giving the runs' strided

@@ -12,6 +12,7 @@ Labels, groups and figure panels of the measures come from
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -27,6 +28,9 @@ from matplotlib.colors import Normalize  # noqa: E402
 from .dem.space import min_image_array  # noqa: E402
 from .frame import SYSTEM, Cell, Frame  # noqa: E402
 from .measures import registry  # noqa: E402
+
+if TYPE_CHECKING:
+    from .forecast import ForecastResult, SplitResult
 
 TAU = r"$\tau_c$"
 _F = r"m d/$\tau_c^2$"
@@ -308,19 +312,22 @@ def plot_persistence(pd0, pd1, *, ax=None, title=None) -> plt.Axes:
 # ----------------------------------------------------------------------------- forecast
 
 
-def forecast_figures(result: dict, out: Path, names: dict[str, str], baselines) -> dict:
-    """The forecast's ROC curves per horizon and its sustained lead-time histograms as
-    PNG files in `out` (`names`: "roc" and "lead_times" to file names); returns `names`,
-    or {} for a result without scores. `baselines`: the sets drawn dashed."""
-    if not result.get("roc"):
+def forecast_figures(result: ForecastResult, out: Path, names: dict[str, str],
+                     baselines) -> dict:  # fmt: skip
+    """The forecast's ROC curves per scored horizon of its primary split and its sustained
+    lead-time histograms as PNG files in `out` (`names`: "roc" and "lead_times" to file
+    names); returns `names`, or {} for a result without scores. `baselines`: the sets
+    drawn dashed."""
+    split = result.primary
+    hs = [h for h, r in split.horizons.items() if r.roc is not None]
+    if not hs:
         return {}
     draws = {"roc": _plot_roc, "lead_times": _plot_leads}
     for key, png in names.items():
         draw = draws[key]
-        hs = list(result["roc"])
         fig, axes = plt.subplots(1, len(hs), figsize=(4 * len(hs), 3.6), squeeze=False)
         for ax, h in zip(axes[0], hs, strict=True):
-            draw(ax, result, h, baselines)
+            draw(ax, split, h, baselines)
         axes[0][0].legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(out / png, dpi=110)
@@ -328,19 +335,19 @@ def forecast_figures(result: dict, out: Path, names: dict[str, str], baselines) 
     return dict(names)
 
 
-def _plot_roc(ax, result: dict, h: str, baselines) -> None:
-    for name, pts in result["roc"][h].items():
-        auc = result["horizons"][h][name]["auc"]
+def _plot_roc(ax, split: SplitResult, h: str, baselines) -> None:
+    horizon = split.horizons[h]
+    for name, roc in horizon.roc.items():
         style = "--" if name in baselines else "-"
-        ax.plot(pts["fpr"], pts["tpr"], style, label=f"{name} ({auc:.2f})")
+        ax.plot(roc.fpr, roc.tpr, style, label=f"{name} ({horizon.sets[name].auc:.2f})")
     ax.plot([0, 1], [0, 1], ":", color="0.6")
     ax.set(xlabel="false-positive rate", ylabel="true-positive rate",
            title=f"slip within {h} " + r"$\tau_c$")  # fmt: skip
 
 
-def _plot_leads(ax, result: dict, h: str, baselines) -> None:
-    leads = result["lead_times"][h]
-    values = {n: [v for v in leads[n]["sustained"] if v is not None] for n in leads}
+def _plot_leads(ax, split: SplitResult, h: str, baselines) -> None:
+    leads = split.horizons[h].lead_times
+    values = {n: [v for v in lt.sustained if v is not None] for n, lt in leads.items()}
     pooled = np.concatenate([[0.1, 10.0], *values.values()])
     bins = np.geomspace(max(pooled.min(), 0.05), pooled.max() * 1.5, 25)
     for name in ("all", "local", *baselines):
@@ -350,7 +357,7 @@ def _plot_leads(ax, result: dict, h: str, baselines) -> None:
     ax.set(
         xlabel=r"lead time ($\tau_c$)",
         ylabel="test slips",
-        title=f"H = {h} " + r"$\tau_c$, " + f"{result['false_alarm']:.0%} false alarms",
+        title=f"H = {h} " + r"$\tau_c$, " + f"{split.false_alarm:.0%} false alarms",
     )
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import html
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +19,15 @@ import pandas as pd
 from . import plots
 from .analysis import MIN_EVENTS, WINDOW, ranking, run_stats, table_rows, with_derived
 from .events import SlipEvents, epoch_derivative, wall_slips
-from .forecast import BASELINES, MIN_TEST_SLIPS, SETS, with_interval
+from .forecast import (
+    BASELINES,
+    MIN_TEST_SLIPS,
+    SETS,
+    ForecastResult,
+    SetScore,
+    SplitResult,
+    with_interval,
+)
 from .measures import registry
 from .measures.pipeline import frame_diagrams
 from .replay import frame_source
@@ -180,9 +188,9 @@ def forecast_section(out: Path) -> str:
     path = out / "forecast" / "forecast.json"
     if not path.exists():
         return ""
-    result = json.loads(path.read_text())
-    result["figures"] = {k: f"forecast/{v}" for k, v in result.get("figures", {}).items()}
-    return forecast_html(result)
+    result = ForecastResult.from_json(json.loads(path.read_text()))
+    figures = {k: f"forecast/{v}" for k, v in (result.figures or {}).items()}
+    return forecast_html(replace(result, figures=figures))
 
 
 # ----------------------------------------------------------------------------- statistics
@@ -657,31 +665,30 @@ def _figure(fig: Figure) -> str:
 # ----------------------------------------------------------------------------- forecast
 
 
-def forecast_html(result: dict) -> str:
+def forecast_html(result: ForecastResult) -> str:
     """An HTML section for the run report: per split, AUC / AP per set and horizon with
     intervals and test-slip counts (sets that beat both baselines in bold, with a check
     mark), the time-to-failure R^2, lead times, importances; the figures."""
     parts = ['<section id="forecast">', "<h2>Forecasting slips</h2>"]
-    parts += _split_html(result)
-    for res in result.get("other_splits", {}).values():
-        parts += [f"<h3>Split by {html.escape(res.get('split', {}).get('kind', ''))}</h3>",
-                  *_split_html(res)]  # fmt: skip
-    if result.get("status") == "ok":
+    parts += _split_html(result.primary)
+    for kind, res in (result.other_splits or {}).items():
+        parts += [f"<h3>Split by {html.escape(kind)}</h3>", *_split_html(res)]
+    if result.status == "ok":
         for name, caption in (("roc", "ROC curves on the test slips (AUC in brackets)."),
                               ("lead_times", "Sustained warning lead times of the test "
                                "slips at the training threshold.")):  # fmt: skip
-            src = result.get("figures", {}).get(name)
+            src = (result.figures or {}).get(name)
             if src:
                 parts.append(f'<figure><img src="{src}" alt="{name}">'
                              f"<figcaption>{caption}</figcaption></figure>")  # fmt: skip
     return "\n".join([*parts, "</section>"]) + "\n"
 
 
-def _split_html(res: dict) -> list[str]:
+def _split_html(res: SplitResult) -> list[str]:
     """The tables of one split's results (a note if it has none)."""
-    if res.get("status") != "ok":
-        return [f'<p class="note">{html.escape(res.get("message", ""))}</p>']
-    return [f"<p>{_split_text(res['split'])} Label: a slip starts within the next H "
+    if res.status != "ok":
+        return [f'<p class="note">{html.escape(res.message)}</p>']
+    return [f"<p>{_split_text(res.split)} Label: a slip starts within the next H "
             "τ<sub>c</sub>. Cells: test ROC AUC [95 % interval over resampled test "
             "slips] / average precision; <b>bold ✓</b>: beats both baselines (time since "
             "the previous slip, spring force) in AUC and AP. Below "
@@ -690,6 +697,7 @@ def _split_html(res: dict) -> list[str]:
 
 
 def _split_text(split: dict) -> str:
+    """How the split was made (its forecast.json description)."""
     n_train, n_test = len(split["train_events"]), len(split["test_events"])
     if split.get("kind") == "realization":
         return (f"Trained on the {n_train} slip cycles of realizations "
@@ -706,61 +714,61 @@ def _numbers(values) -> str:
     return ", ".join(str(v) for v in values)
 
 
-def _score_table(result: dict) -> str:
-    hs = list(result["horizons"])
-    counts = result.get("counts", {})
-    head = "".join(f"<th>H = {h} τ<sub>c</sub> ({counts.get(h, {}).get('test_slips', '?')} "
-                   "test slips)</th>" for h in hs)  # fmt: skip
+def _score_table(res: SplitResult) -> str:
+    head = "".join(f"<th>H = {h} τ<sub>c</sub> "
+                   f"({'?' if r.counts is None else r.counts.test_slips} test slips)</th>"
+                   for h, r in res.horizons.items())  # fmt: skip
     rows = [f'<tr><th class="l">set</th>{head}</tr>']
-    status = result.get("horizon_status", {})
     for name in SETS:
-        cells = "".join(_score_cell(result["horizons"][h].get(name, {}), status.get(h, "ok"))
-                        for h in hs)  # fmt: skip
+        cells = "".join(_score_cell(r.sets.get(name), r.note) for r in res.horizons.values())
         rows.append(f'<tr><td class="l">{name}</td>{cells}</tr>')
     return f"<table>{''.join(rows)}</table>"
 
 
-def _ttf_table(result: dict) -> str:
-    ttf = result.get("ttf") or {}
-    if ttf.get("status") != "ok":
-        return f'<p class="note">Time to failure: {html.escape(ttf.get("message", ""))}</p>'
+def _ttf_table(res: SplitResult) -> str:
+    ttf = res.ttf
+    if ttf is None or ttf.status != "ok":
+        message = "" if ttf is None else ttf.message
+        return f'<p class="note">Time to failure: {html.escape(message)}</p>'
     rows = ['<tr><th class="l">set</th><th>R<sup>2</sup> [95 % interval]</th></tr>']
-    for name, entry in ttf["sets"].items():
+    for name, entry in ttf.sets.items():
         rows.append(f'<tr><td class="l">{name}</td><td>{with_interval(entry, "r2")}</td></tr>')
     return (f"<p>Time to failure (the time to the next onset, boosted-tree regression) on "
-            f"{ttf['test_slips']} test slips:</p><table>{''.join(rows)}</table>")
+            f"{ttf.test_slips} test slips:</p><table>{''.join(rows)}</table>")
 
 
-def _score_cell(entry: dict, status: str = "ok") -> str:
-    if entry.get("auc") is None:
+def _score_cell(entry: SetScore | None, status: str = "ok") -> str:
+    if entry is None or entry.auc is None:
         return f"<td>{'n/a' if status == 'ok' else html.escape(status)}</td>"
-    ci = entry.get("auc_ci")
+    ci = entry.auc_ci
     ci_text = f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci else ""
-    text = f"{entry['auc']:.3f}{ci_text} / {entry['ap']:.3f} ({entry['model']})"
-    return f"<td><b>{text} ✓</b></td>" if entry.get("beats_baselines") else f"<td>{text}</td>"
+    text = f"{entry.auc:.3f}{ci_text} / {entry.ap:.3f} ({entry.model})"
+    return f"<td><b>{text} ✓</b></td>" if entry.beats_baselines else f"<td>{text}</td>"
 
 
-def _lead_table(result: dict) -> str:
+def _lead_table(res: SplitResult) -> str:
     rows = ['<tr><th class="l">H, set</th><th>warned at onset</th><th>median lead '
             "(τ<sub>c</sub>)</th><th>test false-alarm rate</th></tr>"]  # fmt: skip
-    for h, per in result.get("lead_times", {}).items():
-        for name in ("all", "local", *BASELINES):
-            lt = per[name]
-            med = "n/a" if lt["median_sustained"] is None else f"{lt['median_sustained']:.3g}"
-            rows.append(f'<tr><td class="l">{h}, {name}</td><td>{lt["n_warned"]} / '
-                        f'{lt["n_events"]}</td><td>{med}</td>'
-                        f'<td>{lt["test_false_alarm_rate"]:.3f}</td></tr>')  # fmt: skip
+    for h, r in res.horizons.items():
+        for name in ("all", "local", *BASELINES) if r.lead_times is not None else ():
+            lt = r.lead_times[name]
+            med = "n/a" if lt.median_sustained is None else f"{lt.median_sustained:.3g}"
+            rows.append(f'<tr><td class="l">{h}, {name}</td><td>{lt.n_warned} / '
+                        f"{lt.n_events}</td><td>{med}</td>"
+                        f"<td>{lt.test_false_alarm_rate:.3f}</td></tr>")  # fmt: skip
     return (
-        f"<p>Warnings at a threshold set for {result['false_alarm']:.0%} false alarms "
+        f"<p>Warnings at a threshold set for {res.false_alarm:.0%} false alarms "
         f"on the training stick samples:</p><table>{''.join(rows)}</table>"
     )
 
 
-def _importance_table(result: dict, top: int = 6) -> str:
+def _importance_table(res: SplitResult, top: int = 6) -> str:
     rows = ['<tr><th class="l">H</th><th class="l">measures of set "all", by drop of the '
             "test AUC when shuffled</th></tr>"]  # fmt: skip
-    for h, per in result.get("importance", {}).items():
-        best = list(per.get("all", {}).items())[:top]
+    for h, r in res.horizons.items():
+        if r.importance is None:
+            continue
+        best = list(r.importance.get("all", {}).items())[:top]
         text = ", ".join(f"{html.escape(m)} {d:.3f}" for m, d in best)
         rows.append(f'<tr><td class="l">{h}</td><td class="l">{text}</td></tr>')
     return f"<table>{''.join(rows)}</table>"
