@@ -189,7 +189,7 @@ def test_ensemble_layout_and_report(ensemble, capsys):
 
 
 def test_pooled_forecast_reads_back(ensemble):
-    from stickslip.forecast import ForecastResult
+    from stickslip.forecast_results import ForecastResult
 
     data = json.loads((ensemble / "report" / "forecast" / "forecast.json").read_text())
     result = ForecastResult.from_json(data)

@@ -51,7 +51,7 @@ from stickslip.job import (
 from stickslip.run import PHASES, checkpoint_path
 
 if TYPE_CHECKING:
-    from stickslip.forecast import ForecastResult
+    from stickslip.forecast_results import ForecastResult
 
 CONFIG_FILE = "ensemble.toml"
 STAGE_FILE = "stage"

@@ -34,7 +34,7 @@ from stickslip.run import MEASURE_EVERY, checkpoint_path, is_finished, simulate,
 from stickslip.store import open_run
 
 if TYPE_CHECKING:
-    from stickslip.forecast import ForecastResult
+    from stickslip.forecast_results import ForecastResult
 
 WINDOW = 100  # samples before each onset (20 tau_c at the paper's sampling)
 FORECAST_STRIDE = MEASURE_EVERY  # samples between the forecast's rows, made in production
@@ -221,7 +221,7 @@ def _forecast_inputs(runs: list[Path]) -> dict:
 def _fresh_forecast(runs: list[Path], out: Path) -> ForecastResult | None:
     """The forecast in `out` if it is newer than every run, made from these runs and
     readable."""
-    from stickslip.forecast import ForecastResult
+    from stickslip.forecast_results import ForecastResult
 
     newest = max((Path(p) for p in runs), key=lambda p: p.stat().st_mtime)
     done = read_json(out / "forecast.json", newest)
@@ -278,8 +278,8 @@ def headline(result) -> str:
                      f"v_f {result.events.v_fine:.3g}")  # fmt: skip
     lines += headline_lines(result.forecast)
     if result.stage_seconds:
-        lines.append("time: " + ", ".join(f"{stage} {_duration(s)}"
-                                          for stage, s in result.stage_seconds.items()))  # fmt: skip
+        stages = result.stage_seconds.items()
+        lines.append("time: " + ", ".join(f"{stage} {_duration(s)}" for stage, s in stages))
     return "\n".join(lines)
 
 

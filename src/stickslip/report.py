@@ -19,15 +19,8 @@ import pandas as pd
 from . import plots
 from .analysis import MIN_EVENTS, WINDOW, ranking, run_stats, table_rows, with_derived
 from .events import SlipEvents, epoch_derivative, wall_slips
-from .forecast import (
-    BASELINES,
-    MIN_TEST_SLIPS,
-    SETS,
-    ForecastResult,
-    SetScore,
-    SplitResult,
-    with_interval,
-)
+from .forecast import BASELINES, MIN_TEST_SLIPS, SETS, with_interval
+from .forecast_results import ForecastResult, SetScore, SplitResult
 from .measures import registry
 from .measures.pipeline import frame_diagrams
 from .replay import frame_source
