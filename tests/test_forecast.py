@@ -210,10 +210,12 @@ def test_realization_split_never_shares_a_realization():
     assert realization_split(1) is None
 
 
-def test_forecast_by_realization_trains_and_tests_on_different_runs():
+def test_forecast_by_realization_trains_and_tests_on_different_runs(capsys):
     runs = [synthetic(n_cycles=25, seed=s) for s in range(3)]
     tables, cycles = [t for t, _ in runs], [c for _, c in runs]
-    result = forecast_tables(tables, cycles, [0.0] * 3, horizons=(2,), importance=False)
+    result = forecast_tables(tables, cycles, [0.0] * 3, horizons=(2,), importance=False,
+                             progress=True)  # fmt: skip
+    assert "forecast: 100%" in capsys.readouterr().err  # 2 splits x (1 horizon + ttf) fits
     assert result.split_kind == "realization" and result.status == "ok"
     split = result.primary.split
     assert split["train_realizations"] == [0] and split["test_realizations"] == [1, 2]

@@ -671,8 +671,8 @@ def forecast_table(table: pd.DataFrame, cycles: pd.DataFrame, *, horizons=(1, 2,
 
 
 def forecast_tables(tables, cycles, delays, *, horizons=(1, 2, 5), train_fraction: float = 0.6,
-                    false_alarm: float = 0.05, min_events: int = 6,
-                    importance: bool = True) -> ForecastResult:  # fmt: skip
+                    false_alarm: float = 0.05, min_events: int = 6, importance: bool = True,
+                    progress: bool = False) -> ForecastResult:  # fmt: skip
     """Forecast the slips of one or more realizations from their strided measure tables.
 
     tables: per realization, a row per measured sample with `time` (tau_c) and the measure
@@ -680,14 +680,19 @@ def forecast_tables(tables, cycles, delays, *, horizons=(1, 2, 5), train_fractio
     realization, how long after its time a row is known (tau_c). Two splits: by time
     within each realization, and (two or more realizations) by realization; the primary
     one is by realization when there is one, else by time (`ForecastResult`; its
-    forecast.json: docs/forecast.md).
+    forecast.json: docs/forecast.md). progress: a bar over the fits (each horizon and the
+    time to failure, per split).
     """
     data = pool(tables, cycles, delays)
     gap = max(TRAILING) + max(horizons)
-    opts = dict(horizons=horizons, false_alarm=false_alarm, importance=importance)
-    splits = {"time": _time_result(data, train_fraction, gap, min_events, opts)}
-    if len(tables) > 1:
-        splits["realization"] = _realization_result(data, train_fraction, gap, opts)
+    n_splits = 1 + (len(tables) > 1)
+    bar = tqdm(total=n_splits * (len(horizons) + 1), desc="  forecast", unit="fit",
+               disable=not progress, mininterval=1.0)  # fmt: skip
+    opts = dict(horizons=horizons, false_alarm=false_alarm, importance=importance, bar=bar)
+    with bar:
+        splits = {"time": _time_result(data, train_fraction, gap, min_events, opts)}
+        if len(tables) > 1:
+            splits["realization"] = _realization_result(data, train_fraction, gap, opts)
     kind = "realization" if "realization" in splits else "time"
     primary = splits.pop(kind)
     n_cycles = int(data.labels["cycle"].nunique()) if len(data.labels) else 0
@@ -715,6 +720,7 @@ def _time_result(data: Pooled, train_fraction, gap, min_events, opts) -> SplitRe
     rows = np.arange(len(labels))
     sides = time_split_rows(labels, rows, train_fraction, gap) if len(labels) else None
     if n_cycles < min_events or sides is None or len(sides[1]) == 0:
+        opts["bar"].update(len(opts["horizons"]) + 1)  # nothing to fit
         return _too_few(opts["horizons"], n_cycles, min_events)
     splits = []
     for lab, cyc in zip(data.realization_labels, data.cycles, strict=True):
@@ -753,6 +759,7 @@ def _realization_result(data: Pooled, train_fraction, gap, opts) -> SplitResult:
     cyc = labels["cycle"].to_numpy() if len(labels) else np.empty(0, int)
     n_train, n_test = np.unique(cyc[sides[0]]).size, np.unique(cyc[sides[1]]).size
     if min(n_train, n_test) < 2:
+        opts["bar"].update(len(opts["horizons"]) + 1)  # nothing to fit
         return _too_few(opts["horizons"], int(n_train + n_test), 2,
                         message=f"the split by realization needs at least two slip cycles on "
                                 f"each side: {n_train} in training, {n_test} in test")  # fmt: skip
@@ -769,9 +776,15 @@ def _evaluate(data: Pooled, sides, desc: dict, gap: float, opts: dict) -> SplitR
     """Every horizon and the time-to-failure regression on one split."""
     setup = Setup(data.labels, data.features, desc, np.sort(sides[0]), np.sort(sides[1]), gap,
                   opts["false_alarm"])  # fmt: skip
-    per = {_key(h): evaluate_horizon(setup, h, importance=opts["importance"])
-           for h in opts["horizons"]}  # fmt: skip
-    return SplitResult(*_overall(per), per, desc, evaluate_ttf(setup), opts["false_alarm"])
+    bar, per = opts["bar"], {}
+    for h in opts["horizons"]:
+        bar.set_postfix_str(f"split by {desc['kind']}, H = {_key(h)} tau_c")
+        per[_key(h)] = evaluate_horizon(setup, h, importance=opts["importance"])
+        bar.update()
+    bar.set_postfix_str(f"split by {desc['kind']}, time to failure")
+    ttf = evaluate_ttf(setup)
+    bar.update()
+    return SplitResult(*_overall(per), per, desc, ttf, opts["false_alarm"])
 
 
 def _overall(per: dict[str, HorizonResult]) -> tuple[str, str]:
@@ -852,7 +865,8 @@ def forecast_runs(run_paths, out_dir, *, stride: int = 10, horizons=(1, 2, 5),
     if any(usable):
         keep = [r for r, ok in enumerate(usable) if ok]
         result = forecast_tables([tables[r] for r in keep], [cycles[r] for r in keep],
-                                 [delays[r] for r in keep], horizons=horizons)  # fmt: skip
+                                 [delays[r] for r in keep], horizons=horizons,
+                                 progress=progress)  # fmt: skip
     else:
         result = ForecastResult(_too_few(horizons, 0, 6), n_events=0)
     result = replace(result, run=paths[0].name if len(paths) == 1 else [p.name for p in paths],
