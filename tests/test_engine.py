@@ -1,6 +1,7 @@
 """Physics of the DEM engine against analytic cases and conservation laws."""
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -257,6 +258,19 @@ def test_neighbour_lists_do_not_change_the_trajectory():
     runs = [gas(skin=skin) for skin in (0.02, 0.6)]
     assert runs[0].max_contacts < runs[1].max_contacts  # the lists do differ
     assert_same_trajectory(runs, 3000, 500)
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity here")
+def test_engine_threads_never_exceed_the_cores_the_process_may_use():
+    from stickslip.dem.threads import PARALLEL_FROM, engine_threads
+
+    allowed = os.sched_getaffinity(0)
+    try:
+        os.sched_setaffinity(0, {min(allowed)})  # as under taskset or a batch system's CPU set
+        assert engine_threads(0, PARALLEL_FROM) == 1  # numba would start one per CPU
+        assert engine_threads(2, PARALLEL_FROM) == 1
+    finally:
+        os.sched_setaffinity(0, allowed)
 
 
 def test_threads_do_not_change_the_trajectory():

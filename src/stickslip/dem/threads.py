@@ -19,8 +19,9 @@ def usable_cores() -> int:
 def engine_threads(threads: int, n_sys: int) -> int:
     """Thread count of the kernels for a config's `threads` and n_sys system disks:
     `threads` (at most the cores), or for 0 every core for large cells and one for small
-    ones (where waking threads costs more than it saves)."""
-    cores = numba.config.NUMBA_NUM_THREADS
+    ones (where waking threads costs more than it saves). The cores are those this
+    process may run on (taskset, a batch system's CPU set), at most numba's threads."""
+    cores = min(numba.config.NUMBA_NUM_THREADS, usable_cores())
     return min(threads, cores) if threads else (cores if n_sys >= PARALLEL_FROM else 1)
 
 
