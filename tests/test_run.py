@@ -433,10 +433,11 @@ def test_a_run_killed_while_its_file_was_created_starts_again_on_resume(tmp_path
 def test_sidecars_from_before_a_config_key_was_added_stay_valid(tmp_path):
     """A run's rows sidecar written before `preparation` existed (its identity lacks the
     key) is used by a run of preparation = "standard", not by one of "frictionless"."""
+    from stickslip.config import RUN_OPTIONS
     from stickslip.measures.strided import identity
 
-    cfg = tiny().to_dict()
-    kept = {k: v for k, v in cfg.items() if k not in ("samples", "threads", "preparation")}
+    cfg = tiny().to_dict()  # older sidecars lack the run options too (snapshot_every)
+    kept = {k: v for k, v in cfg.items() if k not in ("samples", *RUN_OPTIONS, "preparation")}
     older = json.dumps(kept, sort_keys=True)
     assert identity(cfg | {"preparation": "standard"}) == older
     assert identity(cfg | {"preparation": "frictionless"}) != older
