@@ -91,6 +91,7 @@ def test_sweep_runs_resumes_and_skips(tmp_path, scheduler):
     assert list(summary["pressure"]) == [0.015, 0.02] and set(summary["status"]) == {"ran"}
     for row in summary.itertuples(index=False):  # each row: its own run, summarised
         _check_summary_row(out / row.run, row._asdict())
+        assert not (out / f"{row.run}.rows.npz").exists()  # no forecast rows measured
     pd.testing.assert_frame_equal(pd.read_csv(out / "sweep-summary.csv"), summary,
                                   check_dtype=False)  # fmt: skip
     expected = {(k, 0): regime for k, regime in enumerate(summary["regime"])}

@@ -206,13 +206,14 @@ def run_summary(run_path, detection: SlipDetection | None = None) -> dict:
 
 def run_point(cfg: Config, path, detection: SlipDetection | None = None) -> dict:
     """Simulate one sweep point into ``path`` (resume from its checkpoint, skip if the
-    run is complete) and summarise it."""
+    run is complete) and summarise it. Its summary needs the wall series only, so no
+    forecast rows are measured during production (a fifth of its time at N = 2500)."""
     path = Path(path)
     if path.exists() and is_finished(path):
         status = "skipped"
     else:
         resume = checkpoint_path(path).exists() or path.exists()
-        simulate(cfg, path, resume=resume, progress=False)
+        simulate(cfg, path, resume=resume, progress=False, measure_every=0)
         status = "resumed" if resume else "ran"
     return {"run": path.name, "status": status} | run_summary(path, detection)
 
