@@ -324,11 +324,11 @@ class Simulation:
         state = self.system.state()
         if self.at.name == "production":
             self.writer.append_snapshot(self.at.samples, state)
-        self.writer.flush()
+        tail = self.writer.tail()  # flushes the file
         if self.rows is not None:  # the rows, then the checkpoint that vouches for them
             self.rows.save()
         meta = {"config": self.cfg.to_toml(), "progress": dataclasses.asdict(self.at)}
-        save_checkpoint(checkpoint_path(self.path), state | self.writer.tail(), meta)
+        save_checkpoint(checkpoint_path(self.path), state | tail, meta)
 
     def _bar(self, total):
         return tqdm(
