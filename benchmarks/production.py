@@ -5,9 +5,11 @@
 Runs the production phase of the paper cell (sheared state from benchmarks/engine.py's
 cache) through the real protocol code (stickslip.run.Simulation), sampling every 10
 steps and storing every frame (then every 10th) with its contacts, and the same number
-of steps of the bare engine with no sampling. Each repeat times the three cases back to
-back, so every overhead is against a bare run made moments before. Prints one JSON line
-per case and repeat, then the median overheads.
+of steps of the bare engine with no sampling. A fourth case is the paper preset's
+production on one core: every 100th frame stored and the forecast's measure rows
+(every 10th sample, stickslip.measures.strided) measured in the same process. Each
+repeat times the cases back to back, so every overhead is against a bare run made
+moments before. Prints one JSON line per case and repeat, then the median overheads.
 """
 
 from __future__ import annotations
@@ -23,12 +25,13 @@ from engine import sheared_paper_cell
 from stickslip.run import PHASES, Progress, Simulation
 
 
-def production(samples: int, threads: int, frame_every: int) -> dict:
+def production(samples: int, threads: int, frame_every: int, measure_every: int = 0) -> dict:
     base = sheared_paper_cell(50000)
     cfg = base.cfg.replace(samples=samples, threads=threads, frame_every=frame_every,
                            checkpoint_every=10**6)  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
-        sim = Simulation(cfg, Path(tmp) / "run.h5", progress=False)
+        sim = Simulation(cfg, Path(tmp) / "run.h5", progress=False,
+                         measure_every=measure_every)
         sim.start()
         sim.system.restore(base.state())
         sim.at = Progress(phase=PHASES.index("production"))
@@ -41,7 +44,8 @@ def production(samples: int, threads: int, frame_every: int) -> dict:
         size = (Path(tmp) / "run.h5").stat().st_size
     steps = samples * cfg.sample_every
     frames = max(1, samples // frame_every)
-    return {"case": f"production-frame_every-{frame_every}", "n": base.n_sys,
+    rows = f"-rows_every-{measure_every}" if measure_every else ""
+    return {"case": f"production-frame_every-{frame_every}{rows}", "n": base.n_sys,
             "threads": threads, "steps": steps, "steps_per_s": round(steps / elapsed, 1),
             "main_thread_steps_per_s": round(steps / main_cpu, 1),
             "writer_cpu_us_per_frame": round(1e6 * sim.writer.io_cpu_s / frames, 1),
@@ -66,13 +70,13 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    production(10, args.threads, 1)  # compiles what a first run of the kernels would
+    production(30, args.threads, 1, 10)  # compiles what a first run of the kernels would
     overheads: dict[str, list[float]] = {}
     for _ in range(args.repeats):
         engine = bare(args.samples * 10, args.threads)
         print(json.dumps(engine), flush=True)
-        for frame_every in (1, 10):
-            row = production(args.samples, args.threads, frame_every)
+        for frame_every, rows in ((1, 0), (10, 0), (100, 10)):
+            row = production(args.samples, args.threads, frame_every, rows)
             row["overhead"] = round(engine["steps_per_s"] / row["steps_per_s"] - 1, 4)
             main = engine["main_thread_steps_per_s"] / row["main_thread_steps_per_s"] - 1
             row["main_thread_overhead"] = round(main, 4)
