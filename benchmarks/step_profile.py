@@ -8,8 +8,7 @@ times in a row (best of `repeats`), and a whole step for comparison; a neighbour
 rebuild is timed too, with how many steps pass between rebuilds in 20,000 steps of
 shear. Prints one JSON line per kernel: microseconds per call and per step, and its
 share of the whole step. The kernels run on copies of the state, so the cell is not
-advanced by them; the corrector's line includes restoring its state, timed on its own
-below it.
+advanced by them (see `kernels` for the state they get back before each call).
 """
 
 from __future__ import annotations
@@ -39,27 +38,35 @@ def best_us(call, reps: int, repeats: int) -> float:
 
 
 def kernels(system):
-    """(name, call) of every kernel of a step, on copies of the system's arrays."""
+    """(name, call) of every kernel of a step, on copies of the system's arrays. A kernel
+    that updates state (the histories, the Gear arrays) gets the original back before
+    every call: called again and again on its own output the state would run away (all
+    contacts sliding, say); what restoring costs is a line of its own."""
     a = system._arrays()._replace(hist=system.hist.copy(), g=system.g.copy(),
                                   clock=system.clock.copy(), gw=system.gw.copy())  # fmt: skip
-    g0 = a.g.copy()  # corrected again and again, the state would run away
+    g0, hist0 = a.g.copy(), a.hist.copy()
     n_sys = a.g.shape[1]
     gear = system.cfg.integrator == "gear"
     outputs = (a.fx.copy(), a.fy.copy(), a.fn.copy(), a.ft.copy(), a.touch.copy())
-    pair_args = (a.pos, a.vel, a.omg, a.radius, a.coef, n_sys, a.pi, a.pj, a.hist.copy(),
-                 a.par, *outputs)  # fmt: skip
+    pair_args = (a.rows, a.coef, n_sys, a.pi, a.pj, a.hist, a.par, a.work, *outputs)
     cp_args = (a.g, a.start, a.tstart, a.tlist, a.fx, a.fy, a.ft, a.radius, a.inv_mass,
                a.inv_inertia, a.par[step.DT], gear, True, a.pos.copy(), a.vel.copy(),
                a.omg.copy(), a.ref_pos, a.par[step.LX])  # fmt: skip
+
+    def restore():
+        np.copyto(a.hist, hist0)
+        np.copyto(a.g, g0)
+
     return [
-        ("pair forces", lambda: pair_forces_serial(*pair_args)),
-        ("pair forces, then the walls' sums", lambda: step._pair_and_wall_forces(a, a.hist, False)),
-        ("gather, correct and predict", lambda: (np.copyto(a.g, g0),
-                                                 step.correct_and_predict_serial(*cp_args))),
-        ("(restoring the state for the line above)", lambda: np.copyto(a.g, g0)),
+        ("pair forces", lambda: (restore(), pair_forces_serial(*pair_args))),
+        ("pair forces, then the walls' sums",
+         lambda: (restore(), step._pair_and_wall_forces(a, a.hist, False))),
+        ("gather, correct and predict",
+         lambda: (restore(), step.correct_and_predict_serial(*cp_args))),
         ("wall correction", lambda: (step.correct_serial(a.gw, a.acc_w, a.par[step.DT], gear),
                                      step.correct_serial(a.gs, a.acc_s, a.par[step.DT], gear))),
         ("state check", lambda: step.check_state(a.g, a.gw, a.limits)),
+        ("(restoring the state, in the first three lines)", restore),
     ]
 
 

@@ -26,13 +26,16 @@ K_N, K_T, G0, G1, GT_RATIO, MU, MU_WALL, DT, LX, RESCALE_DASHPOT = range(10)
 N_PARAMS = 10
 
 
-REACH, DAMP_N, DAMP_T = range(3)  # columns of the per-pair coefficients
+REACH, DAMP_N, DAMP_T = range(3)  # rows of the per-pair coefficients
 N_COEFFICIENTS = 3
+X, Y, VX, VY, OMEGA, RADIUS, MASS = range(7)  # columns of a particle's row (dem.system)
+DX, DY, DVX, DVY, SPIN, OVERLAP = range(6)  # rows of the pair loop's work array
+N_WORK = 6
 
 
 @njit(cache=True, nogil=True)
 def pair_coefficients(pi, pj, radius, mass, n_sys, par, coef):
-    """What depends on pair k alone, into coef[k]: REACH = R_i + R_j, DAMP_N =
+    """What depends on pair k alone, into coef[:, k]: REACH = R_i + R_j, DAMP_N =
     gamma_n m_eff, DAMP_T = (gamma_t / gamma_n) gamma_n m_eff (m_eff = m_i for a wall
     pair; gamma_n from the damping convention's g0 + g1 sqrt(k_n / m_eff)). Computed once
     per pair list with the expressions a step would evaluate, so forces are the same bits."""
@@ -42,68 +45,74 @@ def pair_coefficients(pi, pj, radius, mass, n_sys, par, coef):
         j = pj[k]
         meff = mass[i] if j >= n_sys else mass[i] * mass[j] / (mass[i] + mass[j])
         gamma_n = g0 + g1 * math.sqrt(kn / meff) if g1 != 0.0 else g0
-        coef[k, REACH] = radius[i] + radius[j]
-        coef[k, DAMP_N] = gamma_n * meff
-        coef[k, DAMP_T] = par[GT_RATIO] * gamma_n * meff
+        coef[REACH, k] = radius[i] + radius[j]
+        coef[DAMP_N, k] = gamma_n * meff
+        coef[DAMP_T, k] = par[GT_RATIO] * gamma_n * meff
 
 
-@njit(inline="always")
-def _pair(k, pos, vel, omg, radius, coef, n_sys, pi, pj, hist, par):
-    """Physics of pair k: (touching, overlap, F_x on i, F_y on i, F_n, F_t, new history
-    xi). A pair not touching has overlap 0, zero forces and xi = 0."""
-    kn, kt = par[K_N], par[K_T]
-    i = pi[k]
-    j = pj[k]
-    dx = min_image(pos[i, 0] - pos[j, 0], par[LX])
-    dy = pos[i, 1] - pos[j, 1]
-    reach = coef[k, REACH]
-    r2 = dx * dx + dy * dy
-    if not r2 < reach * reach:  # a NaN distance is no contact: a blow-up stays local
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    r = math.sqrt(r2)
-    inv_r = 1.0 / r
-    nx = dx * inv_r
-    ny = dy * inv_r
-    wall = j >= n_sys
-    dvx = vel[i, 0] - vel[j, 0]
-    dvy = vel[i, 1] - vel[j, 1]
-    vn = dvx * nx + dvy * ny
-    vt = -dvx * ny + dvy * nx - (radius[i] * omg[i] + radius[j] * omg[j])
-    f_n = max(kn * (reach - r) - coef[k, DAMP_N] * vn, 0.0)
-    xi = hist[k] + vt * par[DT]
-    damp_t = coef[k, DAMP_T] * vt
-    f_t = -kt * xi - damp_t
-    limit = (par[MU_WALL] if wall else par[MU]) * f_n
-    if abs(f_t) > limit:
-        f_t = math.copysign(limit, f_t)
-        if kt <= 0:
-            xi = 0.0
-        elif par[RESCALE_DASHPOT] != 0.0:
-            xi = -(f_t + damp_t) / kt
-        else:
-            xi = -f_t / kt
-    return True, reach - r, f_n * nx - f_t * ny, f_n * ny + f_t * nx, f_n, f_t, xi
-
-
-def _pair_forces(pos, vel, omg, radius, coef, n_sys, pi, pj, hist, par, fx, fy, fn, ft, touch):
+def _pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fx, fy, fn, ft, touch):
     """Forces of every listed pair; updates the histories xi. Returns the largest overlap.
 
-    pos, vel: (n, 2); omg, radius: (n,); coef: (P, 3) `pair_coefficients`; pi, pj, hist:
-    (P,); par: parameter vector;
-    outputs fx, fy (force on i), fn, ft: (P,), touch (P,) uint8: 1 if the pair overlaps.
+    rows: (n, 8) the particles' rows (X, Y, VX, VY, OMEGA, RADIUS, ...; dem.system);
+    coef: (N_COEFFICIENTS, P) `pair_coefficients`; pi, pj, hist: (P,); par: parameter
+    vector; work: (N_WORK, P) scratch; outputs fx, fy (force on i), fn, ft: (P,), touch
+    (P,) uint8: 1 if the pair overlaps (a pair not touching gets zero forces and xi = 0).
+
+    Two passes: the first copies what a pair reads of its two particles into `work` in
+    list order; the second, branch-free, computes every pair's law and keeps the results
+    of the touching ones, so that it vectorises. Each quantity is the same expression in
+    the same order as a pair-by-pair loop evaluates, so the bits are those of one.
     """
+    lx, kn, kt, dt = par[LX], par[K_N], par[K_T], par[DT]
+    mu, mu_wall, rescale = par[MU], par[MU_WALL], par[RESCALE_DASHPOT]
+    n_pairs = pi.shape[0]
+    for k in prange(n_pairs):
+        i = pi[k]
+        j = pj[k]
+        work[DX, k] = min_image(rows[i, X] - rows[j, X], lx)
+        work[DY, k] = rows[i, Y] - rows[j, Y]
+        work[DVX, k] = rows[i, VX] - rows[j, VX]
+        work[DVY, k] = rows[i, VY] - rows[j, VY]
+        work[SPIN, k] = rows[i, RADIUS] * rows[i, OMEGA] + rows[j, RADIUS] * rows[j, OMEGA]
+    for k in prange(n_pairs):
+        dx, dy, dvx, dvy = work[DX, k], work[DY, k], work[DVX, k], work[DVY, k]
+        reach = coef[REACH, k]
+        r2 = dx * dx + dy * dy
+        on = r2 < reach * reach  # a NaN distance is no contact: a blow-up stays local
+        r = math.sqrt(r2)
+        inv_r = 1.0 / r
+        nx = dx * inv_r
+        ny = dy * inv_r
+        vn = dvx * nx + dvy * ny
+        vt = -dvx * ny + dvy * nx - work[SPIN, k]
+        f_n = max(kn * (reach - r) - coef[DAMP_N, k] * vn, 0.0)
+        xi = hist[k] + vt * dt
+        damp_t = coef[DAMP_T, k] * vt
+        f_t = -kt * xi - damp_t
+        limit = (mu_wall if pj[k] >= n_sys else mu) * f_n
+        slides = abs(f_t) > limit
+        f_c = math.copysign(limit, f_t)
+        xi_c = 0.0 if kt <= 0 else (-(f_c + damp_t) / kt if rescale != 0.0 else -f_c / kt)
+        f_t = f_c if slides else f_t
+        xi = xi_c if slides else xi
+        touch[k] = on
+        work[OVERLAP, k] = reach - r if on else 0.0
+        fx[k] = f_n * nx - f_t * ny if on else 0.0
+        fy[k] = f_n * ny + f_t * nx if on else 0.0
+        fn[k] = f_n if on else 0.0
+        ft[k] = f_t if on else 0.0
+        hist[k] = xi if on else 0.0
     worst = 0.0
-    for k in prange(pi.shape[0]):
-        touch[k], delta, fx[k], fy[k], fn[k], ft[k], hist[k] = _pair(
-            k, pos, vel, omg, radius, coef, n_sys, pi, pj, hist, par
-        )
-        worst = max(worst, delta)
+    for k in prange(n_pairs):
+        worst = max(worst, work[OVERLAP, k])
     return worst
 
 
-# one thread runs the serial build: a parallel region costs about a microsecond even then
-pair_forces = njit(parallel=True, cache=True, nogil=True)(_pair_forces)
-pair_forces_serial = njit(cache=True, nogil=True)(_pair_forces)
+# one thread runs the serial build: a parallel region costs about a microsecond even then;
+# "numpy" errors: a division by zero gives inf (then NaN forces, caught as a blow-up)
+# instead of a check in the loop that would keep it from vectorising
+pair_forces = njit(parallel=True, cache=True, nogil=True, error_model="numpy")(_pair_forces)
+pair_forces_serial = njit(cache=True, nogil=True, error_model="numpy")(_pair_forces)
 
 
 @njit(inline="always")

@@ -190,7 +190,9 @@ class Arrays(NamedTuple):
     top_off: np.ndarray  # (n_top,) x of the top-wall disks relative to the wall
     pi: np.ndarray  # (P,) pair list, sorted by (i, j)
     pj: np.ndarray
-    coef: np.ndarray  # (P, 3) what depends on the pair alone (dem.contact.pair_coefficients)
+    rows: np.ndarray  # (n, 8) a particle's x, y, vx, vy, w, R, m: pos, vel, ... are views
+    coef: np.ndarray  # (3, P) what depends on the pair alone (dem.contact.pair_coefficients)
+    work: np.ndarray  # (N_WORK, P) the pair loop's scratch
     start: np.ndarray  # (n_sys + 1,) pairs of i: start[i]..start[i+1]
     tstart: np.ndarray  # (n + 1,) pairs with pj == q: tlist[tstart[q]..tstart[q+1]]
     tlist: np.ndarray
@@ -234,8 +236,8 @@ def _pair_and_wall_forces(a, hist, parallel):
     top wall's acceleration a.acc_w; the particles' accelerations are left to the
     caller. Returns the largest overlap."""
     n_sys = a.g.shape[1]
-    args = (a.pos, a.vel, a.omg, a.radius, a.coef, n_sys, a.pi, a.pj, hist, a.par,
-            a.fx, a.fy, a.fn, a.ft, a.touch)  # fmt: skip
+    args = (a.rows, a.coef, n_sys, a.pi, a.pj, hist, a.par, a.work, a.fx, a.fy, a.fn, a.ft,
+            a.touch)  # fmt: skip
     deepest = pair_forces(*args) if parallel else pair_forces_serial(*args)
     if a.gs.shape[1] > 0:
         wall_spin_accelerations(

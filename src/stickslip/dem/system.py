@@ -13,7 +13,14 @@ import numpy as np
 
 from stickslip.config import Config, collision_time
 from stickslip.dem import engine_fingerprint, neighbors, record, step
-from stickslip.dem.contact import MU, MU_WALL, N_COEFFICIENTS, N_PARAMS, pair_coefficients
+from stickslip.dem.contact import (
+    MU,
+    MU_WALL,
+    N_COEFFICIENTS,
+    N_PARAMS,
+    N_WORK,
+    pair_coefficients,
+)
 from stickslip.dem.damping import gamma_coefficients
 from stickslip.dem.packing import build_cell
 from stickslip.dem.space import min_image_array
@@ -150,7 +157,7 @@ class System:
         self.limits = np.array([cfg.max_overlap, cfg.skin, y_low, 2.0])
         # one row of (x, y, vx, vy, w, R, m, -) per particle: a pair's data for j sits in
         # one cache line; pos, vel, omg, radius and mass are views of it
-        rows = np.zeros((len(positions), 8))
+        self.rows = rows = np.zeros((len(positions), 8))
         self.pos, self.vel, self.omg = rows[:, 0:2], rows[:, 2:4], rows[:, 4]
         self.radius, self.mass = rows[:, 5], rows[:, 6]
         self.radius[:] = self.cell.radii
@@ -388,7 +395,8 @@ class System:
         """What follows from a new pair list pi, pj: the pairs of each j (transposed) and
         the per-pair coefficients of the contact law."""
         self.tstart, self.tlist = neighbors.transpose_pairs(self.pj, len(self.pos))
-        self.coef = np.empty((len(self.pi), N_COEFFICIENTS))
+        self.coef = np.empty((N_COEFFICIENTS, len(self.pi)))
+        self.work = np.empty((N_WORK, len(self.pi)))
         pair_coefficients(self.pi, self.pj, self.radius, self.mass, self.n_sys, self.par,
                           self.coef)  # fmt: skip
 
