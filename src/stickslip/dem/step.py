@@ -4,9 +4,10 @@ One step: predict particles and top wall, place the wall's particles on the wall
 for a neighbour-list rebuild if anything moved more than skin/2 since the last one; pair
 forces at the prediction; top-wall force = contacts + spring - pressure; gather and
 correct (free-rotating wall disks, if any, get their spins integrated the same way).
-Five parallel loops a step with several threads; with one, their serial builds run (a
-parallel region costs about a microsecond even on one thread). The callers
-(dem.system.System.advance, and through dem.record.produce System.record) do
+With several threads a step runs four parallel loops (the pair forces' gather, contact
+law and largest overlap; the particles' correction and next prediction); with one, their
+serial builds run (a parallel region costs about a microsecond even on one thread).
+The callers (dem.system.System.advance, and through dem.record.produce System.record) do
 
     while steps remain:
         status = advance(...)          # runs until done, rebuild needed, or blow-up
