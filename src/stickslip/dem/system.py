@@ -14,11 +14,18 @@ import numpy as np
 from stickslip.config import Config, collision_time
 from stickslip.dem import engine_fingerprint, neighbors, record, step
 from stickslip.dem.contact import (
+    MASS,
     MU,
     MU_WALL,
     N_COEFFICIENTS,
     N_PARAMS,
     N_WORK,
+    OMEGA,
+    RADIUS,
+    VX,
+    VY,
+    X,
+    Y,
     pair_coefficients,
 )
 from stickslip.dem.damping import gamma_coefficients
@@ -155,11 +162,12 @@ class System:
         has_bottom = bool(np.any(self.cell.kind == BOTTOM))
         y_low = positions[:, 1].min() - 2.0 * r.max() - 1.0 if has_bottom else -np.inf
         self.limits = np.array([cfg.max_overlap, cfg.skin, y_low, 2.0])
-        # one row of (x, y, vx, vy, w, R, m, -) per particle: a pair's data for j sits in
-        # one cache line; pos, vel, omg, radius and mass are views of it
+        # one row of (x, y, vx, vy, w, R, m, -) per particle (columns X ... MASS of
+        # dem.contact): a pair's data for j sits in one cache line; pos, vel, omg, radius
+        # and mass are views of it
         self.rows = rows = np.zeros((len(positions), 8))
-        self.pos, self.vel, self.omg = rows[:, 0:2], rows[:, 2:4], rows[:, 4]
-        self.radius, self.mass = rows[:, 5], rows[:, 6]
+        self.pos, self.vel = rows[:, X : Y + 1], rows[:, VX : VY + 1]
+        self.omg, self.radius, self.mass = rows[:, OMEGA], rows[:, RADIUS], rows[:, MASS]
         self.radius[:] = self.cell.radii
         self.mass[:] = self.cell.masses
         self.pos[:], self.vel[:], self.omg[:] = positions, velocities, omega
