@@ -42,13 +42,14 @@ def kernels(system):
     that updates state (the histories, the Gear arrays) gets the original back before
     every call: called again and again on its own output the state would run away (all
     contacts sliding, say); what restoring costs is a line of its own."""
-    a = system._arrays()._replace(hist=system.hist.copy(), g=system.g.copy(),
-                                  clock=system.clock.copy(), gw=system.gw.copy())  # fmt: skip
+    written = ("hist", "g", "gw", "gs", "clock", "fx", "fy", "fn", "ft", "touch", "work",
+               "acc", "acc_w", "acc_s")  # fmt: skip
+    a = system._arrays()._replace(**{name: getattr(system, name).copy() for name in written})
     g0, hist0 = a.g.copy(), a.hist.copy()
     n_sys = a.g.shape[1]
     gear = system.cfg.integrator == "gear"
-    outputs = (a.fx.copy(), a.fy.copy(), a.fn.copy(), a.ft.copy(), a.touch.copy())
-    pair_args = (a.rows, a.coef, n_sys, a.pi, a.pj, a.hist, a.par, a.work, *outputs)
+    pair_args = (a.rows, a.coef, n_sys, a.pi, a.pj, a.hist, a.par, a.work, a.fx, a.fy, a.fn,
+                 a.ft, a.touch)  # fmt: skip
     cp_args = (a.g, a.start, a.tstart, a.tlist, a.fx, a.fy, a.ft, a.radius, a.inv_mass,
                a.inv_inertia, a.par[step.DT], gear, True, a.pos.copy(), a.vel.copy(),
                a.omg.copy(), a.ref_pos, a.par[step.LX])  # fmt: skip
