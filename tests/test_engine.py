@@ -274,7 +274,13 @@ def test_engine_threads_never_exceed_the_cores_the_process_may_use():
 
 
 def test_threads_do_not_change_the_trajectory():
-    assert_same_trajectory([gas(threads=t) for t in (1, 2)], 2000, 500)
+    from stickslip.dem.contact import PAIR_BLOCK
+    from stickslip.dem.step import PARTICLE_BLOCK
+
+    runs = [gas(n=2500, threads=t) for t in (1, 2)]
+    # the threads share blocks of pairs and of particles: several of each here
+    assert runs[0].n_sys > 4 * PARTICLE_BLOCK and runs[0].max_contacts > PAIR_BLOCK
+    assert_same_trajectory(runs, 2000, 500)
 
 
 def test_pair_list_matches_brute_force():

@@ -31,6 +31,8 @@ N_COEFFICIENTS = 3
 X, Y, VX, VY, OMEGA, RADIUS, MASS = range(7)  # columns of a particle's row (dem.system)
 DX, DY, DVX, DVY, SPIN, OVERLAP = range(6)  # rows of the pair loop's work array
 N_WORK = 6
+FX, FY, FT = range(3)  # columns of a pair's force row, 4 wide (one pair, one half line)
+N_FORCE_COLUMNS = 4
 
 
 @njit(cache=True, nogil=True)
@@ -50,33 +52,74 @@ def pair_coefficients(pi, pj, radius, mass, n_sys, par, coef):
         coef[DAMP_T, k] = par[GT_RATIO] * gamma_n * meff
 
 
-def _pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fx, fy, fn, ft, touch):
+PAIR_BLOCK = 512  # pairs per block of the pair loop (a thread's unit of work)
+
+
+def _pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fx, fy, fn, ft, touch, forces):
     """Forces of every listed pair; updates the histories xi. Returns the largest overlap.
 
     rows: (n, 8) the particles' rows (X, Y, VX, VY, OMEGA, RADIUS, ...; dem.system);
     coef: (N_COEFFICIENTS, P) `pair_coefficients`; pi, pj, hist: (P,); par: parameter
     vector; work: (N_WORK, P) scratch; outputs fx, fy (force on i), fn, ft: (P,), touch
-    (P,) uint8: 1 if the pair overlaps (a pair not touching gets zero forces and xi = 0).
+    (P,) uint8: 1 if the pair overlaps (a pair not touching gets zero forces and xi = 0),
+    and forces (P, N_FORCE_COLUMNS): fx, fy, ft again, a row a pair, for the particles'
+    sums (`particle_force`, which reads a pair's three in one cache line).
 
-    Two passes: the first copies what a pair reads of its two particles into `work` in
-    list order; the second, branch-free, computes every pair's law and keeps the results
-    of the touching ones, so that it vectorises. Each quantity is the same expression in
-    the same order as a pair-by-pair loop evaluates, so the bits are those of one.
+    Block by block of PAIR_BLOCK pairs (one parallel loop over the blocks), two passes:
+    the first copies what a pair reads of its two particles into `work` in list order;
+    the second, branch-free, computes every pair's law and keeps the results of the
+    touching ones, so that it vectorises. Each quantity is the same expression in the
+    same order as a pair-by-pair loop evaluates, so the bits are those of one.
     """
-    lx, kn, kt, dt = par[LX], par[K_N], par[K_T], par[DT]
-    mu, mu_wall, rescale = par[MU], par[MU_WALL], par[RESCALE_DASHPOT]
     n_pairs = pi.shape[0]
-    for k in prange(n_pairs):
+    worst = 0.0
+    for b in prange((n_pairs + PAIR_BLOCK - 1) // PAIR_BLOCK):
+        lo = b * PAIR_BLOCK
+        hi = min(lo + PAIR_BLOCK, n_pairs)
+        w = (work[DX, lo:hi], work[DY, lo:hi], work[DVX, lo:hi], work[DVY, lo:hi],
+             work[SPIN, lo:hi], work[OVERLAP, lo:hi])  # fmt: skip
+        _gather_pairs(rows, pi[lo:hi], pj[lo:hi], par[LX], w)
+        outputs = (hist[lo:hi], fx[lo:hi], fy[lo:hi], fn[lo:hi], ft[lo:hi], touch[lo:hi])
+        _contact_law(w, coef[REACH, lo:hi], coef[DAMP_N, lo:hi], coef[DAMP_T, lo:hi],
+                     pj[lo:hi], n_sys, par, outputs)  # fmt: skip
+        overlap = w[OVERLAP]
+        block_worst = 0.0
+        for k in range(hi - lo):
+            block_worst = max(block_worst, overlap[k])
+        worst = max(worst, block_worst)
+        for k in range(lo, hi):
+            forces[k, FX] = fx[k]
+            forces[k, FY] = fy[k]
+            forces[k, FT] = ft[k]
+    return worst
+
+
+@njit(inline="always")
+def _gather_pairs(rows, pi, pj, lx, w):
+    """What pairs pi[k], pj[k] read of their particles' rows, into the work rows w."""
+    dx, dy, dvx, dvy, spin = w[DX], w[DY], w[DVX], w[DVY], w[SPIN]
+    for k in range(pi.shape[0]):
         i = pi[k]
         j = pj[k]
-        work[DX, k] = min_image(rows[i, X] - rows[j, X], lx)
-        work[DY, k] = rows[i, Y] - rows[j, Y]
-        work[DVX, k] = rows[i, VX] - rows[j, VX]
-        work[DVY, k] = rows[i, VY] - rows[j, VY]
-        work[SPIN, k] = rows[i, RADIUS] * rows[i, OMEGA] + rows[j, RADIUS] * rows[j, OMEGA]
-    for k in prange(n_pairs):
-        dx, dy, dvx, dvy = work[DX, k], work[DY, k], work[DVX, k], work[DVY, k]
-        reach = coef[REACH, k]
+        dx[k] = min_image(rows[i, X] - rows[j, X], lx)
+        dy[k] = rows[i, Y] - rows[j, Y]
+        dvx[k] = rows[i, VX] - rows[j, VX]
+        dvy[k] = rows[i, VY] - rows[j, VY]
+        spin[k] = rows[i, RADIUS] * rows[i, OMEGA] + rows[j, RADIUS] * rows[j, OMEGA]
+
+
+@njit(inline="always")
+def _contact_law(w, reach_k, damp_n_k, damp_t_k, pj, n_sys, par, outputs):
+    """The contact law of the pairs gathered into the work rows w (module docstring);
+    a pair with pj >= n_sys touches a wall particle (friction mu_wall). Writes w[OVERLAP]
+    and outputs (hist, fx, fy, fn, ft, touch), updating hist."""
+    kn, kt, dt = par[K_N], par[K_T], par[DT]
+    mu, mu_wall, rescale = par[MU], par[MU_WALL], par[RESCALE_DASHPOT]
+    hist, fx, fy, fn, ft, touch = outputs
+    overlap = w[OVERLAP]
+    for k in range(reach_k.shape[0]):
+        dx, dy, dvx, dvy = w[DX][k], w[DY][k], w[DVX][k], w[DVY][k]
+        reach = reach_k[k]
         r2 = dx * dx + dy * dy
         on = r2 < reach * reach  # a NaN distance is no contact: a blow-up stays local
         r = math.sqrt(r2)
@@ -84,28 +127,25 @@ def _pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fx, fy, fn, ft, tou
         nx = dx * inv_r
         ny = dy * inv_r
         vn = dvx * nx + dvy * ny
-        vt = -dvx * ny + dvy * nx - work[SPIN, k]
-        f_n = max(kn * (reach - r) - coef[DAMP_N, k] * vn, 0.0)
+        vt = -dvx * ny + dvy * nx - w[SPIN][k]
+        f_n = max(kn * (reach - r) - damp_n_k[k] * vn, 0.0)
         xi = hist[k] + vt * dt
-        damp_t = coef[DAMP_T, k] * vt
+        damp_t = damp_t_k[k] * vt
         f_t = -kt * xi - damp_t
         limit = (mu_wall if pj[k] >= n_sys else mu) * f_n
         slides = abs(f_t) > limit
         f_c = math.copysign(limit, f_t)
-        xi_c = 0.0 if kt <= 0 else (-(f_c + damp_t) / kt if rescale != 0.0 else -f_c / kt)
+        on_limit = f_c + damp_t if rescale != 0.0 else f_c  # what the spring holds
+        xi_c = 0.0 if kt <= 0 else -on_limit / kt  # one division (-x/k is -(x/k) exactly)
         f_t = f_c if slides else f_t
         xi = xi_c if slides else xi
         touch[k] = on
-        work[OVERLAP, k] = reach - r if on else 0.0
+        overlap[k] = reach - r if on else 0.0
         fx[k] = f_n * nx - f_t * ny if on else 0.0
         fy[k] = f_n * ny + f_t * nx if on else 0.0
         fn[k] = f_n if on else 0.0
         ft[k] = f_t if on else 0.0
         hist[k] = xi if on else 0.0
-    worst = 0.0
-    for k in prange(n_pairs):
-        worst = max(worst, work[OVERLAP, k])
-    return worst
 
 
 # one thread runs the serial build: a parallel region costs about a microsecond even then;
@@ -116,23 +156,22 @@ pair_forces_serial = njit(cache=True, nogil=True, error_model="numpy")(_pair_for
 
 
 @njit(inline="always")
-def particle_force(q, start, tstart, tlist, fx, fy, ft):
-    """(F_x, F_y, sum of F_t) on particle q, summed over its pairs in a fixed order.
-
-    The torque on q is -R_q times the returned sum of F_t.
+def particle_force(q, start, tstart, tlist, forces):
+    """(F_x, F_y, sum of F_t) on particle q from the pairs' force rows, summed over its
+    pairs in a fixed order. The torque on q is -R_q times the returned sum of F_t.
     """
     sx = 0.0
     sy = 0.0
     st = 0.0
     for k in range(start[q], start[q + 1]):
-        sx += fx[k]
-        sy += fy[k]
-        st += ft[k]
+        sx += forces[k, FX]
+        sy += forces[k, FY]
+        st += forces[k, FT]
     for m in range(tstart[q], tstart[q + 1]):
         k = tlist[m]
-        sx -= fx[k]
-        sy -= fy[k]
-        st += ft[k]
+        sx -= forces[k, FX]
+        sy -= forces[k, FY]
+        st += forces[k, FT]
     return sx, sy, st
 
 

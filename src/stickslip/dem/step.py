@@ -4,9 +4,10 @@ One step: predict particles and top wall, place the wall's particles on the wall
 for a neighbour-list rebuild if anything moved more than skin/2 since the last one; pair
 forces at the prediction; top-wall force = contacts + spring - pressure; gather and
 correct (free-rotating wall disks, if any, get their spins integrated the same way).
-With several threads a step runs four parallel loops (the pair forces' gather, contact
-law and largest overlap; the particles' correction and next prediction); with one, their
-serial builds run (a parallel region costs about a microsecond even on one thread).
+With several threads a step runs two parallel loops, each over blocks (the pairs' gather,
+contact law and largest overlap; the particles' accelerations, correction and next
+prediction); with one, their serial builds run (a parallel region costs about 2 us even
+on one thread, 3 us on two).
 The callers (dem.system.System.advance, and through dem.record.produce System.record) do
 
     while steps remain:
@@ -25,17 +26,22 @@ from numba import njit, prange
 from stickslip.dem.contact import (
     DT,
     LX,
+    OMEGA,
+    VX,
+    VY,
+    X,
+    Y,
     body_force,
     pair_forces,
     pair_forces_serial,
     particle_force,
 )
 from stickslip.dem.integrate import (
-    correct_at,
-    correct_serial,
+    correct,
+    correct_rows,
+    derivative_rows,
     predict,
-    predict_at,
-    predict_serial,
+    predict_rows,
 )
 from stickslip.dem.space import min_image, wrap
 
@@ -61,76 +67,78 @@ def place_wall(gw, pos, vel, first_top, top_off, lx, dt):
 
 
 @njit(inline="always")
-def _place(i, g, pos, vel, omg, ref_pos, lx, inv_dt):
-    """Wrap particle i's x into [0, lx) in g, copy its prediction to pos/vel/omg; its
-    squared displacement since the last rebuild."""
+def _place(i, g, rows, ref_pos, lx, inv_dt):
+    """Wrap particle i's x into [0, lx) in g, copy its prediction to its row (X, Y, VX,
+    VY, OMEGA: the pos, vel and omg of dem.system; written through the C-contiguous rows,
+    not those strided views, which costs a tenth); its squared displacement since the
+    last rebuild."""
     x = g[0, i, 0]
     if x < 0.0 or x >= lx:
         x = wrap(x, lx)
         g[0, i, 0] = x
-    pos[i, 0] = x
-    pos[i, 1] = g[0, i, 1]
-    vel[i, 0] = g[1, i, 0] * inv_dt
-    vel[i, 1] = g[1, i, 1] * inv_dt
-    omg[i] = g[1, i, 2] * inv_dt
+    y = g[0, i, 1]
+    rows[i, X] = x
+    rows[i, Y] = y
+    rows[i, VX] = g[1, i, 0] * inv_dt
+    rows[i, VY] = g[1, i, 1] * inv_dt
+    rows[i, OMEGA] = g[1, i, 2] * inv_dt
     dx = min_image(x - ref_pos[i, 0], lx)
-    dy = pos[i, 1] - ref_pos[i, 1]
+    dy = y - ref_pos[i, 1]
     return dx * dx + dy * dy
 
 
-def _place_particles(g, pos, vel, omg, ref_pos, lx, dt):
-    """`_place` every particle; the largest squared displacement since the last rebuild."""
-    inv_dt = 1.0 / dt
-    worst = 0.0
-    for i in prange(g.shape[1]):
-        worst = max(worst, _place(i, g, pos, vel, omg, ref_pos, lx, inv_dt))
-    return worst
-
-
 @njit(inline="always")
-def _accelerations(i, start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia):
+def _accelerations(i, start, tstart, tlist, forces, radius, inv_mass, inv_inertia):
     """(F_x/m, F_y/m, torque/I) of system particle i."""
-    sx, sy, st = particle_force(i, start, tstart, tlist, fx, fy, ft)
+    sx, sy, st = particle_force(i, start, tstart, tlist, forces)
     return sx * inv_mass[i], sy * inv_mass[i], st * (-radius[i] * inv_inertia[i])
 
 
-def _gather_accelerations(start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia, acc):
+@njit(cache=True, nogil=True)
+def gather_accelerations(start, tstart, tlist, forces, radius, inv_mass, inv_inertia, acc):
     """acc[i] = (F_x/m, F_y/m, torque/I) of every system particle."""
-    for i in prange(acc.shape[0]):
+    for i in range(acc.shape[0]):
         acc[i, 0], acc[i, 1], acc[i, 2] = _accelerations(
-            i, start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia
+            i, start, tstart, tlist, forces, radius, inv_mass, inv_inertia
         )
 
 
-def _correct_and_predict(g, start, tstart, tlist, fx, fy, ft, radius, inv_mass, inv_inertia,
-                         dt, gear, then_predict, pos, vel, omg, ref_pos, lx):  # fmt: skip
-    """One pass over the system particles: accelerations from the pair forces, the
-    correction, and (then_predict) the next step's prediction and placement, element by
-    element as gather, correct, predict and place_particles do in turn (so bit for bit
-    the same). Returns the largest squared displacement of the prediction (0 without)."""
-    f = g.reshape(5, -1)
+PARTICLE_BLOCK = 256  # particles per block of the particle pass (a thread's unit of work)
+
+
+def _correct_and_predict(g, start, tstart, tlist, forces, radius, inv_mass, inv_inertia,
+                         acc, dt, gear, correct, predict, rows, ref_pos, lx):  # fmt: skip
+    """One pass over the system particles, block by block: (correct) the accelerations
+    from the pair forces into acc and the correction; (predict) the next step's
+    prediction and its placement in the particles' rows. Element by element the same
+    arithmetic as a gather, a correction, a prediction and a placement in turn (so bit
+    for bit the same). Returns the largest squared displacement of the prediction (0
+    without)."""
     h = 0.5 * dt * dt
     inv_dt = 1.0 / dt
+    n = g.shape[1]
     worst = 0.0
-    for i in prange(g.shape[1]):
-        ax, ay, at = _accelerations(i, start, tstart, tlist, fx, fy, ft, radius, inv_mass,
-                                    inv_inertia)  # fmt: skip
-        correct_at(f, 3 * i, ax, h, gear)
-        correct_at(f, 3 * i + 1, ay, h, gear)
-        correct_at(f, 3 * i + 2, at, h, gear)
-        if then_predict:
-            predict_at(f, 3 * i, gear)
-            predict_at(f, 3 * i + 1, gear)
-            predict_at(f, 3 * i + 2, gear)
-            worst = max(worst, _place(i, g, pos, vel, omg, ref_pos, lx, inv_dt))
+    for b in prange((n + PARTICLE_BLOCK - 1) // PARTICLE_BLOCK):
+        lo = b * PARTICLE_BLOCK
+        hi = min(lo + PARTICLE_BLOCK, n)
+        deriv = derivative_rows(g, lo, hi)
+        if correct:
+            for i in range(lo, hi):
+                acc[i, 0], acc[i, 1], acc[i, 2] = _accelerations(
+                    i, start, tstart, tlist, forces, radius, inv_mass, inv_inertia
+                )
+            correct_rows(deriv, acc.reshape(-1)[3 * lo : 3 * hi], h, gear, predict)
+        elif predict:
+            predict_rows(deriv, gear)
+        block_worst = 0.0
+        if predict:
+            for i in range(lo, hi):
+                block_worst = max(block_worst, _place(i, g, rows, ref_pos, lx, inv_dt))
+        worst = max(worst, block_worst)
     return worst
 
 
 # parallel builds for several threads, serial ones for one (see dem.contact)
-place_particles = njit(parallel=True, cache=True, nogil=True)(_place_particles)
-place_particles_serial = njit(cache=True, nogil=True)(_place_particles)
-gather_accelerations = njit(parallel=True, cache=True, nogil=True)(_gather_accelerations)
-gather_accelerations_serial = njit(cache=True, nogil=True)(_gather_accelerations)
 correct_and_predict = njit(parallel=True, cache=True, nogil=True)(_correct_and_predict)
 correct_and_predict_serial = njit(cache=True, nogil=True)(_correct_and_predict)
 
@@ -209,6 +217,7 @@ class Arrays(NamedTuple):
     fn: np.ndarray
     ft: np.ndarray
     touch: np.ndarray  # (P,) uint8: the pair overlapped in the last force evaluation
+    forces: np.ndarray  # (P, 4) fx, fy, ft, a row a pair (dem.contact.FX, FY, FT)
     acc: np.ndarray  # (n_sys, 3) work array
     acc_w: np.ndarray  # (1 or 0, 2) work array
     gs: np.ndarray  # (5, n_wall or 0, 1) spins of free-rotating wall disks
@@ -218,17 +227,22 @@ class Arrays(NamedTuple):
 
 
 @njit(cache=True, nogil=True)
-def _forces(a, hist, parallel):
+def _forces(a, hist):
     """Pair forces (updating `hist`), then the accelerations of every particle into a.acc
-    and of the top wall into a.acc_w. Returns the largest overlap."""
-    deepest = _pair_and_wall_forces(a, hist, parallel)
-    args = (a.start, a.tstart, a.tlist, a.fx, a.fy, a.ft, a.radius, a.inv_mass, a.inv_inertia,
-            a.acc)  # fmt: skip
-    if parallel:
-        gather_accelerations(*args)
-    else:
-        gather_accelerations_serial(*args)
+    and of the top wall into a.acc_w (serial kernels). Returns the largest overlap."""
+    deepest = _pair_and_wall_forces(a, hist, False)
+    gather_accelerations(a.start, a.tstart, a.tlist, a.forces, a.radius, a.inv_mass,
+                         a.inv_inertia, a.acc)  # fmt: skip
     return deepest
+
+
+@njit(cache=True, nogil=True)
+def _particle_pass(a, gear, parallel, correct, predict):
+    """`correct_and_predict` on the system particles, the parallel build or the serial one."""
+    args = (a.g, a.start, a.tstart, a.tlist, a.forces, a.radius, a.inv_mass,
+            a.inv_inertia, a.acc, a.par[DT], gear, correct, predict, a.rows, a.ref_pos,
+            a.par[LX])  # fmt: skip
+    return correct_and_predict(*args) if parallel else correct_and_predict_serial(*args)
 
 
 @njit(cache=True, nogil=True)
@@ -238,7 +252,7 @@ def _pair_and_wall_forces(a, hist, parallel):
     caller. Returns the largest overlap."""
     n_sys = a.g.shape[1]
     args = (a.rows, a.coef, n_sys, a.pi, a.pj, hist, a.par, a.work, a.fx, a.fy, a.fn, a.ft,
-            a.touch)  # fmt: skip
+            a.touch, a.forces)  # fmt: skip
     deepest = pair_forces(*args) if parallel else pair_forces_serial(*args)
     if a.gs.shape[1] > 0:
         wall_spin_accelerations(
@@ -261,22 +275,17 @@ def _predict(a, gear, parallel, particles_done):
     dt, lx = a.par[DT], a.par[LX]
     worst = 0.0
     if not particles_done:
-        if parallel:
-            predict(a.g, gear)
-            worst = place_particles(a.g, a.pos, a.vel, a.omg, a.ref_pos, lx, dt)
-        else:
-            predict_serial(a.g, gear)
-            worst = place_particles_serial(a.g, a.pos, a.vel, a.omg, a.ref_pos, lx, dt)
+        worst = _particle_pass(a, gear, parallel, False, True)
     a.clock[TIME] += dt
     a.clock[ANCHOR] += a.drive[V_S] * dt
     if a.top_off.shape[0] > 0:
-        predict_serial(a.gw, gear)
+        predict(a.gw, gear)
         first_top = a.pos.shape[0] - a.top_off.shape[0]
         place_wall(a.gw, a.pos, a.vel, first_top, a.top_off, lx, dt)
         gw, ref = a.gw, a.ref_wall
         worst = max(worst, (gw[0, 0, 0] - ref[0]) ** 2 + (gw[0, 0, 1] - ref[1]) ** 2)
     if a.gs.shape[1] > 0:
-        predict_serial(a.gs, gear)
+        predict(a.gs, gear)
         n_sys = a.g.shape[1]
         for w in range(a.gs.shape[1]):
             a.omg[n_sys + w] = a.gs[1, w, 0] / dt
@@ -303,15 +312,12 @@ def advance(n_steps, mid_step, gear, parallel, a):
         mid_step = False
         if _pair_and_wall_forces(a, a.hist, parallel) > a.limits[MAX_OVERLAP]:
             return OVERLAP, done, _deepest(a.pos, a.radius, a.pi, a.pj, a.par[LX])
-        correct_serial(a.gw, a.acc_w, dt, gear)
-        correct_serial(a.gs, a.acc_s, dt, gear)
+        correct(a.gw, a.acc_w, dt, gear)
+        correct(a.gs, a.acc_s, dt, gear)
         # the next step's particle prediction rides on this correction, but never past
         # the last step of the call: the state between calls is at a step's end
         last = done + 1 == n_steps
-        args = (a.g, a.start, a.tstart, a.tlist, a.fx, a.fy, a.ft, a.radius, a.inv_mass,
-                a.inv_inertia, dt, gear, not last, a.pos, a.vel, a.omg, a.ref_pos,
-                a.par[LX])  # fmt: skip
-        ahead = correct_and_predict(*args) if parallel else correct_and_predict_serial(*args)
+        ahead = _particle_pass(a, gear, parallel, True, not last)
         if last:
             ahead = -1.0
         a.step[0] += 1
@@ -324,7 +330,7 @@ def advance(n_steps, mid_step, gear, parallel, a):
 def set_accelerations(a):
     """Store dt^2/2 a of the current state in g[2] and gw[2] (histories untouched)."""
     h = 0.5 * a.par[DT] ** 2
-    _forces(a, a.hist.copy(), False)
+    _forces(a, a.hist.copy())
     a.g[2] = h * a.acc
     a.gw[2] = h * a.acc_w
     a.gs[2] = h * a.acc_s

@@ -18,6 +18,7 @@ from stickslip.dem.contact import (
     MU,
     MU_WALL,
     N_COEFFICIENTS,
+    N_FORCE_COLUMNS,
     N_PARAMS,
     N_WORK,
     OMEGA,
@@ -405,6 +406,7 @@ class System:
         self.tstart, self.tlist = neighbors.transpose_pairs(self.pj, len(self.pos))
         self.coef = np.empty((N_COEFFICIENTS, len(self.pi)))
         self.work = np.empty((N_WORK, len(self.pi)))
+        self.forces = np.zeros((len(self.pi), N_FORCE_COLUMNS))
         pair_coefficients(self.pi, self.pj, self.radius, self.mass, self.n_sys, self.par,
                           self.coef)  # fmt: skip
 
