@@ -9,6 +9,10 @@ rebuild is timed too, with how many steps pass between rebuilds in 20,000 steps 
 shear. Prints one JSON line per kernel: microseconds per call and per step, and its
 share of the whole step. The kernels run on copies of the state, so the cell is not
 advanced by them (see `kernels` for the state they get back before each call).
+
+A kernel called again and again on its own can cost far more, or less, than inside a step
+(the sum of the lines exceeds the whole step): use the shares to see where to look, and
+benchmarks/engine_ab.py to decide whether a change made the step faster.
 """
 
 from __future__ import annotations
