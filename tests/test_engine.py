@@ -260,6 +260,14 @@ def test_neighbour_lists_do_not_change_the_trajectory():
     assert_same_trajectory(runs, 3000, 500)
 
 
+def test_the_skin_is_a_run_option():
+    """Bitwise the same trajectories (above), so runs that differ only in it are one run."""
+    from stickslip.config import same_physics
+
+    assert same_physics(Config(skin=0.05), Config(skin=0.3))
+    assert not same_physics(Config(skin=0.05), Config(skin=0.05, dt=0.01))
+
+
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity here")
 def test_engine_threads_never_exceed_the_cores_the_process_may_use():
     from stickslip.dem.threads import PARALLEL_FROM, engine_threads
@@ -277,8 +285,9 @@ def test_threads_do_not_change_the_trajectory():
     from stickslip.dem.contact import PAIR_BLOCK
     from stickslip.dem.step import PARTICLE_BLOCK
 
-    runs = [gas(n=2500, threads=t) for t in (1, 2)]
-    # the threads share blocks of pairs and of particles: several of each here
+    runs = [gas(n=2500, threads=t, skin=0.3) for t in (1, 2)]
+    # the threads share blocks of pairs and of particles: several of each here (the wide
+    # skin lists more pairs)
     assert runs[0].n_sys > 4 * PARTICLE_BLOCK and runs[0].max_contacts > PAIR_BLOCK
     assert_same_trajectory(runs, 2000, 500)
 

@@ -38,6 +38,7 @@ CONFIG = dict(
     samples=40,
     checkpoint_every=20,
     threads=1,
+    skin=0.1,  # the snapshots hold the pair list, which the skin sets (nothing else does)
 )
 
 

@@ -441,3 +441,20 @@ def test_sidecars_from_before_a_config_key_was_added_stay_valid(tmp_path):
     older = json.dumps(kept, sort_keys=True)
     assert identity(cfg | {"preparation": "standard"}) == older
     assert identity(cfg | {"preparation": "frictionless"}) != older
+
+
+def test_sidecars_from_before_the_skin_became_a_run_option_stay_valid(tmp_path):
+    """A rows sidecar whose identity still holds the skin (written when it was part of a
+    run's identity) serves the same run at any skin, and not another run."""
+    from stickslip.measures.strided import COLUMNS, expected_samples, identity, recorded_rows
+
+    cfg = tiny().to_dict()
+    older = json.loads(identity(cfg)) | {"skin": 0.1}  # how such a sidecar spelled it
+    samples = expected_samples(10, 100)
+    run = tmp_path / "run.h5"
+    np.savez(run.with_name("run.h5.rows.npz"), sample=samples,
+             values=np.zeros((len(samples), len(COLUMNS))), columns=np.array(COLUMNS),
+             identity=np.array(json.dumps(older, sort_keys=True)), stride=np.array(10))  # fmt: skip
+    assert recorded_rows(run, 10, cfg | {"skin": 0.05}, 100) is not None
+    assert recorded_rows(run, 10, cfg | {"skin": 0.1}, 100) is not None
+    assert recorded_rows(run, 10, cfg | {"dt": cfg["dt"] / 2}, 100) is None

@@ -93,7 +93,7 @@ class Config:
     # integration
     dt: float = 0.02  # units tau_c
     integrator: str = "gear"  # "gear" (5-value predictor-corrector) or "verlet"
-    skin: float = 0.1  # Verlet-list skin, units d
+    skin: float = 0.05  # Verlet-list skin, units d (a run option: see RUN_OPTIONS)
     threads: int = 0  # 0: all cores from 2000 system disks on, else 1
     # protocol
     relax_ratio: float = 1e-5  # relaxation ends when E_k / E_p drops below this
@@ -146,8 +146,10 @@ class Config:
 
 
 _FIELDS = {f.name: f for f in fields(Config)}
-# How a run is computed, and what it keeps for replay: never changes a trajectory.
-RUN_OPTIONS = ("threads", "snapshot_every")
+# How a run is computed, and what it keeps for replay: never changes a trajectory (the
+# skin neither: every touching pair is listed whatever it is, and a listed pair not
+# touching adds exact zeros; tests/test_engine.py checks the bits).
+RUN_OPTIONS = ("threads", "skin", "snapshot_every")
 
 
 def physics(cfg: Config, *, ignore: tuple[str, ...] = ()) -> dict:

@@ -225,9 +225,10 @@ def _load(path: Path):
         with np.load(path, allow_pickle=False) as z:
             if tuple(z["columns"].tolist()) != tuple(COLUMNS):
                 return None
-            return (z["sample"], z["values"], str(z["identity"]),
-                    int(z["stride"]))  # fmt: skip
-    except (OSError, ValueError, KeyError):
+            # a key that became a run option since (the skin) drops out of it here too
+            stored = identity(json.loads(str(z["identity"])))
+            return (z["sample"], z["values"], stored, int(z["stride"]))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None
 
 
