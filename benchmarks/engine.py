@@ -6,10 +6,12 @@
 Prints one JSON line per case. The sheared state (relaxed, then sheared for --shear
 steps) is cached in benchmarks/.cache/ so repeated runs time the same configuration; the
 N = 10000 cell (4 Lx) is four side-by-side copies of the N = 2500 one. With
---engine lammps every case is also timed in LAMMPS (one MPI rank, in this process),
-started from the same positions, velocities and spins (its contact histories start at
-zero; the spring is attached there with zero stretch). --state times the cell of a run's
-checkpoint instead (for example one in production), with that run's config.
+--engine lammps every case is also timed in LAMMPS (one MPI rank, in this process), with
+`pair granular` (our backend's) and with `gran/hooke/history` (the older style the
+throughput targets name), started from the same positions, velocities and spins (its
+contact histories start at zero; the spring is attached there with zero stretch).
+--state times the cell of a run's checkpoint instead (for example one in production),
+with that run's config.
 """
 
 from __future__ import annotations
@@ -132,15 +134,26 @@ def time_case(name: str, system, steps: int, threads: int, engine: str = "sticks
     }
 
 
-def in_lammps(system: System):
-    """The same cell and state in LAMMPS, sheared at v_s."""
+def in_lammps(system: System, hooke_history: bool = False):
+    """The same cell and state in LAMMPS, sheared at v_s: with our backend's `pair
+    granular`, or (hooke_history) with the older `gran/hooke/history`, the anchor of the
+    throughput targets, which has one friction coefficient for every pair (no mu_wall)
+    and a mass-weighted dashpot (the Kondic gamma_n): for timing only."""
     from stickslip.backends.lammps import LammpsSystem
+    from stickslip.dem.contact import G0
+    from stickslip.dem.system import contact_parameters
 
-    cell = system.cell
-    out = LammpsSystem(system.cfg, system.positions, cell.radii, cell.kind,
+    cfg, cell = system.cfg, system.cell
+    out = LammpsSystem(cfg, system.positions, cell.radii, cell.kind,
                        velocities=system.velocities, omega=system.omega)  # fmt: skip
+    if hooke_history:
+        g_n = float(contact_parameters(cfg.replace(damping="kondic"))[G0])
+        out._command(f"pair_style gran/hooke/history {cfg.k_n!r} {cfg.k_t!r} {g_n!r} "
+                     f"{g_n * cfg.gamma_t_over_gamma_n!r} {cfg.mu!r} 1")  # fmt: skip
+        out._command("pair_coeff * *")
+        out._command("run 0")  # set up the new style
     out.attach_spring()
-    out.drive_speed = system.cfg.v_s
+    out.drive_speed = cfg.v_s
     return out
 
 
@@ -162,8 +175,10 @@ def main() -> None:
     cases = (("paper-sheared", paper), ("n10000-sheared", big))
     if args.engine == "lammps":
         for name, system in cases:
-            result = time_case(name, in_lammps(system), args.steps, 1, "lammps", args.repeats)
-            print(json.dumps(result), flush=True)
+            for style, hooke in (("granular", False), ("gran/hooke/history", True)):
+                lammps = in_lammps(system, hooke_history=hooke)
+                result = time_case(name, lammps, args.steps, 1, "lammps", args.repeats)
+                print(json.dumps(result | {"pair_style": style}), flush=True)
     for threads in args.threads:
         for name, system in cases:
             result = time_case(name, system, args.steps, threads, repeats=args.repeats)
