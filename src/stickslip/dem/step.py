@@ -69,9 +69,8 @@ def place_wall(gw, pos, vel, first_top, top_off, lx, dt):
 @njit(inline="always")
 def _place(i, g, rows, ref_pos, lx, inv_dt):
     """Wrap particle i's x into [0, lx) in g, copy its prediction to its row (X, Y, VX,
-    VY, OMEGA: the pos, vel and omg of dem.system; written through the C-contiguous rows,
-    not those strided views, which costs a tenth); its squared displacement since the
-    last rebuild."""
+    VY, OMEGA: what dem.system's pos, vel and omg view); its squared displacement since
+    the last rebuild."""
     x = g[0, i, 0]
     if x < 0.0 or x >= lx:
         x = wrap(x, lx)
@@ -107,9 +106,9 @@ PARTICLE_BLOCK = 256  # particles per block of the particle pass (a thread's uni
 
 
 def _correct_and_predict(g, start, tstart, tlist, forces, radius, inv_mass, inv_inertia,
-                         acc, dt, gear, correct, predict, rows, ref_pos, lx):  # fmt: skip
-    """One pass over the system particles, block by block: (correct) the accelerations
-    from the pair forces into acc and the correction; (predict) the next step's
+                         acc, dt, gear, correcting, predicting, rows, ref_pos, lx):  # fmt: skip
+    """One pass over the system particles, block by block: (correcting) the accelerations
+    from the pair forces into acc and the correction; (predicting) the next step's
     prediction and its placement in the particles' rows. Element by element the same
     arithmetic as a gather, a correction, a prediction and a placement in turn (so bit
     for bit the same). Returns the largest squared displacement of the prediction (0
@@ -122,16 +121,16 @@ def _correct_and_predict(g, start, tstart, tlist, forces, radius, inv_mass, inv_
         lo = b * PARTICLE_BLOCK
         hi = min(lo + PARTICLE_BLOCK, n)
         deriv = derivative_rows(g, lo, hi)
-        if correct:
+        if correcting:
             for i in range(lo, hi):
                 acc[i, 0], acc[i, 1], acc[i, 2] = _accelerations(
                     i, start, tstart, tlist, forces, radius, inv_mass, inv_inertia
                 )
-            correct_rows(deriv, acc.reshape(-1)[3 * lo : 3 * hi], h, gear, predict)
-        elif predict:
+            correct_rows(deriv, acc.reshape(-1)[3 * lo : 3 * hi], h, gear, predicting)
+        elif predicting:
             predict_rows(deriv, gear)
         block_worst = 0.0
-        if predict:
+        if predicting:
             for i in range(lo, hi):
                 block_worst = max(block_worst, _place(i, g, rows, ref_pos, lx, inv_dt))
         worst = max(worst, block_worst)
@@ -237,10 +236,10 @@ def _forces(a, hist):
 
 
 @njit(cache=True, nogil=True)
-def _particle_pass(a, gear, parallel, correct, predict):
+def _particle_pass(a, gear, parallel, correcting, predicting):
     """`correct_and_predict` on the system particles, the parallel build or the serial one."""
     args = (a.g, a.start, a.tstart, a.tlist, a.forces, a.radius, a.inv_mass,
-            a.inv_inertia, a.acc, a.par[DT], gear, correct, predict, a.rows, a.ref_pos,
+            a.inv_inertia, a.acc, a.par[DT], gear, correcting, predicting, a.rows, a.ref_pos,
             a.par[LX])  # fmt: skip
     return correct_and_predict(*args) if parallel else correct_and_predict_serial(*args)
 
