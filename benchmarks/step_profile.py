@@ -46,14 +46,14 @@ def kernels(system):
     that updates state (the histories, the Gear arrays) gets the original back before
     every call: called again and again on its own output the state would run away (all
     contacts sliding, say); what restoring costs is a line of its own."""
-    written = ("hist", "g", "gw", "gs", "clock", "rows", "fx", "fy", "fn", "ft", "touch",
-               "forces", "work", "acc", "acc_w", "acc_s")  # fmt: skip
+    written = ("hist", "g", "gw", "gs", "clock", "rows", "fn", "ft", "touch", "forces",
+               "work", "acc", "acc_w", "acc_s")  # fmt: skip
     a = system._arrays()._replace(**{name: getattr(system, name).copy() for name in written})
     g0, hist0 = a.g.copy(), a.hist.copy()
     n_sys = a.g.shape[1]
     gear = system.cfg.integrator == "gear"
-    pair_args = (a.rows, a.coef, n_sys, a.pi, a.pj, a.hist, a.par, a.work, a.fx, a.fy, a.fn,
-                 a.ft, a.touch, a.forces)  # fmt: skip
+    pair_args = (a.rows, a.coef, n_sys, a.pi, a.pj, a.hist, a.par, a.work, a.fn, a.ft,
+                 a.touch, a.forces)  # fmt: skip
     cp_args = (a.g, a.start, a.tstart, a.tlist, a.forces, a.radius, a.inv_mass,
                a.inv_inertia, a.acc, a.par[step.DT], gear, True, True, a.rows, a.ref_pos,
                a.par[step.LX])  # fmt: skip

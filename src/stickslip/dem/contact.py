@@ -29,8 +29,9 @@ N_PARAMS = 10
 REACH, DAMP_N, DAMP_T = range(3)  # rows of the per-pair coefficients
 N_COEFFICIENTS = 3
 X, Y, VX, VY, OMEGA, RADIUS, MASS = range(7)  # columns of a particle's row (dem.system)
-DX, DY, DVX, DVY, SPIN, OVERLAP = range(6)  # rows of the pair loop's work array
-N_WORK = 6
+# rows of the pair loop's work array: what a pair reads, then its overlap and force on i
+DX, DY, DVX, DVY, SPIN, OVERLAP, PAIR_FX, PAIR_FY = range(8)
+N_WORK = 8
 FX, FY, FT = range(3)  # columns of a pair's force row, 4 wide (one pair, one half line)
 N_FORCE_COLUMNS = 4
 
@@ -55,14 +56,14 @@ def pair_coefficients(pi, pj, radius, mass, n_sys, par, coef):
 PAIR_BLOCK = 512  # pairs per block of the pair loop (a thread's unit of work)
 
 
-def _pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fx, fy, fn, ft, touch, forces):
+def _pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fn, ft, touch, forces):
     """Forces of every listed pair; updates the histories xi. Returns the largest overlap.
 
     rows: (n, 8) the particles' rows (X, Y, VX, VY, OMEGA, RADIUS, ...; dem.system);
     coef: (N_COEFFICIENTS, P) `pair_coefficients`; pi, pj, hist: (P,); par: parameter
-    vector; work: (N_WORK, P) scratch; outputs fx, fy (force on i), fn, ft: (P,), touch
-    (P,) uint8: 1 if the pair overlaps (a pair not touching gets zero forces and xi = 0),
-    and forces (P, N_FORCE_COLUMNS): fx, fy, ft again, a row a pair, for the particles'
+    vector; work: (N_WORK, P) scratch; outputs fn, ft: (P,), touch (P,) uint8: 1 if the
+    pair overlaps (a pair not touching gets zero forces and xi = 0), and forces (P,
+    N_FORCE_COLUMNS): the force on i (fx, fy) and ft, a row a pair, for the particles'
     sums (`particle_force`, which reads a pair's three in one cache line).
 
     Block by block of PAIR_BLOCK pairs (one parallel loop over the blocks), two passes:
@@ -77,9 +78,10 @@ def _pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fx, fy, fn, ft, tou
         lo = b * PAIR_BLOCK
         hi = min(lo + PAIR_BLOCK, n_pairs)
         w = (work[DX, lo:hi], work[DY, lo:hi], work[DVX, lo:hi], work[DVY, lo:hi],
-             work[SPIN, lo:hi], work[OVERLAP, lo:hi])  # fmt: skip
+             work[SPIN, lo:hi], work[OVERLAP, lo:hi], work[PAIR_FX, lo:hi],
+             work[PAIR_FY, lo:hi])  # fmt: skip
         _gather_pairs(rows, pi[lo:hi], pj[lo:hi], par[LX], w)
-        outputs = (hist[lo:hi], fx[lo:hi], fy[lo:hi], fn[lo:hi], ft[lo:hi], touch[lo:hi])
+        outputs = (hist[lo:hi], fn[lo:hi], ft[lo:hi], touch[lo:hi])
         _contact_law(w, coef[REACH, lo:hi], coef[DAMP_N, lo:hi], coef[DAMP_T, lo:hi],
                      pj[lo:hi], n_sys, par, outputs)  # fmt: skip
         overlap = w[OVERLAP]
@@ -87,10 +89,11 @@ def _pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fx, fy, fn, ft, tou
         for k in range(hi - lo):
             block_worst = max(block_worst, overlap[k])
         worst = max(worst, block_worst)
-        for k in range(lo, hi):
-            forces[k, FX] = fx[k]
-            forces[k, FY] = fy[k]
-            forces[k, FT] = ft[k]
+        fx, fy = w[PAIR_FX], w[PAIR_FY]
+        for k in range(hi - lo):
+            forces[lo + k, FX] = fx[k]
+            forces[lo + k, FY] = fy[k]
+            forces[lo + k, FT] = ft[lo + k]
     return worst
 
 
@@ -111,12 +114,13 @@ def _gather_pairs(rows, pi, pj, lx, w):
 @njit(inline="always")
 def _contact_law(w, reach_k, damp_n_k, damp_t_k, pj, n_sys, par, outputs):
     """The contact law of the pairs gathered into the work rows w (module docstring);
-    a pair with pj >= n_sys touches a wall particle (friction mu_wall). Writes w[OVERLAP]
-    and outputs (hist, fx, fy, fn, ft, touch), updating hist."""
+    a pair with pj >= n_sys touches a wall particle (friction mu_wall). Writes w[OVERLAP],
+    the force on i into w[PAIR_FX], w[PAIR_FY], and outputs (hist, fn, ft, touch),
+    updating hist."""
     kn, kt, dt = par[K_N], par[K_T], par[DT]
     mu, mu_wall, rescale = par[MU], par[MU_WALL], par[RESCALE_DASHPOT]
-    hist, fx, fy, fn, ft, touch = outputs
-    overlap = w[OVERLAP]
+    hist, fn, ft, touch = outputs
+    overlap, fx, fy = w[OVERLAP], w[PAIR_FX], w[PAIR_FY]
     for k in range(reach_k.shape[0]):
         dx, dy, dvx, dvy = w[DX][k], w[DY][k], w[DVX][k], w[DVY][k]
         reach = reach_k[k]
@@ -176,12 +180,12 @@ def particle_force(q, start, tstart, tlist, forces):
 
 
 @njit(cache=True, nogil=True)
-def body_force(first, last, tstart, tlist, fx, fy):
+def body_force(first, last, tstart, tlist, forces):
     """Total contact force (x, y) on the particles first..last-1 (all are pj of their pairs)."""
     sx = 0.0
     sy = 0.0
     for q in range(first, last):
         for m in range(tstart[q], tstart[q + 1]):
-            sx -= fx[tlist[m]]
-            sy -= fy[tlist[m]]
+            sx -= forces[tlist[m], FX]
+            sy -= forces[tlist[m], FY]
     return sx, sy

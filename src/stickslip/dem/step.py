@@ -211,8 +211,7 @@ class Arrays(NamedTuple):
     drive: np.ndarray  # P_FORCE, K_S, V_S, WALL_MASS
     clock: np.ndarray  # TIME, ANCHOR
     limits: np.ndarray  # MAX_OVERLAP, SKIN, Y_LOW, Y_MARGIN
-    fx: np.ndarray  # (P,) outputs of the last force evaluation
-    fy: np.ndarray
+    # (P,) outputs of the last force evaluation (and `forces` below)
     fn: np.ndarray
     ft: np.ndarray
     touch: np.ndarray  # (P,) uint8: the pair overlapped in the last force evaluation
@@ -250,8 +249,8 @@ def _pair_and_wall_forces(a, hist, parallel):
     top wall's acceleration a.acc_w; the particles' accelerations are left to the
     caller. Returns the largest overlap."""
     n_sys = a.g.shape[1]
-    args = (a.rows, a.coef, n_sys, a.pi, a.pj, hist, a.par, a.work, a.fx, a.fy, a.fn, a.ft,
-            a.touch, a.forces)  # fmt: skip
+    args = (a.rows, a.coef, n_sys, a.pi, a.pj, hist, a.par, a.work, a.fn, a.ft, a.touch,
+            a.forces)  # fmt: skip
     deepest = pair_forces(*args) if parallel else pair_forces_serial(*args)
     if a.gs.shape[1] > 0:
         wall_spin_accelerations(
@@ -259,7 +258,7 @@ def _pair_and_wall_forces(a, hist, parallel):
         )
     if a.top_off.shape[0] > 0:
         first_top = a.pos.shape[0] - a.top_off.shape[0]
-        wx, wy = body_force(first_top, a.pos.shape[0], a.tstart, a.tlist, a.fx, a.fy)
+        wx, wy = body_force(first_top, a.pos.shape[0], a.tstart, a.tlist, a.forces)
         drive, m_w = a.drive, a.drive[WALL_MASS]
         a.acc_w[0, 0] = (wx + drive[K_S] * (a.clock[ANCHOR] - a.gw[0, 0, 0])) / m_w
         a.acc_w[0, 1] = (wy - drive[P_FORCE]) / m_w

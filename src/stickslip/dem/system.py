@@ -192,7 +192,6 @@ class System:
         self.hist = neighbors.carry_history(self.pi, self.pj, self.hist, pi, pj, len(self.pos))
         self.pi, self.pj = pi, pj
         self._index_pairs()
-        self.fx, self.fy = np.zeros(len(pi)), np.zeros(len(pi))
         self.fn, self.ft = np.zeros(len(pi)), np.zeros(len(pi))
         self.touch = np.zeros(len(pi), np.uint8)
         self.ref_pos = self.pos[: self.n_sys].copy()
@@ -396,7 +395,6 @@ class System:
                 setattr(self, name, np.array(arrays[name]))
         self.start = np.searchsorted(self.pi, np.arange(self.n_sys + 1)).astype(np.int64)
         self._index_pairs()
-        self.fx, self.fy = np.zeros(len(self.pi)), np.zeros(len(self.pi))
         self.vel[:] = self.velocities
         self.omg[:] = self.omega
 
