@@ -1,5 +1,7 @@
 """stickslip calibrate: spec, objective, study on Dask, resume, failures, determinism."""
 
+import dataclasses
+import json
 import math
 import os
 import signal
@@ -371,6 +373,22 @@ def test_finished_study_runs_nothing_and_other_spec_is_refused(reference, client
     other = type(more)(**{**more.__dict__, "seed": 9})
     with pytest.raises(SpecError, match="another spec"):
         run_study(other, out, client=client)
+
+
+def test_study_resumes_with_other_run_options(reference, client):
+    """The base's skin and threads are run options: a study saved with other values (or,
+    as before they were left out, with them in its fingerprint) is the same study."""
+    spec, out, table = reference
+    faster = dataclasses.replace(spec.base, skin=spec.base.skin / 2, threads=2)
+    respec = type(spec)(**{**spec.__dict__, "base": faster})
+    old_style = json.loads((out / "spec.json").read_text())
+    old_style["base"] |= {"skin": 0.1, "threads": 1, "snapshot_every": 0}
+    (out / "spec.json").write_text(json.dumps(old_style))
+    pd.testing.assert_frame_equal(run_study(respec, out, client=client, plots=False), table)
+    assert set(pd.read_csv(out / "runs.csv")["run_status"]) == {"ran"}  # nothing re-run
+    other = dataclasses.replace(spec.base, mu=spec.base.mu * 1.1)
+    with pytest.raises(SpecError, match="another spec"):
+        run_study(type(spec)(**{**spec.__dict__, "base": other}), out, client=client)
 
 
 def _complete_trials(out):

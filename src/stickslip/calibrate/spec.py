@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from stickslip.config import Config, from_dict, read_study_file, stable_dt
+from stickslip.config import Config, from_dict, physics, read_study_file, stable_dt
 from stickslip.config import load as load_config
 from stickslip.errors import ConfigError, StickslipError
 from stickslip.events import SlipDetection
@@ -112,9 +112,10 @@ class Spec:
     detection: SlipDetection
 
     def fingerprint(self) -> dict:
-        """What must not change between a study and its resume (all but `trials`)."""
+        """What must not change between a study and its resume (all but `trials`, and
+        the base's run options: a trial resumed with another skin is the same trial)."""
         data = {
-            "base": self.base.to_dict(),
+            "base": physics(self.base),
             "fixed_derived": self.fixed_derived,
             "params": [dataclasses.asdict(p) | {"choices": list(p.choices)} for p in self.params],
             "targets": [dataclasses.asdict(t) for t in self.targets],

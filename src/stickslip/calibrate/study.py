@@ -25,7 +25,7 @@ import pandas as pd
 
 from stickslip.calibrate.objective import objective, statistics
 from stickslip.calibrate.spec import STATISTICS, Spec, SpecError, trial_config
-from stickslip.config import Config, from_dict
+from stickslip.config import RUN_OPTIONS, Config, from_dict
 from stickslip.distributed import dask_client, run_trial_seed
 from stickslip.errors import ConfigError, StickslipError
 
@@ -128,6 +128,21 @@ def _drop_partial_line(journal: Path) -> None:
             handle.truncate(data.rfind(b"\n") + 1)
 
 
+def _canonical(fingerprint: dict) -> str:
+    return json.dumps(fingerprint, indent=1, sort_keys=True)
+
+
+def _saved_fingerprint(path: Path) -> str | None:
+    """A study's saved spec fingerprint without the base's run options (studies saved
+    before they were left out of the fingerprint kept them); None if unreadable."""
+    try:
+        saved = json.loads(path.read_text())
+        saved["base"] = {k: v for k, v in saved["base"].items() if k not in RUN_OPTIONS}
+    except (ValueError, TypeError, KeyError, AttributeError):
+        return None
+    return _canonical(saved)
+
+
 def open_study(spec: Spec, out: Path):
     """The study of ``out`` (its journal file), created if new; a study made from another
     spec (anything but the number of trials changed) is refused. Call it holding
@@ -139,9 +154,9 @@ def open_study(spec: Spec, out: Path):
     (out / "trials").mkdir(parents=True, exist_ok=True)
     (out / (JOURNAL + ".lock")).unlink(missing_ok=True)  # Optuna's lock: journal path + .lock
     _drop_partial_line(out / JOURNAL)
-    mine = json.dumps(spec.fingerprint(), indent=1, sort_keys=True)
+    mine = _canonical(spec.fingerprint())
     saved = out / FINGERPRINT
-    if (out / JOURNAL).exists() and saved.exists() and saved.read_text() != mine:
+    if (out / JOURNAL).exists() and saved.exists() and _saved_fingerprint(saved) != mine:
         raise SpecError(f"{out}: holds a study of another spec ({spec.path} differs in more "
                         "than [search] trials); use another -o DIR")  # fmt: skip
     saved.write_text(mine)
