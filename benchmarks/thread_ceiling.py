@@ -1,7 +1,8 @@
 """What a second thread can give on this machine at best: the speed-up of a perfectly
 parallel numba loop, the ceiling for any engine's thread scaling here.
 
-    python benchmarks/thread_ceiling.py [--kind stream] [--threads 2] [--turns 30] [--work-us 100]
+    python benchmarks/thread_ceiling.py [--kind stream] [--threads 2] [--turns 30]
+                                        [--work-us 100] [--engine]
 
 Each turn times the same work (independent blocks of arithmetic, no shared writes, one
 parallel region; `--kind`: chain, stream or gather, see the kernels) on one thread and
@@ -9,7 +10,10 @@ on `threads`, the order
 alternating, with about `work_us` microseconds of one-thread work a call: the size of
 one engine step at N = 2500. Prints one JSON line: steps/s-like call rates and the
 ratio by median turn and best. On a machine whose second core is a full one the ratio
-is close to the thread count; compare with benchmarks/engine_ab.py's thread ratio.
+is close to the thread count. With --engine each turn also advances the engine's sheared
+paper cell (benchmarks/engine.py) 1,000 steps on one thread and on `threads`: its ratio,
+and the ratio of the two ratios turn by turn (how much of the machine's ceiling at that
+moment the engine gets), are printed too.
 """
 
 from __future__ import annotations
@@ -79,12 +83,34 @@ def sweeps_for(work, arrays, work_us: float) -> int:
     return max(1, round(8 * work_us * 1e-6 * rate))
 
 
+def engine_rate(system, threads: int, steps: int = 1000) -> float:
+    """Steps/s of the engine's cell advanced `steps` steps on `threads`."""
+    system.cfg = system.cfg.replace(threads=threads)
+    start = time.perf_counter()
+    system.advance(steps)
+    return steps / (time.perf_counter() - start)
+
+
+def summary(rates: dict, threads: int) -> dict:
+    """Medians, the ratio by median turn (quartiles) and of the bests."""
+    ratios = [m / s for s, m in zip(rates[1], rates[threads], strict=True)]
+    return {
+        "one_median": round(statistics.median(rates[1])),
+        "many_median": round(statistics.median(rates[threads])),
+        "ratio_median": round(statistics.median(ratios), 3),
+        "ratio_quartiles": [round(q, 3) for q in np.quantile(ratios, [0.25, 0.75])],
+        "ratio_of_bests": round(max(rates[threads]) / max(rates[1]), 3),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--turns", type=int, default=30)
     parser.add_argument("--work-us", type=float, default=100.0)
     parser.add_argument("--kind", choices=sorted(KERNELS), default="stream")
+    engine_help = "also time the engine's cell (benchmarks/engine.py) in the same turns"
+    parser.add_argument("--engine", action="store_true", help=engine_help)
     args = parser.parse_args()
     if args.threads > get_num_threads():
         parser.error(f"--threads: at most {get_num_threads()} here")
@@ -94,21 +120,31 @@ def main() -> None:
     work = KERNELS[args.kind]
     sweeps = sweeps_for(work, arrays, args.work_us)
     calls = max(1, round(0.5e6 / args.work_us))  # about half a second a turn on one
+    system = None
+    if args.engine:
+        from engine import sheared_paper_cell
+
+        system = sheared_paper_cell(50000)
+        for threads in (1, args.threads):
+            engine_rate(system, threads, 200)  # compiled and warm
     rates = {1: [], args.threads: []}
+    engine = {1: [], args.threads: []}
     for turn in range(args.turns):
         order = (1, args.threads) if turn % 2 == 0 else (args.threads, 1)
         for threads in order:
             set_num_threads(threads)
             rates[threads].append(calls_per_s(work, arrays, sweeps, calls))
-    ratios = [m / s for s, m in zip(rates[1], rates[args.threads])]
-    print(json.dumps({
-        "kind": args.kind, "threads": args.threads, "work_us": args.work_us, "turns": args.turns,
-        "one_median": round(statistics.median(rates[1])),
-        "many_median": round(statistics.median(rates[args.threads])),
-        "ratio_median": round(statistics.median(ratios), 3),
-        "ratio_quartiles": [round(q, 3) for q in np.quantile(ratios, [0.25, 0.75])],
-        "ratio_of_bests": round(max(rates[args.threads]) / max(rates[1]), 3),
-    }))  # fmt: skip
+            if system is not None:
+                engine[threads].append(engine_rate(system, threads))
+    line = {"kind": args.kind, "threads": args.threads, "work_us": args.work_us,
+            "turns": args.turns} | summary(rates, args.threads)  # fmt: skip
+    if system is not None:
+        line["engine"] = summary(engine, args.threads)
+        many = args.threads
+        turns = zip(engine[1], engine[many], rates[1], rates[many], strict=True)
+        ratios = [(e2 / e1) / (c2 / c1) for e1, e2, c1, c2 in turns]
+        line["engine_over_ceiling_median"] = round(statistics.median(ratios), 3)
+    print(json.dumps(line))
 
 
 if __name__ == "__main__":

@@ -281,6 +281,23 @@ def test_engine_threads_never_exceed_the_cores_the_process_may_use():
         os.sched_setaffinity(0, allowed)
 
 
+@pytest.mark.parametrize("threads", [1, 2, 3, 8])
+def test_even_blocks_cover_every_item_once_with_equal_work_per_thread(threads):
+    from stickslip.dem.threads import even_blocks
+
+    for n in (0, 1, 5, 511, 512, 513, 5445, 21740):
+        count, size = even_blocks(n, 512, threads)
+        assert count % threads == 0 and size >= 1
+        bounds = [(min(b * size, n), min(b * size + size, n)) for b in range(count)]
+        covered = np.concatenate([np.arange(lo, hi) for lo, hi in bounds])
+        np.testing.assert_array_equal(covered, np.arange(n))  # in order, none twice
+        # numba's static split gives each thread a run of count / threads blocks: their
+        # work differs by less than a block (11 blocks on 2 threads: by a whole one)
+        runs = np.split(np.arange(count), threads)
+        work = [sum(bounds[b][1] - bounds[b][0] for b in run) for run in runs]
+        assert max(work) - min(work) < size or n < size * threads, (n, work)
+
+
 def test_threads_do_not_change_the_trajectory():
     from stickslip.dem.contact import PAIR_BLOCK
     from stickslip.dem.step import PARTICLE_BLOCK

@@ -17,10 +17,10 @@ ENGINE_REVISION = 1
 # tests/test_pinned.py when the fingerprint's definition changed): their runs replay.
 # c0a43e67f3360f82: before step._predict lost its empty branch (the same arithmetic);
 # d7dbf827951f30f0: before the pair loop ran in two passes (the same arithmetic);
-# 200b8c9e2370244a: before the pair and particle passes ran in blocks (the same arithmetic)
-EQUIVALENT_BUILDS = frozenset(
-    {"3661077ace61f8f5", "c0a43e67f3360f82", "d7dbf827951f30f0", "200b8c9e2370244a"}
-)
+# 200b8c9e2370244a: before the pair and particle passes ran in blocks (the same arithmetic);
+# d36942ca3a0d8cbc: before the blocks were sized evenly for the threads (the same arithmetic)
+EQUIVALENT_BUILDS = frozenset({"3661077ace61f8f5", "c0a43e67f3360f82", "d7dbf827951f30f0",
+                               "200b8c9e2370244a", "d36942ca3a0d8cbc"})  # fmt: skip
 SEMANTIC_MODULES = ("damping.py",)  # no kernel, but it sets the kernels' coefficients
 
 

@@ -20,6 +20,7 @@ import math
 from numba import njit, prange
 
 from stickslip.dem.space import min_image
+from stickslip.dem.threads import even_blocks
 
 # indices into the parameter vector of the kernels
 K_N, K_T, G0, G1, GT_RATIO, MU, MU_WALL, DT, LX, RESCALE_DASHPOT = range(10)
@@ -53,10 +54,10 @@ def pair_coefficients(pi, pj, radius, mass, n_sys, par, coef):
         coef[DAMP_T, k] = par[GT_RATIO] * gamma_n * meff
 
 
-PAIR_BLOCK = 512  # pairs per block of the pair loop (a thread's unit of work)
+PAIR_BLOCK = 512  # about this many pairs a block of the pair loop (threads.even_blocks)
 
 
-def _pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fn, ft, touch, forces):
+def _pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fn, ft, touch, forces, threads):
     """Forces of every listed pair; updates the histories xi. Returns the largest overlap.
 
     rows: (n, 8) the particles' rows (X, Y, VX, VY, OMEGA, RADIUS, ...; dem.system);
@@ -64,9 +65,10 @@ def _pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fn, ft, touch, forc
     vector; work: (N_WORK, P) scratch; outputs fn, ft: (P,), touch (P,) uint8: 1 if the
     pair overlaps (a pair not touching gets zero forces and xi = 0), and forces (P,
     N_FORCE_COLUMNS): the force on i (fx, fy) and ft, a row a pair, for the particles'
-    sums (`particle_force`, which reads a pair's three in one cache line).
+    sums (`particle_force`, which reads a pair's three in one cache line); threads: the
+    kernels' thread count (numba's setting; 1 for the serial build).
 
-    Block by block of PAIR_BLOCK pairs (one parallel loop over the blocks), two passes:
+    Block by block of about PAIR_BLOCK pairs (one parallel loop over even_blocks), two passes:
     the first copies what a pair reads of its two particles into `work` in list order;
     the second, branch-free, computes every pair's law and keeps the results of the
     touching ones, so that it vectorises. Each quantity is the same expression in the
@@ -74,9 +76,10 @@ def _pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fn, ft, touch, forc
     """
     n_pairs = pi.shape[0]
     worst = 0.0
-    for b in prange((n_pairs + PAIR_BLOCK - 1) // PAIR_BLOCK):
-        lo = b * PAIR_BLOCK
-        hi = min(lo + PAIR_BLOCK, n_pairs)
+    blocks, size = even_blocks(n_pairs, PAIR_BLOCK, threads)
+    for b in prange(blocks):
+        lo = min(b * size, n_pairs)
+        hi = min(lo + size, n_pairs)
         w = (work[DX, lo:hi], work[DY, lo:hi], work[DVX, lo:hi], work[DVY, lo:hi],
              work[SPIN, lo:hi], work[OVERLAP, lo:hi], work[PAIR_FX, lo:hi],
              work[PAIR_FY, lo:hi])  # fmt: skip

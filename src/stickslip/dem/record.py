@@ -99,7 +99,7 @@ def touching_into(a, i, j, fn, ft, is_wall, start):
 
 
 @njit(cache=True, nogil=True)
-def produce(n_samples, every, frame_every, mid_step, gear, parallel, a, out, fill, at):
+def produce(n_samples, every, frame_every, mid_step, gear, threads, a, out, fill, at):
     """Run samples until at[DONE] == n_samples, writing each into `out` at `fill`.
 
     Returns (status, particle): step.OK when done, FULL when `out` cannot take the next
@@ -110,7 +110,7 @@ def produce(n_samples, every, frame_every, mid_step, gear, parallel, a, out, fil
     dt = a.par[DT]
     while at[DONE] < n_samples:
         if at[INTO] < every:
-            status, done, bad = step.advance(every - at[INTO], mid_step, gear, parallel, a)
+            status, done, bad = step.advance(every - at[INTO], mid_step, gear, threads, a)
             mid_step = False
             at[INTO] += done
             if status != step.OK:

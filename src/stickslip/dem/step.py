@@ -44,6 +44,7 @@ from stickslip.dem.integrate import (
     predict_rows,
 )
 from stickslip.dem.space import min_image, wrap
+from stickslip.dem.threads import even_blocks
 
 OK, REBUILD, OVERLAP, NOT_FINITE, ESCAPED = range(5)
 
@@ -102,11 +103,12 @@ def gather_accelerations(start, tstart, tlist, forces, radius, inv_mass, inv_ine
         )
 
 
-PARTICLE_BLOCK = 256  # particles per block of the particle pass (a thread's unit of work)
+PARTICLE_BLOCK = 256  # about this many particles a block of the particle pass (even_blocks)
 
 
 def _correct_and_predict(g, start, tstart, tlist, forces, radius, inv_mass, inv_inertia,
-                         acc, dt, gear, correcting, predicting, rows, ref_pos, lx):  # fmt: skip
+                         acc, dt, gear, correcting, predicting, rows, ref_pos, lx,
+                         threads):  # fmt: skip
     """One pass over the system particles, block by block: (correcting) the accelerations
     from the pair forces into acc and the correction; (predicting) the next step's
     prediction and its placement in the particles' rows. Element by element the same
@@ -117,9 +119,10 @@ def _correct_and_predict(g, start, tstart, tlist, forces, radius, inv_mass, inv_
     inv_dt = 1.0 / dt
     n = g.shape[1]
     worst = 0.0
-    for b in prange((n + PARTICLE_BLOCK - 1) // PARTICLE_BLOCK):
-        lo = b * PARTICLE_BLOCK
-        hi = min(lo + PARTICLE_BLOCK, n)
+    blocks, size = even_blocks(n, PARTICLE_BLOCK, threads)
+    for b in prange(blocks):
+        lo = min(b * size, n)
+        hi = min(lo + size, n)
         deriv = derivative_rows(g, lo, hi)
         if correcting:
             for i in range(lo, hi):
@@ -228,30 +231,31 @@ class Arrays(NamedTuple):
 def _forces(a, hist):
     """Pair forces (updating `hist`), then the accelerations of every particle into a.acc
     and of the top wall into a.acc_w (serial kernels). Returns the largest overlap."""
-    deepest = _pair_and_wall_forces(a, hist, False)
+    deepest = _pair_and_wall_forces(a, hist, 1)
     gather_accelerations(a.start, a.tstart, a.tlist, a.forces, a.radius, a.inv_mass,
                          a.inv_inertia, a.acc)  # fmt: skip
     return deepest
 
 
 @njit(cache=True, nogil=True)
-def _particle_pass(a, gear, parallel, correcting, predicting):
-    """`correct_and_predict` on the system particles, the parallel build or the serial one."""
+def _particle_pass(a, gear, threads, correcting, predicting):
+    """`correct_and_predict` on the system particles, the parallel build (threads > 1)
+    or the serial one."""
     args = (a.g, a.start, a.tstart, a.tlist, a.forces, a.radius, a.inv_mass,
             a.inv_inertia, a.acc, a.par[DT], gear, correcting, predicting, a.rows, a.ref_pos,
-            a.par[LX])  # fmt: skip
-    return correct_and_predict(*args) if parallel else correct_and_predict_serial(*args)
+            a.par[LX], threads)  # fmt: skip
+    return correct_and_predict(*args) if threads > 1 else correct_and_predict_serial(*args)
 
 
 @njit(cache=True, nogil=True)
-def _pair_and_wall_forces(a, hist, parallel):
+def _pair_and_wall_forces(a, hist, threads):
     """Pair forces (updating `hist`), the spin accelerations of free wall disks and the
     top wall's acceleration a.acc_w; the particles' accelerations are left to the
     caller. Returns the largest overlap."""
     n_sys = a.g.shape[1]
     args = (a.rows, a.coef, n_sys, a.pi, a.pj, hist, a.par, a.work, a.fn, a.ft, a.touch,
-            a.forces)  # fmt: skip
-    deepest = pair_forces(*args) if parallel else pair_forces_serial(*args)
+            a.forces, threads)  # fmt: skip
+    deepest = pair_forces(*args) if threads > 1 else pair_forces_serial(*args)
     if a.gs.shape[1] > 0:
         wall_spin_accelerations(
             n_sys, a.tstart, a.tlist, a.ft, a.radius, a.inv_inertia_wall, a.acc_s
@@ -266,14 +270,14 @@ def _pair_and_wall_forces(a, hist, parallel):
 
 
 @njit(cache=True, nogil=True)
-def _predict(a, gear, parallel, particles_done):
+def _predict(a, gear, threads, particles_done):
     """Predict the particles (unless `particles_done`: the last correction predicted
     them), then the clock, the top wall and the free wall spins; the largest squared
     displacement since the rebuild (without the particles' when done: the caller has it)."""
     dt, lx = a.par[DT], a.par[LX]
     worst = 0.0
     if not particles_done:
-        worst = _particle_pass(a, gear, parallel, False, True)
+        worst = _particle_pass(a, gear, threads, False, True)
     a.clock[TIME] += dt
     a.clock[ANCHOR] += a.drive[V_S] * dt
     if a.top_off.shape[0] > 0:
@@ -291,11 +295,11 @@ def _predict(a, gear, parallel, particles_done):
 
 
 @njit(cache=True, nogil=True)
-def advance(n_steps, mid_step, gear, parallel, a):
+def advance(n_steps, mid_step, gear, threads, a):
     """Advance up to n_steps steps. Returns (status, steps_done, particle).
 
     mid_step: the prediction of the first step was already made (after a rebuild);
-    parallel: run the parallel builds of the particle loops (else the serial ones).
+    threads: the kernels' thread count (numba's setting); 1 runs the serial builds.
     a.step and a.clock are updated in place.
     """
     half_skin2 = (0.5 * a.limits[SKIN]) ** 2
@@ -304,18 +308,18 @@ def advance(n_steps, mid_step, gear, parallel, a):
     ahead = -1.0  # the particles' displacement when the last correction predicted them
     while done < n_steps:
         if not mid_step:
-            worst = max(ahead, _predict(a, gear, parallel, ahead >= 0.0))
+            worst = max(ahead, _predict(a, gear, threads, ahead >= 0.0))
             if worst > half_skin2:
                 return REBUILD, done, -1
         mid_step = False
-        if _pair_and_wall_forces(a, a.hist, parallel) > a.limits[MAX_OVERLAP]:
+        if _pair_and_wall_forces(a, a.hist, threads) > a.limits[MAX_OVERLAP]:
             return OVERLAP, done, _deepest(a.pos, a.radius, a.pi, a.pj, a.par[LX])
         correct(a.gw, a.acc_w, dt, gear)
         correct(a.gs, a.acc_s, dt, gear)
         # the next step's particle prediction rides on this correction, but never past
         # the last step of the call: the state between calls is at a step's end
         last = done + 1 == n_steps
-        ahead = _particle_pass(a, gear, parallel, True, not last)
+        ahead = _particle_pass(a, gear, threads, True, not last)
         if last:
             ahead = -1.0
         a.step[0] += 1

@@ -203,10 +203,10 @@ class System:
 
     def advance(self, n_steps: int) -> None:
         """Integrate n_steps time steps; raises InstabilityError on a blow-up."""
-        parallel, gear = self._mode()
+        threads, gear = self._mode()
         mid, left = False, int(n_steps)
         while left > 0:
-            status, done, bad = step.advance(left, mid, gear, parallel, self._arrays())
+            status, done, bad = step.advance(left, mid, gear, threads, self._arrays())
             left -= done
             mid = self._handle(status, bad)
 
@@ -216,20 +216,21 @@ class System:
         row and every frame_every-th sample's frame (see frame()) into `out` at `fill`
         (dem.record). Returns False when done, True when `out` is full first: call again
         with room and the same `at`, which counts the samples done."""
-        parallel, gear = self._mode()
+        threads, gear = self._mode()
         mid = False
         while True:
             status, bad = record.produce(n_samples, sample_every, frame_every, mid, gear,
-                                         parallel, self._arrays(), out, fill, at)  # fmt: skip
+                                         threads, self._arrays(), out, fill, at)  # fmt: skip
             if status == record.FULL:
                 return True
             mid = self._handle(status, bad)
             if not mid:
                 return False
 
-    def _mode(self) -> tuple[bool, bool]:
-        """(parallel, gear): which builds of the kernels and which integrator run."""
-        return set_threads(self.cfg.threads, self.n_sys) > 1, self.cfg.integrator == "gear"
+    def _mode(self) -> tuple[int, bool]:
+        """(threads, gear): the kernels' thread count (1: their serial builds) and which
+        integrator runs."""
+        return set_threads(self.cfg.threads, self.n_sys), self.cfg.integrator == "gear"
 
     def _handle(self, status: int, bad: int) -> bool:
         """Act on a step-loop status: rebuild (returns True: resume mid-step) or raise."""

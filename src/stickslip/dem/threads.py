@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 
 import numba
+from numba import njit
 
 PARALLEL_FROM = 2000  # threads = 0 (auto) uses every core from this many system disks on
 
@@ -35,3 +36,13 @@ def set_threads(threads: int, n_sys: int) -> int:
 
 
 _THREADS: dict[str, int] = {}
+
+
+@njit(cache=True, nogil=True)
+def even_blocks(n, target, threads):
+    """(count, size) of the blocks that split n items for a parallel loop on `threads`:
+    about `target` items a block, their count a multiple of threads, all of one size but
+    the last (numba splits a loop's iterations into equal runs, so every thread gets
+    the same work: 11 blocks on two threads, for one, leave one thread idle a sixth)."""
+    count = -(-max(-(-n // target), 1) // threads) * threads
+    return count, max(-(-n // count), 1)
