@@ -10,7 +10,10 @@ same sheared paper cell of benchmarks/engine.py (--copies 4: the N = 10000 cell)
 advance in turns, --block-steps at a time, the order alternating, while the other waits.
 Prints one JSON line: both builds' median and best steps/s, the median and quartiles of
 the per-turn ratio (this build / REV), and whether the two trajectories stayed bitwise
-the same (a digest of the whole state after the last block).
+the same (a digest of the whole state after the last block). With --threads above one
+the two processes' thread pools disturb each other (per-turn ratios spread 0.95 - 1.15
+for builds whose medians differ by 5 %): read the medians, and time a build's thread
+scaling with benchmarks/thread_ceiling.py --engine.
 """
 
 from __future__ import annotations
