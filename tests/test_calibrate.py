@@ -478,3 +478,41 @@ def test_importance_fanova_and_spearman(tmp_path):
     assert method == "fANOVA" and scores.index[0] == "mu"
     scores, method = importance(study, spec, table.iloc[:6])
     assert method == "Spearman" and scores.index[0] == "mu" and scores["mu"] == pytest.approx(1.0)
+
+
+def test_confirm_pools_the_best_trials_over_more_seeds(reference, client, capsys):
+    from stickslip.analysis import run_events
+    from stickslip.calibrate import confirm_trials
+    from stickslip.calibrate.spec import counted_time
+
+    spec, out, table = reference
+    confirmed = confirm_trials(spec, out, 2, [7], client=client)
+    done = table[table["status"] == "complete"].sort_values(["objective", "number"])
+    assert list(confirmed["number"]) == list(done["number"][:2])
+    np.testing.assert_allclose(confirmed["study_objective"], done["objective"][:2])
+    for row in confirmed.itertuples():
+        # pooled by hand from the run files: every slip of seeds 1 and 7
+        records = []
+        for seed in (1, 7):
+            cfg = trial_config(spec, {"k_s": getattr(row, "k_s"),
+                                      "pressure": getattr(row, "pressure")}, seed)
+            path = out / "trials" / f"trial-{row.number:05d}-seed-{seed}.h5"
+            records.append(run_record(run_events(path, spec.detection), counted_time(cfg)))
+        pooled, each = statistics(records), [statistics([r]) for r in records]
+        for name in STATISTICS:
+            np.testing.assert_equal(getattr(row, name), pooled[name])
+            a, b = (s[name] for s in each)  # two seeds: sd / sqrt(2) = |a - b| / 2
+            se = abs(a - b) / 2 if math.isfinite(a) and math.isfinite(b) else math.nan
+            np.testing.assert_allclose(getattr(row, f"{name}_se"), se, rtol=1e-12)
+        assert row.objective == pytest.approx(objective(spec.targets, pooled)[0])
+        assert row.slips == sum(r["slips"] for r in records) and row.seeds == "1 7"
+    runs = pd.read_csv(out / "confirm-runs.csv")
+    assert len(runs) == 4 and set(runs[runs["seed"] == 1]["run_status"]) == {"skipped"}
+    assert set(runs[runs["seed"] == 7]["run_status"]) == {"ran"}
+    again = confirm_trials(spec, out, 2, [7], client=client)  # nothing runs twice
+    pd.testing.assert_frame_equal(again, confirmed)
+    assert set(pd.read_csv(out / "confirm-runs.csv")["run_status"]) == {"skipped"}
+    with pytest.raises(SpecError, match="--seeds"):
+        confirm_trials(spec, out, 2, [1], client=client)
+    assert main(["calibrate", str(spec.path), "-o", str(out), "--confirm", "2"]) != 0
+    assert "--confirm needs --seeds" in capsys.readouterr().err

@@ -111,6 +111,10 @@ def cmd_calibrate(args) -> int:
         return 0
     if args.spec is None or args.output is None:
         raise StickslipError("calibrate needs SPEC.toml and -o DIR (or --example)")
+    if args.confirm is not None:
+        return _confirm(args)
+    if args.seeds:
+        raise StickslipError("--seeds goes with --confirm K")
     try:
         table = run_study(load_spec(args.spec), args.output, trials=args.trials,
                           workers=args.workers, scheduler=args.scheduler,
@@ -125,6 +129,26 @@ def cmd_calibrate(args) -> int:
         best = done.loc[done["objective"].idxmin()]
         print(f"best: trial {best['number']}, objective {best['objective']:.4g}; "
               f"config in {args.output / 'best.toml'}")  # fmt: skip
+    return 0
+
+
+def _confirm(args) -> int:
+    from stickslip.calibrate import STATISTICS, confirm_trials, load_spec
+
+    if not args.seeds:
+        raise StickslipError("--confirm needs --seeds (the seeds to add, e.g. --seeds 2 3 4)")
+    try:
+        table = confirm_trials(load_spec(args.spec), args.output, args.confirm, args.seeds,
+                               workers=args.workers, scheduler=args.scheduler,
+                               progress=not args.quiet)  # fmt: skip
+    except KeyboardInterrupt:
+        print("stickslip: interrupted (the same command resumes the runs)", file=sys.stderr)
+        return 130
+    shown = [c for c in ("number", "study_objective", "objective", *STATISTICS, "error")
+             if c in table]  # fmt: skip
+    print(table[shown].to_string(index=False))
+    seeds = table["seeds"].iloc[0]
+    print(f"pooled over seeds {seeds}: {args.output}/confirm.csv and confirm-runs.csv")
     return 0
 
 
@@ -345,6 +369,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int, default=None, help="finished trials to stop at "
                    "(default: the spec's [search] trials)")  # fmt: skip
     p.add_argument("--example", action="store_true", help="print a commented example spec")
+    p.add_argument("--confirm", type=int, metavar="K", help="re-run the study's K best "
+                   "trials with --seeds too, pooling every seed (confirm.csv)")  # fmt: skip
+    p.add_argument("--seeds", type=int, nargs="+", metavar="SEED", help="with --confirm")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     _add_dask_args(p, workers=2)
     p.set_defaults(func=cmd_calibrate)

@@ -3,10 +3,12 @@ statistics (Optuna proposals, trials as Dask tasks, a resumable study on disk).
 
     spec = load_spec("spec.toml")
     table = run_study(spec, "study/", workers=2)
+    again = confirm_trials(spec, "study/", 3, seeds=[2, 3, 4])   # the best 3, more seeds
 
 SPEC format, objective, resume and outputs: docs/calibration.md.
 """
 
+from stickslip.calibrate.confirm import confirm_trials
 from stickslip.calibrate.objective import D_MAX, distance, objective, run_record, statistics
 from stickslip.calibrate.spec import (
     STATISTICS,
@@ -28,6 +30,7 @@ __all__ = [
     "SpecError",
     "Target",
     "best_config",
+    "confirm_trials",
     "distance",
     "example_text",
     "load_spec",
