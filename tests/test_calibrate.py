@@ -494,8 +494,7 @@ def test_confirm_pools_the_best_trials_over_more_seeds(reference, client, capsys
         # pooled by hand from the run files: every slip of seeds 1 and 7
         records = []
         for seed in (1, 7):
-            cfg = trial_config(spec, {"k_s": getattr(row, "k_s"),
-                                      "pressure": getattr(row, "pressure")}, seed)
+            cfg = trial_config(spec, {"k_s": row.k_s, "pressure": row.pressure}, seed)
             path = out / "trials" / f"trial-{row.number:05d}-seed-{seed}.h5"
             records.append(run_record(run_events(path, spec.detection), counted_time(cfg)))
         pooled, each = statistics(records), [statistics([r]) for r in records]
@@ -516,3 +515,16 @@ def test_confirm_pools_the_best_trials_over_more_seeds(reference, client, capsys
         confirm_trials(spec, out, 2, [1], client=client)
     assert main(["calibrate", str(spec.path), "-o", str(out), "--confirm", "2"]) != 0
     assert "--confirm needs --seeds" in capsys.readouterr().err
+
+
+def test_a_trial_run_keeps_its_warnings(tmp_path):
+    from stickslip.distributed import run_trial_seed
+    from stickslip.events import SlipDetection
+
+    cfg = config.Config(**(TINY | {"relax_ratio": 1e-12, "relax_max_steps": 300}),
+                        prepare_steps=100, discard_steps=0, samples=50, threads=1)  # fmt: skip
+    record = run_trial_seed(cfg, str(tmp_path / "run.h5"), SlipDetection())
+    assert record["error"] == "" and record["run_status"] == "ran"
+    assert "the relaxation stopped at relax_max_steps = 300" in record["warning"]
+    again = run_trial_seed(cfg, str(tmp_path / "run.h5"), SlipDetection())
+    assert again["run_status"] == "skipped" and again["warning"] == ""  # nothing ran

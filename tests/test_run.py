@@ -6,6 +6,7 @@ import subprocess
 import sys
 import textwrap
 import tomllib
+import warnings
 
 import h5py
 import numpy as np
@@ -16,7 +17,7 @@ from stickslip.checkpoint import load_checkpoint
 from stickslip.cli import main
 from stickslip.config import Config, apply_overrides, from_dict, load_preset
 from stickslip.dem.system import System
-from stickslip.errors import InstabilityError, StickslipError
+from stickslip.errors import InstabilityError, StickslipError, StickslipWarning
 from stickslip.forecast import strided_measures
 from stickslip.measures.strided import rows_path
 from stickslip.run import checkpoint_path, simulate
@@ -393,6 +394,8 @@ def test_replay_that_differs_from_the_run_fails_loudly(tmp_path):
         assert run.versions["engine"] == engine_fingerprint()
 
 
+# the tiny frictionless bed still rattles above relax_ratio at relax_max_steps
+@pytest.mark.filterwarnings("ignore:.*the relaxation stopped:stickslip.errors.StickslipWarning")
 def test_frictionless_preparation_settles_without_friction_then_shears_with_it(tmp_path):
     """preparation = "frictionless": no tangential force while the bed relaxes, the
     configured friction once the spring pulls; the bed settles denser (a lower wall)."""
@@ -458,3 +461,17 @@ def test_sidecars_from_before_the_skin_became_a_run_option_stay_valid(tmp_path):
     assert recorded_rows(run, 10, cfg | {"skin": 0.05}, 100) is not None
     assert recorded_rows(run, 10, cfg | {"skin": 0.1}, 100) is not None
     assert recorded_rows(run, 10, cfg | {"dt": cfg["dt"] / 2}, 100) is None
+
+
+def test_a_relaxation_cut_at_its_step_limit_is_a_one_line_warning(tmp_path, capsys):
+    with pytest.warns(StickslipWarning, match=r"relax_max_steps = 300 with E_k/E_p = .*"
+                      r"above relax_ratio = 1e-12"):  # fmt: skip
+        simulate(tiny(relax_ratio=1e-12, relax_max_steps=300), tmp_path / "a.h5", progress=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a relaxation that meets its ratio says nothing
+        simulate(tiny(), tmp_path / "b.h5", progress=False)
+    args = ["simulate", "demo", "-o", str(tmp_path / "c.h5"), "-q",
+            *_sets(TINY | {"relax_ratio": 1e-12, "relax_max_steps": 300})]  # fmt: skip
+    assert main(args) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("stickslip: warning: c.h5: the relaxation stopped")

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
+import warnings
 from pathlib import Path
 
 from stickslip import __version__
-from stickslip.errors import StickslipError
+from stickslip.errors import StickslipError, StickslipWarning
 
 EPILOG = """examples:
   stickslip run                                 the main job on the demo cell
@@ -153,23 +155,17 @@ def _confirm(args) -> int:
 
 
 def cmd_import_lammps(args) -> int:
-    import warnings
+    from stickslip.io import import_lammps
 
-    from stickslip.io import LammpsImportWarning, import_lammps
-
-    with warnings.catch_warnings(record=True) as notes:
-        warnings.simplefilter("always", LammpsImportWarning)
-        path = import_lammps(
-            args.atoms,
-            args.contacts,
-            args.output,
-            box_width=args.box_width,
-            wall_types=tuple(args.wall_types),
-            wall_table=args.wall_table,
-            overwrite=args.force,
-        )
-    for note in notes:
-        print(f"stickslip: warning: {note.message}", file=sys.stderr)
+    path = import_lammps(
+        args.atoms,
+        args.contacts,
+        args.output,
+        box_width=args.box_width,
+        wall_types=tuple(args.wall_types),
+        wall_table=args.wall_table,
+        overwrite=args.force,
+    )
     print(f"wrote {path}")
     return 0
 
@@ -434,7 +430,8 @@ def parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
-        return args.func(args)
+        with _one_line_warnings():
+            return args.func(args)
     except (StickslipError, ValueError, OSError) as exc:
         if os.environ.get("STICKSLIP_DEBUG"):
             raise
@@ -443,6 +440,24 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("stickslip: interrupted (resume with --resume)", file=sys.stderr)
         return 130
+
+
+@contextlib.contextmanager
+def _one_line_warnings():
+    """Print stickslip's warnings as "stickslip: warning: ...", every one of them (others
+    as Python does)."""
+    shown = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, StickslipWarning):
+            print(f"stickslip: warning: {message}", file=sys.stderr)
+        else:
+            shown(message, category, filename, lineno, file, line)
+
+    with warnings.catch_warnings():  # restores the filters and showwarning on exit
+        warnings.simplefilter("always", StickslipWarning)
+        warnings.showwarning = show
+        yield
 
 
 if __name__ == "__main__":

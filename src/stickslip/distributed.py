@@ -21,6 +21,7 @@ import fcntl
 import itertools
 import logging
 import time
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -29,7 +30,7 @@ import pandas as pd
 
 from stickslip.config import Config, from_dict, read_study_file
 from stickslip.config import load as load_config
-from stickslip.errors import StickslipError
+from stickslip.errors import StickslipError, StickslipWarning
 from stickslip.events import SlipDetection, wall_slips
 from stickslip.measures.pipeline import measure_table
 from stickslip.run import checkpoint_path, is_finished, simulate
@@ -221,23 +222,27 @@ def run_point(cfg: Config, path, detection: SlipDetection | None = None) -> dict
 def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
     """One run of a calibration trial (a Dask task of stickslip.calibrate.study):
     simulate via run_point (resumed from its checkpoint, skipped if complete) and return
-    its slip record (calibrate.objective.run_record) with seed, regime, run status and
-    wall_s (s). A StickslipError or ValueError, e.g. an unstable run, is returned as
-    ``error`` (one line) instead of raised."""
+    its slip record (calibrate.objective.run_record) with seed, regime, run status,
+    ``warning`` (the run's StickslipWarnings, joined; "" if none) and wall_s (s). A
+    StickslipError or ValueError, e.g. an unstable run, is returned as ``error`` (one
+    line) instead of raised."""
     # here, not above: stickslip.calibrate imports this module
     from stickslip.analysis import run_events
     from stickslip.calibrate.objective import run_record
     from stickslip.calibrate.spec import counted_time
 
     start = time.perf_counter()
-    try:
-        with _exclusive(Path(path)):
-            summary = run_point(cfg, path, detection)
-        record = run_record(run_events(path, detection), counted_time(cfg))
-        record |= {"regime": summary["regime"], "run_status": summary["status"], "error": ""}
-    except (StickslipError, ValueError) as exc:
-        record = {"error": f"{type(exc).__name__}: {exc}".replace("\n", " ")}
-    return record | {"seed": cfg.seed, "run": Path(path).name,
+    with warnings.catch_warnings(record=True) as notes:
+        warnings.simplefilter("always", StickslipWarning)
+        try:
+            with _exclusive(Path(path)):
+                summary = run_point(cfg, path, detection)
+            record = run_record(run_events(path, detection), counted_time(cfg))
+            record |= {"regime": summary["regime"], "run_status": summary["status"], "error": ""}
+        except (StickslipError, ValueError) as exc:
+            record = {"error": f"{type(exc).__name__}: {exc}".replace("\n", " ")}
+    warned = "; ".join(str(n.message) for n in notes if issubclass(n.category, StickslipWarning))
+    return record | {"seed": cfg.seed, "run": Path(path).name, "warning": warned,
                      "wall_s": time.perf_counter() - start}  # fmt: skip
 
 

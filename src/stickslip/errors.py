@@ -1,4 +1,5 @@
-"""Errors that the command line reports as one line, without a traceback."""
+"""Errors that the command line reports as one line, without a traceback, and warnings
+it prints as one line."""
 
 
 class StickslipError(Exception):
@@ -11,3 +12,7 @@ class ConfigError(StickslipError, ValueError):
 
 class InstabilityError(StickslipError, RuntimeError):
     """The simulation blew up: the message names the step and the particle."""
+
+
+class StickslipWarning(UserWarning):
+    """A result that holds but not as asked (a relaxation cut at its step limit, say)."""

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -39,7 +40,7 @@ from stickslip.dem import record
 from stickslip.dem.system import System
 from stickslip.dem.threads import engine_threads, usable_cores
 from stickslip.engine import Engine
-from stickslip.errors import StickslipError
+from stickslip.errors import StickslipError, StickslipWarning
 from stickslip.frame import Frame
 from stickslip.measures.pipeline import warm_up
 from stickslip.measures.strided import RowRecorder, identity
@@ -220,9 +221,16 @@ class Simulation:
                 ek, ep = system.energies()
                 bar.set_postfix_str(f"Ek/Ep={ek / ep:.2e}" if ep > 0 else "Ek/Ep=inf", False)
                 if ep > 0 and ek / ep < cfg.relax_ratio:
-                    break
+                    return
                 self._advance(RELAX_CHECK, bar)
                 self._checkpoint_if_due(RELAX_CHECK)
+        ek, ep = system.energies()
+        if cfg.relax_max_steps > 0 and not (ep > 0 and ek / ep < cfg.relax_ratio):
+            ratio = f"{ek / ep:.2g}" if ep > 0 else "inf"
+            warnings.warn(f"{self.path.name}: the relaxation stopped at relax_max_steps = "
+                          f"{cfg.relax_max_steps} with E_k/E_p = {ratio}, above relax_ratio = "
+                          f"{cfg.relax_ratio:g} (the bed was still settling)",
+                          StickslipWarning, stacklevel=2)  # fmt: skip
 
     def _prepare(self) -> None:
         self._shear(self.cfg.prepare_steps)

@@ -225,7 +225,8 @@ def _tell(study, spec: Spec, flight: _InFlight) -> None:
 
     records = [f.result() for f in flight.futures]
     trial = optuna.Trial(study, flight.trial_id)
-    runs = [{k: r.get(k) for k in ("seed", "run", "run_status", "regime", "wall_s", "error")}
+    keys = ("seed", "run", "run_status", "regime", "wall_s", "error", "warning")
+    runs = [{k: r.get(k) for k in keys}
             | (statistics([r]) if not r["error"] else {}) | {"slips": r.get("slips")}
             for r in records]  # fmt: skip
     errors = [r["error"] for r in records if r["error"]] + [flight.error] * bool(flight.error)

@@ -31,7 +31,7 @@ import tomli_w
 
 from stickslip.config import Config
 from stickslip.dem.space import min_image_array
-from stickslip.errors import StickslipError
+from stickslip.errors import StickslipError, StickslipWarning
 from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 from stickslip.store import WALL_COLUMNS, RunWriter, open_run
 
@@ -53,7 +53,7 @@ class LammpsFormatError(StickslipError, ValueError):
     """A LAMMPS dump that cannot be read: the message names the file and the line."""
 
 
-class LammpsImportWarning(UserWarning):
+class LammpsImportWarning(StickslipWarning):
     """What the import changed or doubts: clipped normal forces, masses not of disks."""
 
 
