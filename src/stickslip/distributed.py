@@ -223,7 +223,9 @@ def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
     """One run of a calibration trial (a Dask task of stickslip.calibrate.study):
     simulate via run_point (resumed from its checkpoint, skipped if complete) and return
     its slip record (calibrate.objective.run_record) with seed, regime, run status,
-    ``warning`` (the run's StickslipWarnings, joined; "" if none) and wall_s (s). A
+    ``warning`` (the run's StickslipWarnings, joined; "" if none: Python's warning
+    filters are per process, so on a worker with several task threads another task's
+    warning can land here) and wall_s (s). A
     StickslipError or ValueError, e.g. an unstable run, is returned as ``error`` (one
     line) instead of raised."""
     # here, not above: stickslip.calibrate imports this module
