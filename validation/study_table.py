@@ -1,18 +1,22 @@
 """The Markdown table of a calibration study's trials (docs/calibration.md), from its
 folder.
 
-    python validation/study_table.py DIR [--first N]
+    python validation/study_table.py DIR [--first N] [--plots OUT --spec SPEC.toml]
 
 One row per finished trial of DIR/trials.csv (from trial N on): its parameters (a
 scale-form one as its multiplier), the six statistics, the objective, and the steps its
 first seed's relaxation took (from the run file's phases; "2e6" is the paper preset's
 relax_max_steps: the bed was still settling), then a line with the study's best trial.
+--plots also writes the study's plots (stickslip.calibrate.plots) into OUT, from a copy
+of its journal, so it is safe while the study runs.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import shutil
+import tempfile
 from pathlib import Path
 
 import pandas as pd
@@ -69,12 +73,39 @@ def markdown(out: Path, first: int = 0) -> str:
     return "\n".join(lines)
 
 
+def plots(out: Path, spec_path: Path, into: Path) -> list[Path]:
+    """The study's plots into `into`, read from a copy of its journal."""
+    import optuna
+    from optuna.storages.journal import JournalFileBackend, JournalStorage
+
+    from stickslip.calibrate import load_spec
+    from stickslip.calibrate.plots import write_plots
+    from stickslip.calibrate.study import JOURNAL, STUDY_NAME, trials_table
+
+    spec = load_spec(spec_path)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    with tempfile.TemporaryDirectory() as tmp:
+        copy = Path(tmp) / JOURNAL
+        shutil.copyfile(out / JOURNAL, copy)
+        storage = JournalStorage(JournalFileBackend(str(copy)))
+        study = optuna.load_study(study_name=STUDY_NAME, storage=storage)
+        into.mkdir(parents=True, exist_ok=True)
+        return write_plots(study, spec, trials_table(study, spec), into)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("dir", type=Path)
     ap.add_argument("--first", type=int, default=0, help="the first trial shown")
+    ap.add_argument("--plots", type=Path, metavar="OUT", help="also the plots, into OUT")
+    ap.add_argument("--spec", type=Path, help="the study's spec (with --plots)")
     args = ap.parse_args()
+    if args.plots and not args.spec:
+        ap.error("--plots needs --spec")
     print(markdown(args.dir, args.first))
+    if args.plots:
+        for path in plots(args.dir, args.spec, args.plots):
+            print(f"wrote {path}")
 
 
 if __name__ == "__main__":
