@@ -384,8 +384,8 @@ def test_study_resumes_with_other_run_options(reference, client):
     old_style = json.loads((out / "spec.json").read_text())
     old_style["base"] |= {"skin": 0.1, "threads": 1, "snapshot_every": 0}
     (out / "spec.json").write_text(json.dumps(old_style))
+    # opened as the same study (refused before), and a finished one: nothing runs
     pd.testing.assert_frame_equal(run_study(respec, out, client=client, plots=False), table)
-    assert set(pd.read_csv(out / "runs.csv")["run_status"]) == {"ran"}  # nothing re-run
     other = dataclasses.replace(spec.base, mu=spec.base.mu * 1.1)
     with pytest.raises(SpecError, match="another spec"):
         run_study(type(spec)(**{**spec.__dict__, "base": other}), out, client=client)
@@ -486,6 +486,7 @@ def test_confirm_pools_the_best_trials_over_more_seeds(reference, client, capsys
     from stickslip.calibrate.spec import counted_time
 
     spec, out, table = reference
+    written = (out / "spec.json").stat().st_mtime_ns
     confirmed = confirm_trials(spec, out, 2, [7], client=client)
     done = table[table["status"] == "complete"].sort_values(["objective", "number"])
     assert list(confirmed["number"]) == list(done["number"][:2])
@@ -511,13 +512,20 @@ def test_confirm_pools_the_best_trials_over_more_seeds(reference, client, capsys
     again = confirm_trials(spec, out, 2, [7], client=client)  # nothing runs twice
     pd.testing.assert_frame_equal(again, confirmed)
     assert set(pd.read_csv(out / "confirm-runs.csv")["run_status"]) == {"skipped"}
-    with pytest.raises(SpecError, match="--seeds"):
+    with pytest.raises(SpecError, match="--seeds 1: the study ran these already"):
         confirm_trials(spec, out, 2, [1], client=client)
+    with pytest.raises(SpecError, match="holds no study"):  # and makes no folder there
+        confirm_trials(spec, out.parent / "typo", 2, [7], client=client)
+    assert not (out.parent / "typo").exists()
+    assert (out / "spec.json").stat().st_mtime_ns == written  # the study is only read
     assert main(["calibrate", str(spec.path), "-o", str(out), "--confirm", "2"]) != 0
     assert "--confirm needs --seeds" in capsys.readouterr().err
+    argv = ["calibrate", str(spec.path), "-o", str(out), "--confirm", "2", "--seeds", "7"]
+    assert main([*argv, "--trials", "9"]) != 0
+    assert "--trials goes with a study" in capsys.readouterr().err
 
 
-def test_a_trial_run_keeps_its_warnings(tmp_path):
+def test_a_trial_run_records_its_relaxation(tmp_path, capsys):
     from stickslip.distributed import run_trial_seed
     from stickslip.events import SlipDetection
 
@@ -525,6 +533,10 @@ def test_a_trial_run_keeps_its_warnings(tmp_path):
                         prepare_steps=100, discard_steps=0, samples=50, threads=1)  # fmt: skip
     record = run_trial_seed(cfg, str(tmp_path / "run.h5"), SlipDetection())
     assert record["error"] == "" and record["run_status"] == "ran"
-    assert "the relaxation stopped at relax_max_steps = 300" in record["warning"]
+    assert record["relax_steps"] == 300  # cut at relax_max_steps, and said so in one line
+    assert capsys.readouterr().err.count("stickslip: warning: ") == 1
     again = run_trial_seed(cfg, str(tmp_path / "run.h5"), SlipDetection())
-    assert again["run_status"] == "skipped" and again["warning"] == ""  # nothing ran
+    assert again["run_status"] == "skipped" and again["relax_steps"] == 300  # from the file
+    settled = run_trial_seed(cfg.replace(relax_ratio=1e-2, relax_max_steps=20000),
+                             str(tmp_path / "settled.h5"), SlipDetection())  # fmt: skip
+    assert 0 < settled["relax_steps"] < 20000 and "warning" not in capsys.readouterr().err

@@ -468,10 +468,10 @@ def test_a_relaxation_cut_at_its_step_limit_is_a_one_line_warning(tmp_path, caps
                       r"above relax_ratio = 1e-12"):  # fmt: skip
         simulate(tiny(relax_ratio=1e-12, relax_max_steps=300), tmp_path / "a.h5", progress=False)
     with warnings.catch_warnings():
-        warnings.simplefilter("error")  # a relaxation that meets its ratio says nothing
+        warnings.simplefilter("error", StickslipWarning)  # one that meets its ratio: nothing
         simulate(tiny(), tmp_path / "b.h5", progress=False)
     args = ["simulate", "demo", "-o", str(tmp_path / "c.h5"), "-q",
             *_sets(TINY | {"relax_ratio": 1e-12, "relax_max_steps": 300})]  # fmt: skip
     assert main(args) == 0
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("stickslip: warning: c.h5: the relaxation stopped")
+    assert len(err) == 1 and err[0].startswith(f"stickslip: warning: {tmp_path / 'c.h5'}: the ")

@@ -5,8 +5,9 @@ folder.
 
 One row per finished trial of DIR/trials.csv (from trial N on): its parameters (a
 scale-form one as its multiplier), the six statistics, the objective, and the steps its
-first seed's relaxation took (from the run file's phases; "2e6" is the paper preset's
-relax_max_steps: the bed was still settling), then a line with the study's best trial.
+first seed's relaxation took (analysis.relaxation_steps; 2,000,000 is the paper preset's
+relax_max_steps: the bed was cut there, still settling), then a line with the study's
+best trial.
 --plots also writes the study's plots (stickslip.calibrate.plots) into OUT, from a copy
 of its journal, so it is safe while the study runs.
 """
@@ -21,10 +22,16 @@ from pathlib import Path
 
 import pandas as pd
 
+from stickslip.analysis import relaxation_steps
 from stickslip.calibrate import STATISTICS
+from stickslip.calibrate.study import run_path
 from stickslip.errors import StickslipError
-from stickslip.store import open_run
 
+LABELS = {"box_width": "Lx (d)", "top_wall_spacing": "top-wall spacing (d)",
+          "top_wall_mass": "top-wall mass (x)", "gamma_t_over_gamma_n": "gamma_t/gamma_n",
+          "wall_rotation": "wall rotation", "rate": "slips per 1e4 tau_c",
+          "peak_vx": "median peak v_x", "v_fine": "v_f", "force_drop": "mean drop",
+          "duration": "mean duration (tau_c)", "y_jump_fraction": "y-jump fraction"}  # fmt: skip
 FORMATS = {"rate": "{:.1f}", "peak_vx": "{:.2e}", "v_fine": "{:.1e}", "force_drop": "{:.3f}",
            "duration": "{:.0f}", "y_jump_fraction": "{:.2f}", "objective": "{:.2f}"}  # fmt: skip
 
@@ -42,25 +49,28 @@ def cell(value, fmt: str = "{:.3g}") -> str:
     return str(value)
 
 
-def relax_steps(out: Path, number: int, seed: str) -> str:
-    path = out / "trials" / f"trial-{number:05d}-seed-{seed}.h5"
+def relax_steps(out: Path, number: int, seed: int) -> str:
+    """The steps of a run's relaxation, "-" if its file is missing or unreadable."""
     try:
-        with open_run(path) as run:
-            relax = [p for p in run.phases if p["name"] == "relax"]
-    except (OSError, StickslipError):  # a run file that is missing or unreadable
+        steps = relaxation_steps(run_path(out, number, seed))
+    except (OSError, StickslipError):
         return "-"
-    return f"{relax[0]['last_step'] - relax[0]['first_step']:,}" if relax else "-"
+    return "-" if steps is None else f"{steps:,}"
 
 
 def markdown(out: Path, first: int = 0) -> str:
-    table = pd.read_csv(out / "trials.csv")
+    try:
+        table = pd.read_csv(out / "trials.csv")
+    except (FileNotFoundError, pd.errors.EmptyDataError):
+        return f"{out}: no trials yet"
     done = table[(table["status"] != "running") & (table["number"] >= first)]
     params = parameters(table)
-    columns = ["trial", *params, *STATISTICS, "objective", "relax steps"]
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    columns = ["trial", *params, *STATISTICS, "objective", "relaxation steps"]
+    header = [LABELS.get(c, c) for c in columns]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(columns)]
     for row in done.itertuples(index=False):
         row = row._asdict()
-        seed = str(row["seeds"]).split()[0]
+        seed = int(str(row["seeds"]).split()[0])
         values = [str(row["number"]), *(cell(row[p]) for p in params)]
         values += [cell(row[s], FORMATS[s]) for s in (*STATISTICS, "objective")]
         values.append(relax_steps(out, row["number"], seed))
@@ -80,13 +90,14 @@ def plots(out: Path, spec_path: Path, into: Path) -> list[Path]:
 
     from stickslip.calibrate import load_spec
     from stickslip.calibrate.plots import write_plots
-    from stickslip.calibrate.study import JOURNAL, STUDY_NAME, trials_table
+    from stickslip.calibrate.study import JOURNAL, STUDY_NAME, _drop_partial_line, trials_table
 
     spec = load_spec(spec_path)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     with tempfile.TemporaryDirectory() as tmp:
         copy = Path(tmp) / JOURNAL
         shutil.copyfile(out / JOURNAL, copy)
+        _drop_partial_line(copy)  # a copy taken while the study writes a line
         storage = JournalStorage(JournalFileBackend(str(copy)))
         study = optuna.load_study(study_name=STUDY_NAME, storage=storage)
         into.mkdir(parents=True, exist_ok=True)

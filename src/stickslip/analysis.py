@@ -40,6 +40,14 @@ def run_events(path, params: SlipDetection | None = None) -> SlipEvents:
         return wall_slips(run.wall, params)
 
 
+def relaxation_steps(path) -> int | None:
+    """Steps the run's relaxation took (relax_max_steps when it was cut there), from its
+    phases table; None before the relaxation has ended."""
+    with open_run(path) as run:
+        relax = [p for p in run.phases if p["name"] == "relax"]
+    return int(relax[0]["last_step"] - relax[0]["first_step"]) if relax else None
+
+
 def wall_table(path) -> pd.DataFrame:
     """A table with every measure column, the wall ones filled at every sample."""
     with open_run(path) as run:

@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import sys
-import warnings
 from pathlib import Path
 
 from stickslip import __version__
-from stickslip.errors import StickslipError, StickslipWarning
+from stickslip.errors import StickslipError, one_line_warnings
 
 EPILOG = """examples:
   stickslip run                                 the main job on the demo cell
@@ -114,6 +112,8 @@ def cmd_calibrate(args) -> int:
     if args.spec is None or args.output is None:
         raise StickslipError("calibrate needs SPEC.toml and -o DIR (or --example)")
     if args.confirm is not None:
+        if args.trials is not None:
+            raise StickslipError("--trials goes with a study, not with --confirm K")
         return _confirm(args)
     if args.seeds:
         raise StickslipError("--seeds goes with --confirm K")
@@ -430,7 +430,7 @@ def parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
-        with _one_line_warnings():
+        with one_line_warnings():
             return args.func(args)
     except (StickslipError, ValueError, OSError) as exc:
         if os.environ.get("STICKSLIP_DEBUG"):
@@ -440,24 +440,6 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("stickslip: interrupted (resume with --resume)", file=sys.stderr)
         return 130
-
-
-@contextlib.contextmanager
-def _one_line_warnings():
-    """Print stickslip's warnings as "stickslip: warning: ...", every one of them (others
-    as Python does)."""
-    shown = warnings.showwarning
-
-    def show(message, category, filename, lineno, file=None, line=None):
-        if issubclass(category, StickslipWarning):
-            print(f"stickslip: warning: {message}", file=sys.stderr)
-        else:
-            shown(message, category, filename, lineno, file, line)
-
-    with warnings.catch_warnings():  # restores the filters and showwarning on exit
-        warnings.simplefilter("always", StickslipWarning)
-        warnings.showwarning = show
-        yield
 
 
 if __name__ == "__main__":

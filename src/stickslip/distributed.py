@@ -21,7 +21,6 @@ import fcntl
 import itertools
 import logging
 import time
-import warnings
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -30,7 +29,7 @@ import pandas as pd
 
 from stickslip.config import Config, from_dict, read_study_file
 from stickslip.config import load as load_config
-from stickslip.errors import StickslipError, StickslipWarning
+from stickslip.errors import StickslipError, one_line_warnings
 from stickslip.events import SlipDetection, wall_slips
 from stickslip.measures.pipeline import measure_table
 from stickslip.run import checkpoint_path, is_finished, simulate
@@ -214,7 +213,8 @@ def run_point(cfg: Config, path, detection: SlipDetection | None = None) -> dict
         status = "skipped"
     else:
         resume = checkpoint_path(path).exists() or path.exists()
-        simulate(cfg, path, resume=resume, progress=False, measure_every=0)
+        with one_line_warnings():  # a worker passes its output on: one line a warning
+            simulate(cfg, path, resume=resume, progress=False, measure_every=0)
         status = "resumed" if resume else "ran"
     return {"run": path.name, "status": status} | run_summary(path, detection)
 
@@ -223,28 +223,25 @@ def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
     """One run of a calibration trial (a Dask task of stickslip.calibrate.study):
     simulate via run_point (resumed from its checkpoint, skipped if complete) and return
     its slip record (calibrate.objective.run_record) with seed, regime, run status,
-    ``warning`` (the run's StickslipWarnings, joined; "" if none: Python's warning
-    filters are per process, so on a worker with several task threads another task's
-    warning can land here) and wall_s (s). A
+    relax_steps (those of its relaxation: relax_max_steps if it was cut there;
+    analysis.relaxation_steps) and wall_s (s). A
     StickslipError or ValueError, e.g. an unstable run, is returned as ``error`` (one
     line) instead of raised."""
     # here, not above: stickslip.calibrate imports this module
-    from stickslip.analysis import run_events
+    from stickslip.analysis import relaxation_steps, run_events
     from stickslip.calibrate.objective import run_record
     from stickslip.calibrate.spec import counted_time
 
     start = time.perf_counter()
-    with warnings.catch_warnings(record=True) as notes:
-        warnings.simplefilter("always", StickslipWarning)
-        try:
-            with _exclusive(Path(path)):
-                summary = run_point(cfg, path, detection)
-            record = run_record(run_events(path, detection), counted_time(cfg))
-            record |= {"regime": summary["regime"], "run_status": summary["status"], "error": ""}
-        except (StickslipError, ValueError) as exc:
-            record = {"error": f"{type(exc).__name__}: {exc}".replace("\n", " ")}
-    warned = "; ".join(str(n.message) for n in notes if issubclass(n.category, StickslipWarning))
-    return record | {"seed": cfg.seed, "run": Path(path).name, "warning": warned,
+    try:
+        with _exclusive(Path(path)):
+            summary = run_point(cfg, path, detection)
+        record = run_record(run_events(path, detection), counted_time(cfg))
+        record |= {"regime": summary["regime"], "run_status": summary["status"], "error": "",
+                   "relax_steps": relaxation_steps(path)}  # fmt: skip
+    except (StickslipError, ValueError) as exc:
+        record = {"error": f"{type(exc).__name__}: {exc}".replace("\n", " ")}
+    return record | {"seed": cfg.seed, "run": Path(path).name,
                      "wall_s": time.perf_counter() - start}  # fmt: skip
 
 

@@ -36,7 +36,7 @@ from stickslip.analysis import run_events
 from stickslip.checkpoint import META_KEY, atomic_replace
 from stickslip.config import Config, from_dict, same_physics
 from stickslip.distributed import dask_client, gather_tasks
-from stickslip.errors import StickslipError
+from stickslip.errors import StickslipError, one_line_warnings
 from stickslip.events import EpochStats, SlipEvents, pool_epochs
 from stickslip.job import (
     FORECAST_STRIDE,
@@ -125,7 +125,8 @@ def run_realization(cfg: Config, directory, index: int, forecast: bool = True) -
     d.mkdir(parents=True, exist_ok=True)
     run_path = d / "run.h5"
     set_stage(d, "simulate")
-    status = simulate_stage(cfg, run_path, progress=False)
+    with one_line_warnings():  # a worker passes its output on: one line a warning
+        status = simulate_stage(cfg, run_path, progress=False)
     set_stage(d, "measures")
     events = run_events(run_path)
     events.table.to_csv(d / "events.csv", index=False)

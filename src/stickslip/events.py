@@ -505,8 +505,8 @@ def _windows(data: np.ndarray, onsets: np.ndarray, window: int) -> np.ndarray:
     return out
 
 
-def _mean_sem(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """NaN-aware mean, sem (ddof=1) and count over axis 0."""
+def nan_mean_sem(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """NaN-aware mean, sem (ddof=1: std / sqrt(n); NaN for n < 2) and count over axis 0."""
     ok = np.isfinite(values)
     n = ok.sum(axis=0)
     filled = np.where(ok, values, 0.0)
@@ -528,7 +528,7 @@ def _stats(
     onsets: np.ndarray,
     excluded: pd.DataFrame,
 ) -> EpochStats:
-    mean, sem, n = _mean_sem(values)
+    mean, sem, n = nan_mean_sem(values)
     index = pd.Index(delta_t, name="delta_t")
     cols = {}
     for j, m in enumerate(measures):

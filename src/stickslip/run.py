@@ -227,7 +227,7 @@ class Simulation:
         ek, ep = system.energies()
         if cfg.relax_max_steps > 0 and not (ep > 0 and ek / ep < cfg.relax_ratio):
             ratio = f"{ek / ep:.2g}" if ep > 0 else "inf"
-            warnings.warn(f"{self.path.name}: the relaxation stopped at relax_max_steps = "
+            warnings.warn(f"{self.path}: the relaxation stopped at relax_max_steps = "
                           f"{cfg.relax_max_steps} with E_k/E_p = {ratio}, above relax_ratio = "
                           f"{cfg.relax_ratio:g} (the bed was still settling)",
                           StickslipWarning, stacklevel=2)  # fmt: skip

@@ -6,14 +6,15 @@ every confirming seed, as Dask tasks through the same task as the study's runs
 (`stickslip.distributed.run_trial_seed`, into ``DIR/trials/``): a run that exists is
 read, not repeated, and a killed confirmation resumes its runs from their checkpoints.
 Every slip of every seed is pooled into the trial's statistics (`objective.statistics`);
-the spread of the per-seed statistics gives their standard errors. Writes
-``DIR/confirm.csv`` (a row per trial) and ``DIR/confirm-runs.csv`` (a row per run).
+the spread of the per-seed statistics gives their standard errors (of the per-seed
+values, each seed weighted alike, while the pooled medians and means weight seeds by
+their slips). Writes ``DIR/confirm.csv`` (a row per trial) and ``DIR/confirm-runs.csv``
+(a row per run); the study itself (its journal and spec.json) is only read.
 """
 
 from __future__ import annotations
 
 import contextlib
-import math
 from pathlib import Path
 
 import numpy as np
@@ -21,8 +22,9 @@ import pandas as pd
 
 from stickslip.calibrate.objective import objective, statistics
 from stickslip.calibrate.spec import STATISTICS, Spec, SpecError, trial_config
-from stickslip.calibrate.study import open_study, run_path, study_lock
+from stickslip.calibrate.study import JOURNAL, open_study, run_path, study_lock
 from stickslip.distributed import dask_client, run_trial_seed
+from stickslip.events import nan_mean_sem
 
 
 def best_trials(study, count: int) -> list:
@@ -35,9 +37,12 @@ def best_trials(study, count: int) -> list:
 
 
 def _seeds(spec: Spec, extra) -> list[int]:
+    """The spec's seeds, then those of `extra` it has not run."""
     seeds = list(dict.fromkeys([*spec.seeds, *extra]))
     if len(seeds) == len(spec.seeds):
-        raise SpecError(f"--seeds: give seeds the study has not run (it ran {spec.seeds})")
+        ran = " ".join(map(str, spec.seeds))
+        raise SpecError(f"--seeds {' '.join(map(str, extra))}: the study ran these already "
+                        f"(its seeds: {ran}); give others")  # fmt: skip
     return seeds
 
 
@@ -54,8 +59,10 @@ def confirm_trials(spec: Spec, out_dir, count: int, seeds, *, workers: int = 2,
     if count < 1:
         raise SpecError(f"--confirm must be >= 1, got {count}")
     all_seeds = _seeds(spec, seeds)
+    if not (out / JOURNAL).exists():  # before study_lock, which would make the folder
+        raise SpecError(f"{out}: holds no study (no {JOURNAL}); run the study there first")
     with study_lock(out):
-        study = open_study(spec, out)
+        study = open_study(spec, out, create=False)
         trials = best_trials(study, count)
         if not trials:
             raise SpecError(f"{out}: the study has no complete trial to confirm")
@@ -79,9 +86,9 @@ def confirm_trials(spec: Spec, out_dir, count: int, seeds, *, workers: int = 2,
 
 def confirmation_table(spec: Spec, trials, seeds, records: dict) -> pd.DataFrame:
     """A row per trial: its proposal, the study's objective (seeds of the spec), and over
-    all `seeds` pooled: every statistic, its standard error across seeds (<stat>_se: the
-    per-seed values' standard deviation / sqrt(seeds), NaN with one finite value), the
-    slips, the objective; errors of failed runs (such a trial has no pooled values)."""
+    all `seeds` pooled: every statistic, its standard error across seeds (<stat>_se: of
+    the per-seed values, events.nan_mean_sem; NaN with fewer than two finite), the slips,
+    the objective; errors of failed runs (such a trial has no pooled values)."""
     rows = []
     for t in trials:
         runs = [records[(t.number, seed)] for seed in seeds]
@@ -95,16 +102,9 @@ def confirmation_table(spec: Spec, trials, seeds, records: dict) -> pd.DataFrame
         per_seed = [statistics([r]) for r in runs]
         for name in STATISTICS:
             row[name] = pooled[name]
-            row[f"{name}_se"] = standard_error([s[name] for s in per_seed])
+            row[f"{name}_se"] = float(nan_mean_sem(np.array([s[name] for s in per_seed]))[1])
         row["slips"] = sum(r["slips"] for r in runs)
         row["objective"] = objective(spec.targets, pooled)[0]
         rows.append(row | {"error": ""})
     return pd.DataFrame(rows)
 
-
-def standard_error(values) -> float:
-    """Standard deviation / sqrt(n) of the finite values (NaN with fewer than two)."""
-    finite = np.asarray([v for v in values if math.isfinite(v)], float)
-    if finite.size < 2:
-        return math.nan
-    return float(finite.std(ddof=1) / math.sqrt(finite.size))

@@ -143,11 +143,12 @@ def _saved_fingerprint(path: Path) -> str | None:
     return _canonical(saved)
 
 
-def open_study(spec: Spec, out: Path):
-    """The study of ``out`` (its journal file), created if new; a study made from another
-    spec (anything but the number of trials changed) is refused. Call it holding
-    study_lock(out): the journal's own lock file, if a killed process left one, is stale
-    then and removed."""
+def open_study(spec: Spec, out: Path, *, create: bool = True):
+    """The study of ``out`` (its journal file), created if new; with create=False the
+    caller has checked that there is one, and its spec.json is not rewritten. A study of
+    another spec (anything but the number of trials and the base's run options changed)
+    is refused. Call it holding study_lock(out): the journal's own lock file, if a killed
+    process left one, is stale then and removed."""
     import optuna
     from optuna.storages.journal import JournalFileBackend, JournalStorage
 
@@ -158,8 +159,9 @@ def open_study(spec: Spec, out: Path):
     saved = out / FINGERPRINT
     if (out / JOURNAL).exists() and saved.exists() and _saved_fingerprint(saved) != mine:
         raise SpecError(f"{out}: holds a study of another spec ({spec.path} differs in more "
-                        "than [search] trials); use another -o DIR")  # fmt: skip
-    saved.write_text(mine)
+                        "than [search] trials and run options); use another -o DIR")  # fmt: skip
+    if create:
+        saved.write_text(mine)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = JournalStorage(JournalFileBackend(str(out / JOURNAL)))
     return optuna.create_study(storage=storage, study_name=STUDY_NAME, direction="minimize",
@@ -225,7 +227,7 @@ def _tell(study, spec: Spec, flight: _InFlight) -> None:
 
     records = [f.result() for f in flight.futures]
     trial = optuna.Trial(study, flight.trial_id)
-    keys = ("seed", "run", "run_status", "regime", "wall_s", "error", "warning")
+    keys = ("seed", "run", "run_status", "regime", "relax_steps", "wall_s", "error")
     runs = [{k: r.get(k) for k in keys}
             | (statistics([r]) if not r["error"] else {}) | {"slips": r.get("slips")}
             for r in records]  # fmt: skip

@@ -18,15 +18,20 @@ ENGINE_REVISION = 1
 # c0a43e67f3360f82: before step._predict lost its empty branch (the same arithmetic);
 # d7dbf827951f30f0: before the pair loop ran in two passes (the same arithmetic);
 # 200b8c9e2370244a: before the pair and particle passes ran in blocks (the same arithmetic);
-# d36942ca3a0d8cbc: before the blocks were sized evenly for the threads (the same arithmetic)
-EQUIVALENT_BUILDS = frozenset({"3661077ace61f8f5", "c0a43e67f3360f82", "d7dbf827951f30f0",
-                               "200b8c9e2370244a", "d36942ca3a0d8cbc"})  # fmt: skip
+# d36942ca3a0d8cbc: before the blocks were sized evenly for the threads (the same arithmetic);
+# 148ce427e7bcd09b: while threads.py (which sizes them) counted as a kernel module
+EQUIVALENT_BUILDS = frozenset({
+    "3661077ace61f8f5", "c0a43e67f3360f82", "d7dbf827951f30f0", "200b8c9e2370244a",
+    "d36942ca3a0d8cbc", "148ce427e7bcd09b",
+})  # fmt: skip
 SEMANTIC_MODULES = ("damping.py",)  # no kernel, but it sets the kernels' coefficients
 
 
 def semantic_sources() -> list:
-    """The engine modules whose code decides a trajectory: those that compile with numba
-    and SEMANTIC_MODULES, in name order (orchestration such as system.py is left out)."""
+    """The engine modules whose code decides a trajectory: the kernel modules (those that
+    import names from numba) and SEMANTIC_MODULES, in name order. Orchestration such as
+    system.py is left out, and so is threads.py: its one kernel splits a loop's work,
+    which never changes a result, and it reaches numba through the module's name."""
     files = sorted(resources.files(__name__).iterdir(), key=lambda f: f.name)
     return [f for f in files if f.name.endswith(".py") and f.name != "__init__.py"
             and (f.name in SEMANTIC_MODULES or "numba import" in f.read_text())]  # fmt: skip

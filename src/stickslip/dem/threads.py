@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 
 import numba
-from numba import njit
 
 PARALLEL_FROM = 2000  # threads = 0 (auto) uses every core from this many system disks on
 
@@ -38,11 +37,15 @@ def set_threads(threads: int, n_sys: int) -> int:
 _THREADS: dict[str, int] = {}
 
 
-@njit(cache=True, nogil=True)
+# numba.njit through the module: dem.semantic_sources counts a module that imports njit
+# by name as a kernel module of the engine's fingerprint, and how a loop's work is split
+# never changes a result (tests/test_engine.py compares trajectories across threads)
+@numba.njit(cache=True, nogil=True)
 def even_blocks(n, target, threads):
     """(count, size) of the blocks that split n items for a parallel loop on `threads`:
     about `target` items a block, their count a multiple of threads, all of one size but
-    the last (numba splits a loop's iterations into equal runs, so every thread gets
-    the same work: 11 blocks on two threads, for one, leave one thread idle a sixth)."""
+    the last ones (short, or empty when n is small). numba splits a loop's iterations
+    into equal runs, so every thread gets the same work (11 blocks on two threads, for
+    one, left one thread idle a sixth of the pass)."""
     count = -(-max(-(-n // target), 1) // threads) * threads
     return count, max(-(-n // count), 1)
