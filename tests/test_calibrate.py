@@ -507,6 +507,7 @@ def test_confirm_pools_the_best_trials_over_more_seeds(reference, client, capsys
         assert row.objective == pytest.approx(objective(spec.targets, pooled)[0])
         assert row.slips == sum(r["slips"] for r in records) and row.seeds == "1 7"
     runs = pd.read_csv(out / "confirm-runs.csv")
+    assert list(runs.columns) == list(pd.read_csv(out / "runs.csv").columns)  # one row shape
     assert len(runs) == 4 and set(runs[runs["seed"] == 1]["run_status"]) == {"skipped"}
     assert set(runs[runs["seed"] == 7]["run_status"]) == {"ran"}
     again = confirm_trials(spec, out, 2, [7], client=client)  # nothing runs twice

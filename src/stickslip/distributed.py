@@ -224,9 +224,8 @@ def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
     simulate via run_point (resumed from its checkpoint, skipped if complete) and return
     its slip record (calibrate.objective.run_record) with seed, regime, run status,
     relax_steps (those of its relaxation: relax_max_steps if it was cut there;
-    analysis.relaxation_steps) and wall_s (s). A
-    StickslipError or ValueError, e.g. an unstable run, is returned as ``error`` (one
-    line) instead of raised."""
+    analysis.relaxation_steps) and wall_s (s). A StickslipError or ValueError, e.g. an
+    unstable run, is returned as ``error`` (one line) instead of raised."""
     # here, not above: stickslip.calibrate imports this module
     from stickslip.analysis import relaxation_steps, run_events
     from stickslip.calibrate.objective import run_record

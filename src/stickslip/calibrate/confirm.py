@@ -22,7 +22,7 @@ import pandas as pd
 
 from stickslip.calibrate.objective import objective, statistics
 from stickslip.calibrate.spec import STATISTICS, Spec, SpecError, trial_config
-from stickslip.calibrate.study import JOURNAL, open_study, run_path, study_lock
+from stickslip.calibrate.study import JOURNAL, open_study, run_path, run_row, study_lock
 from stickslip.distributed import dask_client, run_trial_seed
 from stickslip.events import nan_mean_sem
 
@@ -78,8 +78,7 @@ def confirm_trials(spec: Spec, out_dir, count: int, seeds, *, workers: int = 2,
             records = {key: f.result() for key, f in futures.items()}
     table = confirmation_table(spec, trials, all_seeds, records)
     table.to_csv(out / "confirm.csv", index=False)
-    runs = [{"number": n} | {k: v for k, v in r.items() if not isinstance(v, list)}
-            for (n, _), r in records.items()]  # fmt: skip
+    runs = [{"number": n} | run_row(r) for (n, _), r in records.items()]
     pd.DataFrame(runs).to_csv(out / "confirm-runs.csv", index=False)
     return table
 

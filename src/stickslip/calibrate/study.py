@@ -220,6 +220,16 @@ def _clean(value):
     return value
 
 
+RUN_KEYS = ("seed", "run", "run_status", "regime", "relax_steps", "wall_s", "error")
+
+
+def run_row(record: dict) -> dict:
+    """A run's row of runs.csv (and confirm-runs.csv) from its task's record: RUN_KEYS,
+    the run's own statistics (none if it failed) and its slips."""
+    stats = statistics([record]) if not record["error"] else {}
+    return {k: record.get(k) for k in RUN_KEYS} | stats | {"slips": record.get("slips")}
+
+
 def _tell(study, spec: Spec, flight: _InFlight) -> None:
     """Store the trial's runs, statistics and distances as user attributes and tell
     Optuna its objective (or FAIL, with the errors)."""
@@ -227,10 +237,7 @@ def _tell(study, spec: Spec, flight: _InFlight) -> None:
 
     records = [f.result() for f in flight.futures]
     trial = optuna.Trial(study, flight.trial_id)
-    keys = ("seed", "run", "run_status", "regime", "relax_steps", "wall_s", "error")
-    runs = [{k: r.get(k) for k in keys}
-            | (statistics([r]) if not r["error"] else {}) | {"slips": r.get("slips")}
-            for r in records]  # fmt: skip
+    runs = [run_row(r) for r in records]
     errors = [r["error"] for r in records if r["error"]] + [flight.error] * bool(flight.error)
     trial.set_user_attr("runs", [_clean(r) for r in runs])
     trial.set_user_attr("config", flight.config)
