@@ -26,7 +26,7 @@ import numpy as np
 
 from engine import checkpointed_cell, sheared_paper_cell
 from stickslip.dem import step
-from stickslip.dem.contact import pair_forces_serial
+from stickslip.dem.contact import pair_forces
 
 
 def best_us(call, reps: int, repeats: int) -> float:
@@ -53,21 +53,21 @@ def kernels(system):
     n_sys = a.g.shape[1]
     gear = system.cfg.integrator == "gear"
     pair_args = (a.rows, a.coef, n_sys, a.pi, a.pj, a.hist, a.par, a.work, a.fn, a.ft,
-                 a.touch, a.forces, 1)  # fmt: skip
+                 a.touch, a.forces)  # fmt: skip
     cp_args = (a.g, a.start, a.tstart, a.tlist, a.forces, a.radius, a.inv_mass,
                a.inv_inertia, a.acc, a.par[step.DT], gear, True, True, a.rows, a.ref_pos,
-               a.par[step.LX], 1)  # fmt: skip
+               a.par[step.LX])  # fmt: skip
 
     def restore():
         np.copyto(a.hist, hist0)
         np.copyto(a.g, g0)
 
     return [
-        ("pair forces", lambda: (restore(), pair_forces_serial(*pair_args))),
+        ("pair forces", lambda: (restore(), pair_forces(*pair_args))),
         ("pair forces, then the walls' sums",
-         lambda: (restore(), step._pair_and_wall_forces(a, a.hist, 1))),
+         lambda: (restore(), step._pair_and_wall_forces(a, a.hist))),
         ("gather, correct and predict",
-         lambda: (restore(), step.correct_and_predict_serial(*cp_args))),
+         lambda: (restore(), step.correct_and_predict(*cp_args))),
         ("wall correction", lambda: (step.correct(a.gw, a.acc_w, a.par[step.DT], gear),
                                      step.correct(a.gs, a.acc_s, a.par[step.DT], gear))),
         ("state check", lambda: step.check_state(a.g, a.gw, a.limits)),

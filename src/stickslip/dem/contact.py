@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit, prange
+from numba import njit
 
 from stickslip.dem.space import min_image
 from stickslip.dem.threads import even_blocks
@@ -57,7 +57,11 @@ def pair_coefficients(pi, pj, radius, mass, n_sys, par, coef):
 PAIR_BLOCK = 512  # about this many pairs a block of the pair loop (threads.even_blocks)
 
 
-def _pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fn, ft, touch, forces, threads):
+# "numpy" errors (in every kernel that inlines pair_block): a division by zero gives inf
+# (then NaN forces, caught as a blow-up) instead of a check in the loop that would keep it
+# from vectorising
+@njit(cache=True, nogil=True, error_model="numpy")
+def pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fn, ft, touch, forces):
     """Forces of every listed pair; updates the histories xi. Returns the largest overlap.
 
     rows: (n, 8) the particles' rows (X, Y, VX, VY, OMEGA, RADIUS, ...; dem.system);
@@ -65,10 +69,10 @@ def _pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fn, ft, touch, forc
     vector; work: (N_WORK, P) scratch; outputs fn, ft: (P,), touch (P,) uint8: 1 if the
     pair overlaps (a pair not touching gets zero forces and xi = 0), and forces (P,
     N_FORCE_COLUMNS): the force on i (fx, fy) and ft, a row a pair, for the particles'
-    sums (`particle_force`, which reads a pair's three in one cache line); threads: the
-    kernels' thread count (numba's setting; 1 for the serial build).
+    sums (`particle_force`, which reads a pair's three in one cache line).
 
-    Block by block of about PAIR_BLOCK pairs (one parallel loop over even_blocks), two passes:
+    Block by block of about PAIR_BLOCK pairs (`pair_block`; the step loop's thread team
+    shares the blocks out, dem.step), two passes:
     the first copies what a pair reads of its two particles into `work` in list order;
     the second, branch-free, computes every pair's law and keeps the results of the
     touching ones, so that it vectorises. Each quantity is the same expression in the
@@ -76,28 +80,37 @@ def _pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fn, ft, touch, forc
     """
     n_pairs = pi.shape[0]
     worst = 0.0
-    blocks, size = even_blocks(n_pairs, PAIR_BLOCK, threads)
-    for b in prange(blocks):
-        lo = min(b * size, n_pairs)
-        hi = min(lo + size, n_pairs)
-        w = (work[DX, lo:hi], work[DY, lo:hi], work[DVX, lo:hi], work[DVY, lo:hi],
-             work[SPIN, lo:hi], work[OVERLAP, lo:hi], work[PAIR_FX, lo:hi],
-             work[PAIR_FY, lo:hi])  # fmt: skip
-        _gather_pairs(rows, pi[lo:hi], pj[lo:hi], par[LX], w)
-        outputs = (hist[lo:hi], fn[lo:hi], ft[lo:hi], touch[lo:hi])
-        _contact_law(w, coef[REACH, lo:hi], coef[DAMP_N, lo:hi], coef[DAMP_T, lo:hi],
-                     pj[lo:hi], n_sys, par, outputs)  # fmt: skip
-        overlap = w[OVERLAP]
-        block_worst = 0.0
-        for k in range(hi - lo):
-            block_worst = max(block_worst, overlap[k])
-        worst = max(worst, block_worst)
-        fx, fy = w[PAIR_FX], w[PAIR_FY]
-        for k in range(hi - lo):
-            forces[lo + k, FX] = fx[k]
-            forces[lo + k, FY] = fy[k]
-            forces[lo + k, FT] = ft[lo + k]
+    blocks, size = even_blocks(n_pairs, PAIR_BLOCK, 1)
+    for b in range(blocks):
+        worst = max(worst, pair_block(b * size, size, rows, coef, n_sys, pi, pj, hist, par,
+                                      work, fn, ft, touch, forces))  # fmt: skip
     return worst
+
+
+@njit(inline="always")
+def pair_block(lo, size, rows, coef, n_sys, pi, pj, hist, par, work, fn, ft, touch, forces):
+    """`pair_forces` on the block of pairs lo..lo+size-1 (cut at the list's end): its
+    largest overlap."""
+    n_pairs = pi.shape[0]
+    lo = min(lo, n_pairs)
+    hi = min(lo + size, n_pairs)
+    w = (work[DX, lo:hi], work[DY, lo:hi], work[DVX, lo:hi], work[DVY, lo:hi],
+         work[SPIN, lo:hi], work[OVERLAP, lo:hi], work[PAIR_FX, lo:hi],
+         work[PAIR_FY, lo:hi])  # fmt: skip
+    _gather_pairs(rows, pi[lo:hi], pj[lo:hi], par[LX], w)
+    outputs = (hist[lo:hi], fn[lo:hi], ft[lo:hi], touch[lo:hi])
+    _contact_law(w, coef[REACH, lo:hi], coef[DAMP_N, lo:hi], coef[DAMP_T, lo:hi],
+                 pj[lo:hi], n_sys, par, outputs)  # fmt: skip
+    overlap = w[OVERLAP]
+    block_worst = 0.0
+    for k in range(hi - lo):
+        block_worst = max(block_worst, overlap[k])
+    fx, fy = w[PAIR_FX], w[PAIR_FY]
+    for k in range(hi - lo):
+        forces[lo + k, FX] = fx[k]
+        forces[lo + k, FY] = fy[k]
+        forces[lo + k, FT] = ft[lo + k]
+    return block_worst
 
 
 @njit(inline="always")
@@ -153,13 +166,6 @@ def _contact_law(w, reach_k, damp_n_k, damp_t_k, pj, n_sys, par, outputs):
         fn[k] = f_n if on else 0.0
         ft[k] = f_t if on else 0.0
         hist[k] = xi if on else 0.0
-
-
-# one thread runs the serial build: a parallel region costs about a microsecond even then;
-# "numpy" errors: a division by zero gives inf (then NaN forces, caught as a blow-up)
-# instead of a check in the loop that would keep it from vectorising
-pair_forces = njit(parallel=True, cache=True, nogil=True, error_model="numpy")(_pair_forces)
-pair_forces_serial = njit(cache=True, nogil=True, error_model="numpy")(_pair_forces)
 
 
 @njit(inline="always")

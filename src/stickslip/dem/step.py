@@ -4,10 +4,12 @@ One step: predict particles and top wall, place the wall's particles on the wall
 for a neighbour-list rebuild if anything moved more than skin/2 since the last one; pair
 forces at the prediction; top-wall force = contacts + spring - pressure; gather and
 correct (free-rotating wall disks, if any, get their spins integrated the same way).
-With several threads a step runs two parallel loops, each over blocks (the pairs' gather,
-contact law and largest overlap; the particles' accelerations, correction and next
-prediction); with one, their serial builds run (a parallel region costs about 2 us even
-on one thread, 3 us on two).
+A pass over the pairs (gather, contact law, largest overlap) and one over the
+particles (accelerations, correction, next prediction) run block by block. With several
+threads the loop runs in one parallel region on a team (dem.team), one member a thread:
+each pass's blocks are shared out and the members meet at a barrier after it; member 0
+also moves the wall, spins and clock. A region a pass would cost about 3 us each on two
+threads, a tenth of a step of the paper cell.
 The callers (dem.system.System.advance, and through dem.record.produce System.record) do
 
     while steps remain:
@@ -27,13 +29,14 @@ from stickslip.dem.contact import (
     DT,
     LX,
     OMEGA,
+    PAIR_BLOCK,
     VX,
     VY,
     X,
     Y,
     body_force,
+    pair_block,
     pair_forces,
-    pair_forces_serial,
     particle_force,
 )
 from stickslip.dem.integrate import (
@@ -44,6 +47,7 @@ from stickslip.dem.integrate import (
     predict_rows,
 )
 from stickslip.dem.space import min_image, wrap
+from stickslip.dem.team import SYNC_SLOTS, barrier, rendezvous
 from stickslip.dem.threads import even_blocks
 
 OK, REBUILD, OVERLAP, NOT_FINITE, ESCAPED = range(5)
@@ -106,43 +110,52 @@ def gather_accelerations(start, tstart, tlist, forces, radius, inv_mass, inv_ine
 PARTICLE_BLOCK = 256  # about this many particles a block of the particle pass (even_blocks)
 
 
-def _correct_and_predict(g, start, tstart, tlist, forces, radius, inv_mass, inv_inertia,
-                         acc, dt, gear, correcting, predicting, rows, ref_pos, lx,
-                         threads):  # fmt: skip
-    """One pass over the system particles, block by block: (correcting) the accelerations
-    from the pair forces into acc and the correction; (predicting) the next step's
+@njit(cache=True, nogil=True)
+def correct_and_predict(g, start, tstart, tlist, forces, radius, inv_mass, inv_inertia,
+                        acc, dt, gear, correcting, predicting, rows, ref_pos,
+                        lx):  # fmt: skip
+    """One pass over the system particles, block by block (`particle_block`):
+    (correcting) the accelerations from the pair forces into acc and the correction;
+    (predicting) the next step's
     prediction and its placement in the particles' rows. Element by element the same
     arithmetic as a gather, a correction, a prediction and a placement in turn (so bit
     for bit the same). Returns the largest squared displacement of the prediction (0
     without)."""
-    h = 0.5 * dt * dt
-    inv_dt = 1.0 / dt
     n = g.shape[1]
     worst = 0.0
-    blocks, size = even_blocks(n, PARTICLE_BLOCK, threads)
-    for b in prange(blocks):
-        lo = min(b * size, n)
-        hi = min(lo + size, n)
-        deriv = derivative_rows(g, lo, hi)
-        if correcting:
-            for i in range(lo, hi):
-                acc[i, 0], acc[i, 1], acc[i, 2] = _accelerations(
-                    i, start, tstart, tlist, forces, radius, inv_mass, inv_inertia
-                )
-            correct_rows(deriv, acc.reshape(-1)[3 * lo : 3 * hi], h, gear, predicting)
-        elif predicting:
-            predict_rows(deriv, gear)
-        block_worst = 0.0
-        if predicting:
-            for i in range(lo, hi):
-                block_worst = max(block_worst, _place(i, g, rows, ref_pos, lx, inv_dt))
-        worst = max(worst, block_worst)
+    blocks, size = even_blocks(n, PARTICLE_BLOCK, 1)
+    for b in range(blocks):
+        worst = max(worst, particle_block(b * size, size, g, start, tstart, tlist, forces,
+                                          radius, inv_mass, inv_inertia, acc, dt, gear,
+                                          correcting, predicting, rows, ref_pos, lx))  # fmt: skip
     return worst
 
 
-# parallel builds for several threads, serial ones for one (see dem.contact)
-correct_and_predict = njit(parallel=True, cache=True, nogil=True)(_correct_and_predict)
-correct_and_predict_serial = njit(cache=True, nogil=True)(_correct_and_predict)
+@njit(inline="always")
+def particle_block(lo, size, g, start, tstart, tlist, forces, radius, inv_mass,
+                   inv_inertia, acc, dt, gear, correcting, predicting, rows, ref_pos,
+                   lx):  # fmt: skip
+    """`correct_and_predict` on the particles lo..lo+size-1 (cut at the last): the
+    largest squared displacement of their prediction (0 without)."""
+    n = g.shape[1]
+    lo = min(lo, n)
+    hi = min(lo + size, n)
+    deriv = derivative_rows(g, lo, hi)
+    if correcting:
+        for i in range(lo, hi):
+            acc[i, 0], acc[i, 1], acc[i, 2] = _accelerations(
+                i, start, tstart, tlist, forces, radius, inv_mass, inv_inertia
+            )
+        correct_rows(deriv, acc.reshape(-1)[3 * lo : 3 * hi], 0.5 * dt * dt, gear,
+                     predicting)  # fmt: skip
+    elif predicting:
+        predict_rows(deriv, gear)
+    block_worst = 0.0
+    if predicting:
+        inv_dt = 1.0 / dt
+        for i in range(lo, hi):
+            block_worst = max(block_worst, _place(i, g, rows, ref_pos, lx, inv_dt))
+    return block_worst
 
 
 @njit(cache=True, nogil=True)
@@ -231,31 +244,37 @@ class Arrays(NamedTuple):
 def _forces(a, hist):
     """Pair forces (updating `hist`), then the accelerations of every particle into a.acc
     and of the top wall into a.acc_w (serial kernels). Returns the largest overlap."""
-    deepest = _pair_and_wall_forces(a, hist, 1)
+    deepest = _pair_and_wall_forces(a, hist)
     gather_accelerations(a.start, a.tstart, a.tlist, a.forces, a.radius, a.inv_mass,
                          a.inv_inertia, a.acc)  # fmt: skip
     return deepest
 
 
 @njit(cache=True, nogil=True)
-def _particle_pass(a, gear, threads, correcting, predicting):
-    """`correct_and_predict` on the system particles, the parallel build (threads > 1)
-    or the serial one."""
-    args = (a.g, a.start, a.tstart, a.tlist, a.forces, a.radius, a.inv_mass,
-            a.inv_inertia, a.acc, a.par[DT], gear, correcting, predicting, a.rows, a.ref_pos,
-            a.par[LX], threads)  # fmt: skip
-    return correct_and_predict(*args) if threads > 1 else correct_and_predict_serial(*args)
+def _particle_pass(a, gear, correcting, predicting):
+    """`correct_and_predict` on the system particles."""
+    return correct_and_predict(a.g, a.start, a.tstart, a.tlist, a.forces, a.radius,
+                               a.inv_mass, a.inv_inertia, a.acc, a.par[DT], gear,
+                               correcting, predicting, a.rows, a.ref_pos,
+                               a.par[LX])  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
-def _pair_and_wall_forces(a, hist, threads):
+def _pair_and_wall_forces(a, hist):
     """Pair forces (updating `hist`), the spin accelerations of free wall disks and the
     top wall's acceleration a.acc_w; the particles' accelerations are left to the
     caller. Returns the largest overlap."""
+    deepest = pair_forces(a.rows, a.coef, a.g.shape[1], a.pi, a.pj, hist, a.par, a.work,
+                          a.fn, a.ft, a.touch, a.forces)  # fmt: skip
+    _wall_accelerations(a)
+    return deepest
+
+
+@njit(cache=True, nogil=True)
+def _wall_accelerations(a):
+    """From the pair forces: the spin accelerations of free wall disks (a.acc_s) and the
+    top wall's acceleration (a.acc_w): contacts, spring and pressure."""
     n_sys = a.g.shape[1]
-    args = (a.rows, a.coef, n_sys, a.pi, a.pj, hist, a.par, a.work, a.fn, a.ft, a.touch,
-            a.forces, threads)  # fmt: skip
-    deepest = pair_forces(*args) if threads > 1 else pair_forces_serial(*args)
     if a.gs.shape[1] > 0:
         wall_spin_accelerations(
             n_sys, a.tstart, a.tlist, a.ft, a.radius, a.inv_inertia_wall, a.acc_s
@@ -266,18 +285,25 @@ def _pair_and_wall_forces(a, hist, threads):
         drive, m_w = a.drive, a.drive[WALL_MASS]
         a.acc_w[0, 0] = (wx + drive[K_S] * (a.clock[ANCHOR] - a.gw[0, 0, 0])) / m_w
         a.acc_w[0, 1] = (wy - drive[P_FORCE]) / m_w
-    return deepest
 
 
 @njit(cache=True, nogil=True)
-def _predict(a, gear, threads, particles_done):
+def _predict(a, gear, particles_done):
     """Predict the particles (unless `particles_done`: the last correction predicted
-    them), then the clock, the top wall and the free wall spins; the largest squared
-    displacement since the rebuild (without the particles' when done: the caller has it)."""
-    dt, lx = a.par[DT], a.par[LX]
+    them), then the bodies (`_predict_bodies`); the largest squared displacement since
+    the rebuild (without the particles' when done: the caller has it)."""
     worst = 0.0
     if not particles_done:
-        worst = _particle_pass(a, gear, threads, False, True)
+        worst = _particle_pass(a, gear, False, True)
+    return max(worst, _predict_bodies(a, gear))
+
+
+@njit(cache=True, nogil=True)
+def _predict_bodies(a, gear):
+    """Predict the clock, the top wall (placing its disks) and the free wall spins; the
+    wall's squared displacement since the rebuild (0 without a wall)."""
+    dt, lx = a.par[DT], a.par[LX]
+    worst = 0.0
     a.clock[TIME] += dt
     a.clock[ANCHOR] += a.drive[V_S] * dt
     if a.top_off.shape[0] > 0:
@@ -285,7 +311,7 @@ def _predict(a, gear, threads, particles_done):
         first_top = a.pos.shape[0] - a.top_off.shape[0]
         place_wall(a.gw, a.pos, a.vel, first_top, a.top_off, lx, dt)
         gw, ref = a.gw, a.ref_wall
-        worst = max(worst, (gw[0, 0, 0] - ref[0]) ** 2 + (gw[0, 0, 1] - ref[1]) ** 2)
+        worst = (gw[0, 0, 0] - ref[0]) ** 2 + (gw[0, 0, 1] - ref[1]) ** 2
     if a.gs.shape[1] > 0:
         predict(a.gs, gear)
         n_sys = a.g.shape[1]
@@ -299,33 +325,162 @@ def advance(n_steps, mid_step, gear, threads, a):
     """Advance up to n_steps steps. Returns (status, steps_done, particle).
 
     mid_step: the prediction of the first step was already made (after a rebuild);
-    threads: the kernels' thread count (numba's setting); 1 runs the serial builds.
+    threads: the kernels' thread count (numba's setting). With several, the loop runs on
+    a team of threads in one parallel region (`_team_advance`), or on this one if the
+    team does not come together; the bits are the same either way.
     a.step and a.clock are updated in place.
     """
+    if threads > 1:
+        status, done = _team_advance(n_steps, mid_step, gear, threads, a)
+        if status != NO_TEAM:
+            return _finish(status, done, a)
+    return _serial_advance(n_steps, mid_step, gear, a)
+
+
+@njit(cache=True, nogil=True)
+def _serial_advance(n_steps, mid_step, gear, a):
+    """`advance` on this thread."""
     half_skin2 = (0.5 * a.limits[SKIN]) ** 2
     dt = a.par[DT]
     done = 0
     ahead = -1.0  # the particles' displacement when the last correction predicted them
     while done < n_steps:
         if not mid_step:
-            worst = max(ahead, _predict(a, gear, threads, ahead >= 0.0))
+            worst = max(ahead, _predict(a, gear, ahead >= 0.0))
             if worst > half_skin2:
                 return REBUILD, done, -1
         mid_step = False
-        if _pair_and_wall_forces(a, a.hist, threads) > a.limits[MAX_OVERLAP]:
+        if _pair_and_wall_forces(a, a.hist) > a.limits[MAX_OVERLAP]:
             return OVERLAP, done, _deepest(a.pos, a.radius, a.pi, a.pj, a.par[LX])
         correct(a.gw, a.acc_w, dt, gear)
         correct(a.gs, a.acc_s, dt, gear)
         # the next step's particle prediction rides on this correction, but never past
         # the last step of the call: the state between calls is at a step's end
         last = done + 1 == n_steps
-        ahead = _particle_pass(a, gear, threads, True, not last)
+        ahead = _particle_pass(a, gear, True, not last)
         if last:
             ahead = -1.0
         a.step[0] += 1
         done += 1
     bad, status = check_state(a.g, a.gw, a.limits)
     return status, done, bad
+
+
+@njit(cache=True, nogil=True)
+def _finish(status, done, a):
+    """`advance`'s return of a loop that stopped with status after `done` steps."""
+    if status == OVERLAP:
+        return OVERLAP, done, _deepest(a.pos, a.radius, a.pi, a.pj, a.par[LX])
+    if status == REBUILD:
+        return REBUILD, done, -1
+    bad, status = check_state(a.g, a.gw, a.limits)
+    return status, done, bad
+
+
+NO_TEAM = -1  # _team_advance's status when its members did not all run at once
+
+
+@njit(cache=True, nogil=True)
+def _team_advance(n_steps, mid_step, gear, threads, a):
+    """`advance`'s loop in one parallel region, a member a thread (dem.team): returns
+    (status, steps done) with status OK (all done), REBUILD, OVERLAP or NO_TEAM (nothing
+    done: run the loop a region a pass)."""
+    sync = np.zeros(SYNC_SLOTS, np.int64)
+    worst = np.zeros(threads + 1)  # each member's largest displacement, then the wall's
+    deepest = np.zeros(threads)  # each member's largest overlap
+    result = np.zeros(2, np.int64)
+    _team(n_steps, mid_step, gear, threads, a, sync, worst, deepest, result)
+    return result[0], result[1]
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def _team(n_steps, mid_step, gear, threads, a, sync, worst, deepest, result):
+    for t in prange(threads):  # (one type for t: numba types the loop twice)
+        _member(np.int64(t), threads, n_steps, mid_step, gear, a, sync, worst, deepest,
+                result)  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def _member(t, size, n_steps, mid_step, gear, a, sync, worst, deepest, result):
+    """Member t of `size`: `advance`'s loop, every pass on the member's share of the
+    blocks, member 0 also the wall, spins and clock; the members meet after each pass
+    and take every decision on what all of them wrote before it. Member 0 writes
+    (status, steps done) into result."""
+    if not rendezvous(sync, size):
+        result[0] = NO_TEAM
+        return
+    half_skin2 = (0.5 * a.limits[SKIN]) ** 2
+    dt = a.par[DT]
+    done = 0
+    status = OK
+    ahead = False  # the last correction predicted the particles and member 0 the bodies
+    while done < n_steps:
+        if not mid_step:
+            if not ahead:
+                worst[t] = _particle_share(a, gear, t, size, False, True)
+                if t == 0:
+                    worst[size] = _predict_bodies(a, gear)
+                barrier(sync, size)
+            if worst.max() > half_skin2:
+                status = REBUILD
+                break
+        mid_step = False
+        deepest[t] = _pair_share(a, t, size)
+        barrier(sync, size)
+        if t == 0:
+            _wall_accelerations(a)
+        if deepest.max() > a.limits[MAX_OVERLAP]:
+            status = OVERLAP
+            break
+        if t == 0:
+            correct(a.gw, a.acc_w, dt, gear)
+            correct(a.gs, a.acc_s, dt, gear)
+        last = done + 1 == n_steps
+        worst[t] = _particle_share(a, gear, t, size, True, not last)
+        if t == 0:
+            worst[size] = 0.0 if last else _predict_bodies(a, gear)
+            a.step[0] += 1
+        ahead = not last
+        done += 1
+        barrier(sync, size)
+    if t == 0:
+        result[0], result[1] = status, done
+
+
+@njit(inline="always")
+def _share(n, target, t, size):
+    """(first block, end block, block size) of member t of `size` in a pass over n items
+    split by even_blocks (the same blocks, hence the same bits, as the parallel loop)."""
+    blocks, block = even_blocks(n, target, size)
+    per = blocks // size
+    return t * per, (t + 1) * per, block
+
+
+@njit(cache=True, nogil=True, error_model="numpy")  # as contact.pair_forces
+def _pair_share(a, t, size):
+    """Member t's blocks of the pair pass (`contact.pair_block`): their largest overlap."""
+    first, end, block = _share(a.pi.shape[0], PAIR_BLOCK, t, size)
+    deepest = 0.0
+    for b in range(first, end):
+        deepest = max(deepest, pair_block(b * block, block, a.rows, a.coef, a.g.shape[1],
+                                          a.pi, a.pj, a.hist, a.par, a.work, a.fn, a.ft,
+                                          a.touch, a.forces))  # fmt: skip
+    return deepest
+
+
+@njit(cache=True, nogil=True)
+def _particle_share(a, gear, t, size, correcting, predicting):
+    """Member t's blocks of the particle pass (`particle_block`): the largest squared
+    displacement of their prediction."""
+    first, end, block = _share(a.g.shape[1], PARTICLE_BLOCK, t, size)
+    worst = 0.0
+    for b in range(first, end):
+        worst = max(worst, particle_block(b * block, block, a.g, a.start, a.tstart,
+                                          a.tlist, a.forces, a.radius, a.inv_mass,
+                                          a.inv_inertia, a.acc, a.par[DT], gear,
+                                          correcting, predicting, a.rows, a.ref_pos,
+                                          a.par[LX]))  # fmt: skip
+    return worst
 
 
 @njit(cache=True, nogil=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import threading
 
 import numba
 
@@ -26,15 +27,17 @@ def engine_threads(threads: int, n_sys: int) -> int:
 
 
 def set_threads(threads: int, n_sys: int) -> int:
-    """Set the kernels' thread count to engine_threads(threads, n_sys) (returned)."""
+    """Set the kernels' thread count to engine_threads(threads, n_sys) (returned), for
+    the calling thread: numba's setting is a thread's own (a Dask worker's threads each
+    have theirs)."""
     want = engine_threads(threads, n_sys)
-    if _THREADS.get("set") != want:  # numba.get_num_threads() itself costs tens of us
+    if getattr(_SET, "threads", None) != want:  # numba.get_num_threads() costs tens of us
         numba.set_num_threads(want)
-        _THREADS["set"] = want
+        _SET.threads = want
     return want
 
 
-_THREADS: dict[str, int] = {}
+_SET = threading.local()
 
 
 # numba.njit through the module: dem.semantic_sources counts a module that imports njit
