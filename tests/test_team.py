@@ -3,15 +3,19 @@ together, and the step loop on it, which gives the bits of one thread."""
 
 import re
 
+import h5py
 import numba
 import numpy as np
 import pytest
 from numba import njit, prange
 
 from stickslip.dem import step
+from stickslip.dem.system import System
 from stickslip.dem.team import ARRIVED, POISON, SYNC_SLOTS, barrier, rendezvous
 from stickslip.errors import InstabilityError
+from stickslip.run import simulate
 from test_engine import gas
+from test_run import tiny
 
 two_threads = pytest.mark.skipif(
     numba.config.NUMBA_NUM_THREADS < 2, reason="numba runs one thread on this machine"
@@ -96,3 +100,34 @@ def test_a_blow_up_on_the_team_stops_at_the_step_and_particle_of_one_thread():
         messages.append(str(err.value))
     assert re.match(r"unstable at step [1-9]\d*: an overlap larger than max_overlap", messages[0])
     assert messages[0] == messages[1]
+
+
+@two_threads
+def test_a_sheared_run_on_two_threads_is_the_run_of_one(tmp_path):
+    """The whole protocol (relaxation, shear under the spring, production through
+    dem.record) with a top wall of free-spinning disks: every dataset of the run file is
+    the same on one thread and on the team, which member 0's wall work and the blocks
+    of a small cell (one short, one empty) would break."""
+    cfg = tiny(wall_rotation="free", samples=60)
+    team = System.from_config(cfg.replace(threads=2))
+    team.advance(5)
+    assert step._team_advance(20, False, True, 2, team._arrays())[0] != step.NO_TEAM
+    files = [simulate(cfg.replace(threads=t), tmp_path / f"t{t}.h5", progress=False)
+             for t in (1, 2)]  # fmt: skip
+    data = [datasets(path) for path in files]
+    assert data[0].keys() == data[1].keys() and any("wall" in name for name in data[0])
+    for name, values in data[0].items():
+        np.testing.assert_array_equal(values, data[1][name], err_msg=name)
+
+
+def datasets(path):
+    """Every dataset of a run file but its parameters (which name the thread count)."""
+    found = {}
+
+    def grab(name, obj):
+        if isinstance(obj, h5py.Dataset) and not name.startswith("parameters"):
+            found[name] = obj[()]
+
+    with h5py.File(path, "r") as h5:
+        h5.visititems(grab)
+    return found

@@ -325,12 +325,12 @@ def advance(n_steps, mid_step, gear, threads, a):
     """Advance up to n_steps steps. Returns (status, steps_done, particle).
 
     mid_step: the prediction of the first step was already made (after a rebuild);
-    threads: the kernels' thread count (numba's setting). With several, the loop runs on
-    a team of threads in one parallel region (`_team_advance`), or on this one if the
-    team does not come together; the bits are the same either way.
+    threads: the kernels' thread count (numba's setting, dem.threads.set_threads). With
+    several, the loop runs on a team of threads in one parallel region (`_team_advance`),
+    or on this one if the team does not come together; the bits are the same either way.
     a.step and a.clock are updated in place.
     """
-    if threads > 1:
+    if threads > 1 and n_steps > 0:
         status, done = _team_advance(n_steps, mid_step, gear, threads, a)
         if status != NO_TEAM:
             return _finish(status, done, a)
@@ -384,7 +384,7 @@ NO_TEAM = -1  # _team_advance's status when its members did not all run at once
 def _team_advance(n_steps, mid_step, gear, threads, a):
     """`advance`'s loop in one parallel region, a member a thread (dem.team): returns
     (status, steps done) with status OK (all done), REBUILD, OVERLAP or NO_TEAM (nothing
-    done: run the loop a region a pass)."""
+    done: run the loop on this thread)."""
     sync = np.zeros(SYNC_SLOTS, np.int64)
     worst = np.zeros(threads + 1)  # each member's largest displacement, then the wall's
     deepest = np.zeros(threads)  # each member's largest overlap
@@ -421,7 +421,7 @@ def _member(t, size, n_steps, mid_step, gear, a, sync, worst, deepest, result):
                 if t == 0:
                     worst[size] = _predict_bodies(a, gear)
                 barrier(sync, size)
-            if worst.max() > half_skin2:
+            if _largest(worst) > half_skin2:
                 status = REBUILD
                 break
         mid_step = False
@@ -429,7 +429,7 @@ def _member(t, size, n_steps, mid_step, gear, a, sync, worst, deepest, result):
         barrier(sync, size)
         if t == 0:
             _wall_accelerations(a)
-        if deepest.max() > a.limits[MAX_OVERLAP]:
+        if _largest(deepest) > a.limits[MAX_OVERLAP]:
             status = OVERLAP
             break
         if t == 0:
@@ -445,6 +445,16 @@ def _member(t, size, n_steps, mid_step, gear, a, sync, worst, deepest, result):
         barrier(sync, size)
     if t == 0:
         result[0], result[1] = status, done
+
+
+@njit(inline="always")
+def _largest(values):
+    """max(...max(values[0], values[1])..., values[-1]): a NaN after the first is passed
+    over, as the serial loop's max(particles, wall) passes over a NaN wall."""
+    largest = values[0]
+    for k in range(1, values.shape[0]):
+        largest = max(largest, values[k])
+    return largest
 
 
 @njit(inline="always")

@@ -10,10 +10,10 @@ the phases of a step instead.
             ... phase ...; barrier(sync, threads); ... phase ...
 
 The barrier spins on atomics (LLVM's seq_cst: what a member wrote before it is seen by
-every member after it). A member that waits for the others without end would hang the
-run, so the rendezvous gives up after a bounded wait, and then every member does: the
-caller falls back to one region a loop (numba may run the members one after the other,
-as it does for a loop inside another parallel region).
+every member after it), then yields its core. A member that waits for the others without
+end would hang the run, so the rendezvous gives up after a bounded wait, and then every
+member does: the caller runs the loop on its own thread (numba may run the members one
+after the other, as it does for a loop inside another parallel region).
 """
 
 from __future__ import annotations

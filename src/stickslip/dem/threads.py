@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import threading
 
 import numba
 
@@ -29,15 +28,11 @@ def engine_threads(threads: int, n_sys: int) -> int:
 def set_threads(threads: int, n_sys: int) -> int:
     """Set the kernels' thread count to engine_threads(threads, n_sys) (returned), for
     the calling thread: numba's setting is a thread's own (a Dask worker's threads each
-    have theirs)."""
+    have theirs). Set on every call (2 us), so that a change made elsewhere cannot leave
+    the step loop's team (dem.team) more members than numba has threads."""
     want = engine_threads(threads, n_sys)
-    if getattr(_SET, "threads", None) != want:  # numba.get_num_threads() costs tens of us
-        numba.set_num_threads(want)
-        _SET.threads = want
+    numba.set_num_threads(want)
     return want
-
-
-_SET = threading.local()
 
 
 # numba.njit through the module: dem.semantic_sources counts a module that imports njit
