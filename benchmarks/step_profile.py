@@ -53,10 +53,10 @@ def kernels(system):
     n_sys = a.g.shape[1]
     gear = system.cfg.integrator == "gear"
     pair_args = (a.rows, a.coef, n_sys, a.pi, a.pj, a.hist, a.par, a.work, a.fn, a.ft,
-                 a.touch, a.forces)  # fmt: skip
+                 a.touch, a.forces, 0, 1)  # fmt: skip
     cp_args = (a.g, a.start, a.tstart, a.tlist, a.forces, a.radius, a.inv_mass,
                a.inv_inertia, a.acc, a.par[step.DT], gear, True, True, a.rows, a.ref_pos,
-               a.par[step.LX])  # fmt: skip
+               a.par[step.LX], 0, 1)  # fmt: skip
 
     def restore():
         np.copyto(a.hist, hist0)

@@ -20,7 +20,7 @@ import math
 from numba import njit
 
 from stickslip.dem.space import min_image
-from stickslip.dem.threads import even_blocks
+from stickslip.dem.threads import block_share
 
 # indices into the parameter vector of the kernels
 K_N, K_T, G0, G1, GT_RATIO, MU, MU_WALL, DT, LX, RESCALE_DASHPOT = range(10)
@@ -61,7 +61,8 @@ PAIR_BLOCK = 512  # about this many pairs a block of the pair loop (threads.even
 # (then NaN forces, caught as a blow-up) instead of a check in the loop that would keep it
 # from vectorising
 @njit(cache=True, nogil=True, error_model="numpy")
-def pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fn, ft, touch, forces):
+def pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fn, ft, touch, forces,
+                member, members):  # fmt: skip
     """Forces of every listed pair; updates the histories xi. Returns the largest overlap.
 
     rows: (n, 8) the particles' rows (X, Y, VX, VY, OMEGA, RADIUS, ...; dem.system);
@@ -69,19 +70,19 @@ def pair_forces(rows, coef, n_sys, pi, pj, hist, par, work, fn, ft, touch, force
     vector; work: (N_WORK, P) scratch; outputs fn, ft: (P,), touch (P,) uint8: 1 if the
     pair overlaps (a pair not touching gets zero forces and xi = 0), and forces (P,
     N_FORCE_COLUMNS): the force on i (fx, fy) and ft, a row a pair, for the particles'
-    sums (`particle_force`, which reads a pair's three in one cache line).
+    sums (`particle_force`, which reads a pair's three in one cache line); member of
+    members: the share of the blocks to compute (0 of 1: all; the step loop's thread
+    team shares them out, dem.step).
 
-    Block by block of about PAIR_BLOCK pairs (`pair_block`; the step loop's thread team
-    shares the blocks out, dem.step), two passes:
+    Block by block of about PAIR_BLOCK pairs (`pair_block`), two passes:
     the first copies what a pair reads of its two particles into `work` in list order;
     the second, branch-free, computes every pair's law and keeps the results of the
     touching ones, so that it vectorises. Each quantity is the same expression in the
     same order as a pair-by-pair loop evaluates, so the bits are those of one.
     """
-    n_pairs = pi.shape[0]
     worst = 0.0
-    blocks, size = even_blocks(n_pairs, PAIR_BLOCK, 1)
-    for b in range(blocks):
+    first, end, size = block_share(pi.shape[0], PAIR_BLOCK, member, members)
+    for b in range(first, end):
         worst = max(worst, pair_block(b * size, size, rows, coef, n_sys, pi, pj, hist, par,
                                       work, fn, ft, touch, forces))  # fmt: skip
     return worst

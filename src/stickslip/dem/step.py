@@ -29,13 +29,11 @@ from stickslip.dem.contact import (
     DT,
     LX,
     OMEGA,
-    PAIR_BLOCK,
     VX,
     VY,
     X,
     Y,
     body_force,
-    pair_block,
     pair_forces,
     particle_force,
 )
@@ -48,7 +46,7 @@ from stickslip.dem.integrate import (
 )
 from stickslip.dem.space import min_image, wrap
 from stickslip.dem.team import SYNC_SLOTS, barrier, rendezvous
-from stickslip.dem.threads import even_blocks
+from stickslip.dem.threads import block_share
 
 OK, REBUILD, OVERLAP, NOT_FINITE, ESCAPED = range(5)
 
@@ -112,19 +110,19 @@ PARTICLE_BLOCK = 256  # about this many particles a block of the particle pass (
 
 @njit(cache=True, nogil=True)
 def correct_and_predict(g, start, tstart, tlist, forces, radius, inv_mass, inv_inertia,
-                        acc, dt, gear, correcting, predicting, rows, ref_pos,
-                        lx):  # fmt: skip
-    """One pass over the system particles, block by block (`particle_block`):
+                        acc, dt, gear, correcting, predicting, rows, ref_pos, lx, member,
+                        members):  # fmt: skip
+    """One pass over the system particles (member of members: that share of the blocks;
+    0 of 1 for all), block by block (`particle_block`):
     (correcting) the accelerations from the pair forces into acc and the correction;
     (predicting) the next step's
     prediction and its placement in the particles' rows. Element by element the same
     arithmetic as a gather, a correction, a prediction and a placement in turn (so bit
     for bit the same). Returns the largest squared displacement of the prediction (0
     without)."""
-    n = g.shape[1]
     worst = 0.0
-    blocks, size = even_blocks(n, PARTICLE_BLOCK, 1)
-    for b in range(blocks):
+    first, end, size = block_share(g.shape[1], PARTICLE_BLOCK, member, members)
+    for b in range(first, end):
         worst = max(worst, particle_block(b * size, size, g, start, tstart, tlist, forces,
                                           radius, inv_mass, inv_inertia, acc, dt, gear,
                                           correcting, predicting, rows, ref_pos, lx))  # fmt: skip
@@ -251,12 +249,12 @@ def _forces(a, hist):
 
 
 @njit(cache=True, nogil=True)
-def _particle_pass(a, gear, correcting, predicting):
-    """`correct_and_predict` on the system particles."""
+def _particle_pass(a, gear, correcting, predicting, member, members):
+    """`correct_and_predict` on the system particles (member's share of members)."""
     return correct_and_predict(a.g, a.start, a.tstart, a.tlist, a.forces, a.radius,
                                a.inv_mass, a.inv_inertia, a.acc, a.par[DT], gear,
-                               correcting, predicting, a.rows, a.ref_pos,
-                               a.par[LX])  # fmt: skip
+                               correcting, predicting, a.rows, a.ref_pos, a.par[LX],
+                               member, members)  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
@@ -264,10 +262,17 @@ def _pair_and_wall_forces(a, hist):
     """Pair forces (updating `hist`), the spin accelerations of free wall disks and the
     top wall's acceleration a.acc_w; the particles' accelerations are left to the
     caller. Returns the largest overlap."""
-    deepest = pair_forces(a.rows, a.coef, a.g.shape[1], a.pi, a.pj, hist, a.par, a.work,
-                          a.fn, a.ft, a.touch, a.forces)  # fmt: skip
+    deepest = _pair_pass(a, hist, 0, 1)
     _wall_accelerations(a)
     return deepest
+
+
+@njit(cache=True, nogil=True)
+def _pair_pass(a, hist, member, members):
+    """`contact.pair_forces` on member's share of members of the pairs (updating hist):
+    their largest overlap."""
+    return pair_forces(a.rows, a.coef, a.g.shape[1], a.pi, a.pj, hist, a.par, a.work,
+                       a.fn, a.ft, a.touch, a.forces, member, members)  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
@@ -294,7 +299,7 @@ def _predict(a, gear, particles_done):
     the rebuild (without the particles' when done: the caller has it)."""
     worst = 0.0
     if not particles_done:
-        worst = _particle_pass(a, gear, False, True)
+        worst = _particle_pass(a, gear, False, True, 0, 1)
     return max(worst, _predict_bodies(a, gear))
 
 
@@ -348,22 +353,21 @@ def _serial_advance(n_steps, mid_step, gear, a):
         if not mid_step:
             worst = max(ahead, _predict(a, gear, ahead >= 0.0))
             if worst > half_skin2:
-                return REBUILD, done, -1
+                return _finish(REBUILD, done, a)
         mid_step = False
         if _pair_and_wall_forces(a, a.hist) > a.limits[MAX_OVERLAP]:
-            return OVERLAP, done, _deepest(a.pos, a.radius, a.pi, a.pj, a.par[LX])
+            return _finish(OVERLAP, done, a)
         correct(a.gw, a.acc_w, dt, gear)
         correct(a.gs, a.acc_s, dt, gear)
         # the next step's particle prediction rides on this correction, but never past
         # the last step of the call: the state between calls is at a step's end
         last = done + 1 == n_steps
-        ahead = _particle_pass(a, gear, True, not last)
+        ahead = _particle_pass(a, gear, True, not last, 0, 1)
         if last:
             ahead = -1.0
         a.step[0] += 1
         done += 1
-    bad, status = check_state(a.g, a.gw, a.limits)
-    return status, done, bad
+    return _finish(OK, done, a)
 
 
 @njit(cache=True, nogil=True)
@@ -417,7 +421,7 @@ def _member(t, size, n_steps, mid_step, gear, a, sync, worst, deepest, result):
     while done < n_steps:
         if not mid_step:
             if not ahead:
-                worst[t] = _particle_share(a, gear, t, size, False, True)
+                worst[t] = _particle_pass(a, gear, False, True, t, size)
                 if t == 0:
                     worst[size] = _predict_bodies(a, gear)
                 barrier(sync, size)
@@ -425,7 +429,7 @@ def _member(t, size, n_steps, mid_step, gear, a, sync, worst, deepest, result):
                 status = REBUILD
                 break
         mid_step = False
-        deepest[t] = _pair_share(a, t, size)
+        deepest[t] = _pair_pass(a, a.hist, t, size)
         barrier(sync, size)
         if t == 0:
             _wall_accelerations(a)
@@ -436,7 +440,7 @@ def _member(t, size, n_steps, mid_step, gear, a, sync, worst, deepest, result):
             correct(a.gw, a.acc_w, dt, gear)
             correct(a.gs, a.acc_s, dt, gear)
         last = done + 1 == n_steps
-        worst[t] = _particle_share(a, gear, t, size, True, not last)
+        worst[t] = _particle_pass(a, gear, True, not last, t, size)
         if t == 0:
             worst[size] = 0.0 if last else _predict_bodies(a, gear)
             a.step[0] += 1
@@ -455,42 +459,6 @@ def _largest(values):
     for k in range(1, values.shape[0]):
         largest = max(largest, values[k])
     return largest
-
-
-@njit(inline="always")
-def _share(n, target, t, size):
-    """(first block, end block, block size) of member t of `size` in a pass over n items
-    split by even_blocks (the same blocks, hence the same bits, as the parallel loop)."""
-    blocks, block = even_blocks(n, target, size)
-    per = blocks // size
-    return t * per, (t + 1) * per, block
-
-
-@njit(cache=True, nogil=True, error_model="numpy")  # as contact.pair_forces
-def _pair_share(a, t, size):
-    """Member t's blocks of the pair pass (`contact.pair_block`): their largest overlap."""
-    first, end, block = _share(a.pi.shape[0], PAIR_BLOCK, t, size)
-    deepest = 0.0
-    for b in range(first, end):
-        deepest = max(deepest, pair_block(b * block, block, a.rows, a.coef, a.g.shape[1],
-                                          a.pi, a.pj, a.hist, a.par, a.work, a.fn, a.ft,
-                                          a.touch, a.forces))  # fmt: skip
-    return deepest
-
-
-@njit(cache=True, nogil=True)
-def _particle_share(a, gear, t, size, correcting, predicting):
-    """Member t's blocks of the particle pass (`particle_block`): the largest squared
-    displacement of their prediction."""
-    first, end, block = _share(a.g.shape[1], PARTICLE_BLOCK, t, size)
-    worst = 0.0
-    for b in range(first, end):
-        worst = max(worst, particle_block(b * block, block, a.g, a.start, a.tstart,
-                                          a.tlist, a.forces, a.radius, a.inv_mass,
-                                          a.inv_inertia, a.acc, a.par[DT], gear,
-                                          correcting, predicting, a.rows, a.ref_pos,
-                                          a.par[LX]))  # fmt: skip
-    return worst
 
 
 @njit(cache=True, nogil=True)

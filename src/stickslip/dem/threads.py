@@ -47,3 +47,13 @@ def even_blocks(n, target, threads):
     one, left one thread idle a sixth of the pass)."""
     count = -(-max(-(-n // target), 1) // threads) * threads
     return count, max(-(-n // count), 1)
+
+
+@numba.njit(cache=True, nogil=True)
+def block_share(n, target, member, members):
+    """(first block, end block, block size) of `member` of `members` in a pass over n
+    items split by even_blocks (members = 1: every block; the same blocks, hence the same
+    bits, however the pass is shared)."""
+    count, size = even_blocks(n, target, members)
+    per = count // members
+    return member * per, (member + 1) * per, size
