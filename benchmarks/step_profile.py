@@ -97,10 +97,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--state", type=Path, help="time the cell of this run checkpoint")
     args = ap.parse_args()
+    if args.reps < 1 or args.repeats < 1:
+        ap.error("--reps and --repeats must be >= 1")
     system = checkpointed_cell(args.state) if args.state else sheared_paper_cell(50000)
     system.cfg = system.cfg.replace(threads=1)
     system.advance(100)
-    whole = best_us(lambda: system.advance(20), args.reps // 20, args.repeats) / 20
+    whole = best_us(lambda: system.advance(20), max(1, args.reps // 20), args.repeats) / 20
     n_rebuilds = rebuilds(system)
     rows = [(name, best_us(call, args.reps, args.repeats), 1.0) for name, call in kernels(system)]
     rows.append(("neighbour-list rebuild", best_us(system.rebuild, 20, args.repeats),

@@ -391,6 +391,22 @@ def test_study_resumes_with_other_run_options(reference, client):
         run_study(type(spec)(**{**spec.__dict__, "base": other}), out, client=client)
 
 
+def test_study_moved_as_its_journal_resumes_elsewhere(reference, client, tmp_path):
+    """journal.log and spec.json are the whole study: copied to a fresh folder (another
+    machine), it goes on to more trials without running a finished one again."""
+    spec, out, table = reference
+    moved = tmp_path / "moved"
+    moved.mkdir()
+    for name in ("journal.log", "spec.json"):
+        (moved / name).write_bytes((out / name).read_bytes())
+    more = run_study(spec, moved, trials=7, client=client, plots=False)
+    same = ["number", "k_s", "pressure", *STATISTICS, "objective"]
+    pd.testing.assert_frame_equal(more[same].iloc[:6], table[same])
+    assert more["status"].iloc[6] == "complete"
+    ran = {p.name for p in (moved / "trials").glob("*.h5")}
+    assert ran == {"trial-00006-seed-1.h5"}  # only the new trial ran here
+
+
 def _complete_trials(out):
     path = out / "trials.csv"
     if not path.exists():
