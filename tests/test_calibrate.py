@@ -377,12 +377,14 @@ def test_finished_study_runs_nothing_and_other_spec_is_refused(reference, client
 
 def test_study_resumes_with_other_run_options(reference, client):
     """The base's skin and threads are run options: a study saved with other values (or,
-    as before they were left out, with them in its fingerprint) is the same study."""
+    as before they were left out, with them in its fingerprint) is the same study; so is
+    one saved before a config key was added (config.ADDED_KEYS) at the key's old value."""
     spec, out, table = reference
     faster = dataclasses.replace(spec.base, skin=spec.base.skin / 2, threads=2)
     respec = type(spec)(**{**spec.__dict__, "base": faster})
     old_style = json.loads((out / "spec.json").read_text())
     old_style["base"] |= {"skin": 0.1, "threads": 1, "snapshot_every": 0}
+    del old_style["base"]["relax_wall_speed"]  # saved before the key existed
     (out / "spec.json").write_text(json.dumps(old_style))
     # opened as the same study (refused before), and a finished one: nothing runs
     pd.testing.assert_frame_equal(run_study(respec, out, client=client, plots=False), table)

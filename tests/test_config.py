@@ -18,7 +18,8 @@ CHANGED = dict(
     k_n=math.pi**2 / 1.9, k_t_over_k_n=5 / 7, restitution=0.55, damping="kondic",
     gamma_t_over_gamma_n=0.4, coulomb_rescale="spring_dashpot", mu=0.6, mu_wall=1.5,
     pressure=0.0225, k_s=math.pi**2 / 2 / 333, v_s=1.7e-3, dt=0.01, integrator="verlet",
-    skin=0.15, threads=2, relax_ratio=3e-4, relax_max_steps=12_000, prepare_steps=700,
+    skin=0.15, threads=2, relax_ratio=3e-4, relax_max_steps=12_000, relax_wall_speed=0.04,
+    prepare_steps=700,
     discard_steps=70, samples=321, sample_every=7, frame_every=3, checkpoint_every=11,
     snapshot_every=5,
     max_overlap=0.2, preparation="frictionless",
@@ -81,3 +82,19 @@ def test_default_dt_is_stable_and_damping_none_is_unbounded():
     assert stable_dt(Config()) >= Config().dt
     assert stable_dt(Config()) == pytest.approx(0.042, rel=0.02)  # docs/physics.md: a margin of 2
     assert stable_dt(Config(damping="none")) == math.inf
+
+
+def test_relax_wall_speed_is_refused_below_the_integrators_bound():
+    """The wall's drag p Lx / v damps its velocity at p Lx / (v m_w): Gear needs that rate
+    times dt below 0.30, so the paper cell (p Lx = 0.7, m_w = 32, dt = 0.02) needs v >=
+    0.7 * 0.02 / (0.30 * 32) = 1.458e-3 d/tau_c; a negative speed is refused too."""
+    assert Config(relax_wall_speed=1.46e-3).relax_wall_speed == 1.46e-3
+    with pytest.raises(ConfigError, match=r"'relax_wall_speed' = 0.00145 is too small .* "
+                                          r"use >= 0.00146$"):  # fmt: skip
+        Config(relax_wall_speed=1.45e-3)
+    lighter = dict(top_wall_mass=3.2, relax_wall_speed=1.45e-2)  # a tenth of the mass
+    with pytest.raises(ConfigError, match=r"use >= 0.0146$"):
+        Config(**lighter)
+    assert Config(**(lighter | {"integrator": "verlet"})).integrator == "verlet"  # c dt < 2
+    with pytest.raises(ConfigError, match=r"'relax_wall_speed' = -1.0 must be >= 0"):
+        Config(relax_wall_speed=-1.0)

@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from stickslip.config import Config, collision_time
+from stickslip.config import Config, collision_time, relax_drag
 from stickslip.dem.damping import gamma_coefficients
 from stickslip.dem.neighbors import MAX_HALF_NEIGHBORS
 from stickslip.dem.packing import random_placement
@@ -399,6 +399,56 @@ def test_spring_force_is_k_s_times_stretch():
     assert w.spring_force == pytest.approx(0.3 * (w.anchor - w.x), rel=1e-14)
     assert w.anchor == pytest.approx(3.0 + 0.01 * 500 * cfg.dt, rel=1e-12)
     assert w.ax == pytest.approx(w.spring_force / 2.0, rel=1e-6)
+
+
+@pytest.mark.parametrize("integrator", ["gear", "verlet"])
+def test_wall_drag_gives_the_terminal_descent_of_a_damped_piston(integrator):
+    """A free top wall (mass M) under the pressure force F = p Lx and the drag -c v_y:
+    v_y(t) = -(F / c) (1 - exp(-c t / M)), y(t) = y0 - (F / c) (t - M/c (1 - exp(-c t/M))),
+    the terminal speed F / c; no drag is free fall."""
+    cfg = Config(box_width=LX, top_wall_particles=WALL, threads=1, pressure=0.02, k_s=0.0,
+                 top_wall_mass=2.0, integrator=integrator, relax_wall_speed=0.05)  # fmt: skip
+    force, mass = cfg.pressure * LX, 2.0
+    c = relax_drag(cfg)
+    assert c == pytest.approx(force / 0.05)
+    s = System(cfg, np.array([[1.0, 1.0], [3.0, 300.0]]), [0.5, 0.5], [SYSTEM, TOP])
+    s.wall_drag = c
+    n = 2000
+    s.advance(n)
+    t, rate = n * cfg.dt, c / mass  # t = 40 tau_c, 2.9 relaxation times M / c
+    v = -(force / c) * (1 - math.exp(-rate * t))
+    y = 300.0 - (force / c) * (t - (1 - math.exp(-rate * t)) / rate)
+    order = 1e-7 if integrator == "gear" else 1e-4  # Verlet: O(dt^2) in the damped term
+    assert s.wall.vy == pytest.approx(v, rel=order)
+    assert s.wall.y == pytest.approx(y, rel=order)
+    assert -s.wall.vy < 0.05
+    assert s.wall.ay == pytest.approx(-force / mass * math.exp(-rate * t), rel=order)
+    s.wall_drag = 0.0  # off: free fall from here, a = -F / M
+    s.advance(100)
+    assert s.wall.ay == pytest.approx(-force / mass, rel=1e-12)
+
+
+def test_wall_drag_keeps_a_loose_bed_from_being_slammed():
+    """Relaxing a fresh (loose) cell at five times the paper's pressure: without the drag
+    the falling wall drives the bed into the bottom wall so fast that an overlap exceeds
+    max_overlap; with it, the wall never descends faster than relax_wall_speed, and the
+    bed settles (E_k / E_p below 1e-3)."""
+    cfg = Config(n_particles=60, box_width=8.0, top_wall_particles=7, threads=1,
+                 pressure=0.1, relax_wall_speed=0.05)  # fmt: skip
+    slammed = System.from_config(cfg)
+    with pytest.raises(InstabilityError, match="an overlap larger than max_overlap"):
+        slammed.advance(6000)
+    s = System.from_config(cfg)
+    s.wall_drag = relax_drag(cfg)
+    descent, settled = 0.0, False
+    for _ in range(2000):  # at most 4e4 steps
+        s.advance(20)
+        descent = max(descent, -s.wall.vy)
+        ek, ep = s.energies()
+        if ek < 1e-3 * ep:
+            settled = True
+            break
+    assert settled and 0.03 < descent <= 0.05
 
 
 @pytest.mark.slow

@@ -155,6 +155,8 @@ def test_demo_run_file_reads_like_ours(tmp_path):
             simulate(cfg, path, resume=True, progress=False, engine=engine)
     with pytest.raises(StickslipError, match="wall_rotation"):
         backend.LammpsSystem.from_config(cfg.replace(wall_rotation="free"))
+    with pytest.raises(StickslipError, match="relax_wall_speed is not supported"):
+        backend.LammpsSystem.from_config(cfg.replace(relax_wall_speed=0.05))
 
 
 def test_missing_lammps_says_how_to_install(monkeypatch):

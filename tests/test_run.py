@@ -434,16 +434,19 @@ def test_a_run_killed_while_its_file_was_created_starts_again_on_resume(tmp_path
 
 
 def test_sidecars_from_before_a_config_key_was_added_stay_valid(tmp_path):
-    """A run's rows sidecar written before `preparation` existed (its identity lacks the
-    key) is used by a run of preparation = "standard", not by one of "frictionless"."""
+    """A run's rows sidecar written before `preparation` and `relax_wall_speed` existed
+    (its identity lacks the keys) is used by a run of preparation = "standard" without
+    the wall's drag, not by one of "frictionless" or with the drag."""
     from stickslip.config import RUN_OPTIONS
     from stickslip.measures.strided import identity
 
     cfg = tiny().to_dict()  # older sidecars lack the run options too (snapshot_every)
-    kept = {k: v for k, v in cfg.items() if k not in ("samples", *RUN_OPTIONS, "preparation")}
+    kept = {k: v for k, v in cfg.items()
+            if k not in ("samples", *RUN_OPTIONS, "preparation", "relax_wall_speed")}
     older = json.dumps(kept, sort_keys=True)
     assert identity(cfg | {"preparation": "standard"}) == older
     assert identity(cfg | {"preparation": "frictionless"}) != older
+    assert identity(cfg | {"relax_wall_speed": 0.05}) != older
 
 
 def test_sidecars_from_before_the_skin_became_a_run_option_stay_valid(tmp_path):
@@ -475,3 +478,58 @@ def test_a_relaxation_cut_at_its_step_limit_is_a_one_line_warning(tmp_path, caps
     assert main(args) == 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"stickslip: warning: {tmp_path / 'c.h5'}: the ")
+
+
+def test_wall_drag_relaxes_a_high_pressure_bed_and_is_off_once_the_spring_pulls(tmp_path):
+    """At five times the paper's pressure the fresh bed is slammed into the bottom wall
+    without the drag (the run stops, naming the overlap); with relax_wall_speed it
+    relaxes, and the drag acts while relaxing only; a run killed while relaxing resumes
+    as if never killed (the protocol sets the drag again: it is not part of the state)."""
+    from stickslip.run import Simulation
+
+    cfg = tiny(pressure=0.1, relax_max_steps=40000)
+    with pytest.raises(InstabilityError, match="max_overlap"):
+        simulate(cfg, tmp_path / "slammed.h5", progress=False)
+    sim = Simulation(cfg.replace(relax_wall_speed=0.05), tmp_path / "run.h5", progress=False)
+    sim.start()
+    drag = []
+    relax = sim._relax
+    sim._phases["relax"] = lambda: (relax(), drag.append(sim.system.wall_drag))
+    path = sim.run()
+    assert drag == [pytest.approx(0.1 * 8.0 / 0.05)] and sim.system.wall_drag == 0.0
+    with open_run(path) as run:
+        relaxed = run.phases[0]
+        assert 0 < relaxed["last_step"] - relaxed["first_step"] < 40000  # settled, not cut
+    dragged = cfg.replace(relax_wall_speed=0.05, checkpoint_every=5)
+    assert 5 * 10 < relaxed["last_step"] - relaxed["first_step"]  # checkpoints while relaxing
+    killed = tmp_path / "killed.h5"
+    changed = TINY | {"pressure": 0.1, "relax_max_steps": 40000, "relax_wall_speed": 0.05,
+                      "checkpoint_every": 5}  # fmt: skip
+    script = RELAX_KILLER.format(cfg=changed)
+    proc = subprocess.run([sys.executable, "-c", script, str(killed)], capture_output=True)
+    assert proc.returncode == 9, proc.stderr.decode()
+    _, meta = load_checkpoint(checkpoint_path(killed))
+    assert meta["progress"]["phase"] == 0  # killed while relaxing
+    simulate(dragged, killed, resume=True, progress=False)
+    whole = simulate(dragged, tmp_path / "whole.h5", progress=False)
+    a, b = all_datasets(whole), all_datasets(killed)
+    assert a.keys() == b.keys()
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+RELAX_KILLER = """
+import os, sys
+from stickslip.config import Config
+from stickslip.dem.system import System
+from stickslip.run import simulate
+cfg = Config(**{cfg!r})
+advance, calls = System.advance, []
+def advance_then_die(self, n):
+    advance(self, n)
+    calls.append(n)
+    if len(calls) == 40:  # 4000 steps into the relaxation, past checkpoints
+        os._exit(9)
+System.advance = advance_then_die
+simulate(cfg, sys.argv[1], progress=False)
+"""

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import tomli_w
 
-from stickslip.dem.damping import DAMPINGS, fastest_contact_mode
+from stickslip.dem.damping import DAMPINGS, STABLE_DAMPING, fastest_contact_mode
 from stickslip.dem.damping import stable_dt as _mode_stable_dt
 from stickslip.errors import ConfigError
 
@@ -51,6 +51,7 @@ GROUPS = {
     "protocol": (
         "relax_ratio",
         "relax_max_steps",
+        "relax_wall_speed",
         "prepare_steps",
         "discard_steps",
         "samples",
@@ -98,6 +99,7 @@ class Config:
     # protocol
     relax_ratio: float = 1e-5  # relaxation ends when E_k / E_p drops below this
     relax_max_steps: int = 2_000_000
+    relax_wall_speed: float = 0.0  # d / tau_c; > 0: a drag slows the top wall while relaxing
     prepare_steps: int = 600_000  # shearing before production
     discard_steps: int = 30_000
     samples: int = 300_000  # production samples
@@ -150,6 +152,10 @@ _FIELDS = {f.name: f for f in fields(Config)}
 # skin neither: every touching pair is listed whatever it is, and a listed pair not
 # touching adds exact zeros; tests/test_engine.py checks the bits).
 RUN_OPTIONS = ("threads", "skin", "snapshot_every")
+# Config keys added after runs, sidecars and studies were first saved, with the value that
+# gives what was saved before them: a saved config that lacks one is read with it, and
+# identities leave it out at that value, so what was saved earlier stays valid.
+ADDED_KEYS = {"preparation": "standard", "relax_wall_speed": 0.0}
 
 
 def physics(cfg: Config, *, ignore: tuple[str, ...] = ()) -> dict:
@@ -344,6 +350,17 @@ def _checks(cfg: Config):
     yield "skin", 0 < cfg.skin <= 1, "must lie in (0, 1] d"
     yield "threads", cfg.threads >= 0, "must be >= 0"
     yield "relax_ratio", cfg.relax_ratio > 0, "must be positive"
+    yield "relax_wall_speed", cfg.relax_wall_speed >= 0, "must be >= 0 (0: no drag)"
+    if cfg.relax_wall_speed > 0 and cfg.integrator in STABLE_DAMPING and top_wall_mass(cfg) > 0:
+        # the drag damps the wall's velocity at c / m_w: stable for c dt / m_w below the bound
+        slowest = cfg.pressure * cfg.box_width * cfg.dt / (
+            STABLE_DAMPING[cfg.integrator] * top_wall_mass(cfg))
+        yield (
+            "relax_wall_speed",
+            cfg.relax_wall_speed >= slowest,
+            f"is too small for integrator '{cfg.integrator}' at dt = {cfg.dt:g}: the wall's "
+            f"drag would damp it faster than the integrator is stable; use >= {slowest:.3g}",
+        )
     for key in ("relax_max_steps", "prepare_steps", "discard_steps", "samples"):
         yield key, getattr(cfg, key) >= 0, "must be >= 0"
     for key in ("sample_every", "frame_every", "checkpoint_every"):
@@ -383,6 +400,19 @@ def damped_mode(cfg: Config) -> float:
     return fastest_contact_mode(cfg.damping, cfg.restitution, cfg.k_n, collision_time(cfg),
                                 cfg.gamma_t_over_gamma_n, cfg.large_diameter**2,
                                 cfg.wall_rotation == "free")  # fmt: skip
+
+
+def relax_drag(cfg: Config) -> float:
+    """Drag coefficient (m / tau_c) on the top wall's y velocity while relaxing: the
+    wall's speed under the pressure alone tends to relax_wall_speed (0: none)."""
+    if cfg.relax_wall_speed <= 0:
+        return 0.0
+    return cfg.pressure * cfg.box_width / cfg.relax_wall_speed
+
+
+def top_wall_mass(cfg: Config) -> float:
+    """Mass of the top wall (m): top_wall_mass, or its disks' (small disks of mass 1)."""
+    return cfg.top_wall_mass or float(cfg.top_wall_particles)
 
 
 def collision_time(cfg: Config) -> float:

@@ -3,7 +3,8 @@
 Phases, in order (each recorded in the run file with its first and last step):
   relax       pressure on, spring end held still, until E_k/E_p < relax_ratio
               (checked every RELAX_CHECK steps; at most relax_max_steps); with
-              preparation = "frictionless" without friction (mu = mu_wall = 0)
+              preparation = "frictionless" without friction (mu = mu_wall = 0); with
+              relax_wall_speed > 0 the top wall's descent is slowed by a drag
   prepare     the spring end moves at v_s: prepare_steps steps of shearing
   discard     discard_steps more steps
   production  `samples` samples, one every sample_every steps; the wall series at every
@@ -35,7 +36,7 @@ from tqdm import tqdm
 
 from stickslip.backends import made_by_lammps
 from stickslip.checkpoint import load_checkpoint, save_checkpoint
-from stickslip.config import Config, from_dict, same_physics
+from stickslip.config import Config, from_dict, relax_drag, same_physics
 from stickslip.dem import record
 from stickslip.dem.system import System
 from stickslip.dem.threads import engine_threads, usable_cores
@@ -215,6 +216,8 @@ class Simulation:
     def _relax(self) -> None:
         cfg, system = self.cfg, self.system
         system.drive_speed = 0.0
+        if cfg.relax_wall_speed:
+            system.wall_drag = relax_drag(cfg)
         system.set_friction(cfg.preparation != "frictionless")
         with self._bar(None) as bar:
             while self.at.phase_steps < cfg.relax_max_steps:
@@ -240,6 +243,8 @@ class Simulation:
 
     def _shear(self, total: int) -> None:
         self.system.drive_speed = self.cfg.v_s
+        if self.cfg.relax_wall_speed:
+            self.system.wall_drag = 0.0
         chunk = self.cfg.sample_every * 100
         with self._bar(total) as bar:
             while self.at.phase_steps < total:

@@ -166,6 +166,9 @@ class LammpsSystem:
         if cfg.wall_rotation != "locked":
             raise StickslipError(f"wall_rotation = {cfg.wall_rotation!r} is not supported "
                                  "by --engine lammps (its wall disks never spin)")  # fmt: skip
+        if cfg.relax_wall_speed:
+            raise StickslipError("relax_wall_speed is not supported by --engine lammps "
+                                 "(use 0, or the stickslip engine)")  # fmt: skip
         self.cfg = cfg
         radii = np.asarray(radii, float)
         masses = (2 * radii) ** 2 if masses is None else np.asarray(masses, float)

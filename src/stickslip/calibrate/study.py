@@ -25,7 +25,7 @@ import pandas as pd
 
 from stickslip.calibrate.objective import objective, statistics
 from stickslip.calibrate.spec import STATISTICS, Spec, SpecError, trial_config
-from stickslip.config import RUN_OPTIONS, Config, from_dict
+from stickslip.config import ADDED_KEYS, RUN_OPTIONS, Config, from_dict
 from stickslip.distributed import dask_client, run_trial_seed
 from stickslip.errors import ConfigError, StickslipError
 
@@ -134,10 +134,12 @@ def _canonical(fingerprint: dict) -> str:
 
 def _saved_fingerprint(path: Path) -> str | None:
     """A study's saved spec fingerprint without the base's run options (studies saved
-    before they were left out of the fingerprint kept them); None if unreadable."""
+    before they were left out of the fingerprint kept them) and with the config keys
+    added since at their old values; None if unreadable."""
     try:
         saved = json.loads(path.read_text())
-        saved["base"] = {k: v for k, v in saved["base"].items() if k not in RUN_OPTIONS}
+        saved["base"] = ADDED_KEYS | {k: v for k, v in saved["base"].items()
+                                      if k not in RUN_OPTIONS}  # fmt: skip
     except (ValueError, TypeError, KeyError, AttributeError):
         return None
     return _canonical(saved)

@@ -21,10 +21,12 @@ ENGINE_REVISION = 1
 # d36942ca3a0d8cbc: before the blocks were sized evenly for the threads (the same arithmetic);
 # 148ce427e7bcd09b: while threads.py (which sizes them) counted as a kernel module;
 # 11b183e3b22b13d0: before the threads ran the step loop as a team (the same arithmetic);
-# 85fded43424a7482: before the team's shares and the serial passes were one loop each
+# 85fded43424a7482: before the team's shares and the serial passes were one loop each;
+# ee4f6214cd403325: before the top wall's drag (relax_wall_speed; none: the same arithmetic)
 EQUIVALENT_BUILDS = frozenset({
     "3661077ace61f8f5", "c0a43e67f3360f82", "d7dbf827951f30f0", "200b8c9e2370244a",
     "d36942ca3a0d8cbc", "148ce427e7bcd09b", "11b183e3b22b13d0", "85fded43424a7482",
+    "ee4f6214cd403325",
 })  # fmt: skip
 SEMANTIC_MODULES = ("damping.py",)  # no kernel, but it sets the kernels' coefficients
 

@@ -225,6 +225,9 @@ class Arrays(NamedTuple):
     drive: np.ndarray  # P_FORCE, K_S, V_S, WALL_MASS
     clock: np.ndarray  # TIME, ANCHOR
     limits: np.ndarray  # MAX_OVERLAP, SKIN, Y_LOW, Y_MARGIN
+    # (1,) drag coefficient on the top wall's y velocity (force per d / tau_c): a setting
+    # of the protocol while relaxing (relax_wall_speed), not part of the state; 0: none
+    drag: np.ndarray
     # (P,) outputs of the last force evaluation (and `forces` below)
     fn: np.ndarray
     ft: np.ndarray
@@ -278,7 +281,7 @@ def _pair_pass(a, hist, member, members):
 @njit(cache=True, nogil=True)
 def _wall_accelerations(a):
     """From the pair forces: the spin accelerations of free wall disks (a.acc_s) and the
-    top wall's acceleration (a.acc_w): contacts, spring and pressure."""
+    top wall's acceleration (a.acc_w): contacts, spring, pressure and drag."""
     n_sys = a.g.shape[1]
     if a.gs.shape[1] > 0:
         wall_spin_accelerations(
@@ -289,7 +292,10 @@ def _wall_accelerations(a):
         wx, wy = body_force(first_top, a.pos.shape[0], a.tstart, a.tlist, a.forces)
         drive, m_w = a.drive, a.drive[WALL_MASS]
         a.acc_w[0, 0] = (wx + drive[K_S] * (a.clock[ANCHOR] - a.gw[0, 0, 0])) / m_w
-        a.acc_w[0, 1] = (wy - drive[P_FORCE]) / m_w
+        fy = wy - drive[P_FORCE]
+        if a.drag[0] != 0.0:
+            fy -= a.drag[0] * a.gw[1, 0, 1] / a.par[DT]
+        a.acc_w[0, 1] = fy / m_w
 
 
 @njit(cache=True, nogil=True)

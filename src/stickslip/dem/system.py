@@ -158,6 +158,7 @@ class System:
         wall_mass = cfg.top_wall_mass or float(self.cell.masses[ft:].sum())
         self.par = contact_parameters(cfg)
         self.drive = np.array([cfg.pressure * cfg.box_width, cfg.k_s, 0.0, wall_mass or 1.0])
+        self.drag = np.zeros(1)
         self.clock = np.array([0.0, self.gw[0, 0, 0] if n_top else 0.0])
         self.step = np.zeros(1, np.int64)
         has_bottom = bool(np.any(self.cell.kind == BOTTOM))
@@ -261,6 +262,16 @@ class System:
     @drive_speed.setter
     def drive_speed(self, v: float) -> None:
         self.drive[step.V_S] = v
+
+    @property
+    def wall_drag(self) -> float:
+        """Drag coefficient c on the top wall's y velocity (force -c v_y; units m /
+        tau_c); 0: none. A setting, like the thread count: not part of state()."""
+        return float(self.drag[0])
+
+    @wall_drag.setter
+    def wall_drag(self, c: float) -> None:
+        self.drag[0] = c
 
     def attach_spring(self, stretch: float = 0.0) -> None:
         """Put the spring's end at the wall's x (zero stretch), or `stretch` (d) ahead of

@@ -28,7 +28,7 @@ import pandas as pd
 
 from ..aside import Aside
 from ..checkpoint import atomic_replace
-from ..config import RUN_OPTIONS
+from ..config import ADDED_KEYS, RUN_OPTIONS
 from ..frame import Cell, Frame
 from .networks import system_contacts
 from .pipeline import COLUMNS, frame_diagrams, frame_measures, pair_measures, warm_up
@@ -204,11 +204,6 @@ def row_aside(first: Frame, frame: Frame) -> np.ndarray:
     """In the second process: the row of frame `first` against `frame`."""
     cell = _ASIDE["cell"]
     return pair_row(cell, measured(cell, first), measured(cell, frame))
-
-
-# Config keys added after sidecars were first written, with the value that gives the runs
-# made before them: left out of the identity at that value, so those sidecars stay valid.
-ADDED_KEYS = {"preparation": "standard"}
 
 
 def identity(config: dict) -> str:
