@@ -156,7 +156,8 @@ def test_demo_run_file_reads_like_ours(tmp_path):
     with pytest.raises(StickslipError, match="wall_rotation"):
         backend.LammpsSystem.from_config(cfg.replace(wall_rotation="free"))
     with pytest.raises(StickslipError, match="relax_wall_speed is not supported"):
-        backend.LammpsSystem.from_config(cfg.replace(relax_wall_speed=0.05))
+        simulate(cfg.replace(relax_wall_speed=0.05), tmp_path / "drag.h5", progress=False,
+                 engine="lammps")  # fmt: skip
 
 
 def test_missing_lammps_says_how_to_install(monkeypatch):

@@ -24,6 +24,7 @@ class Engine(Protocol):
 
     cell: Cell
     drive_speed: float  # the spring end's speed, d / tau_c (0 while relaxing)
+    wall_drag: float  # drag on the top wall's y velocity, m / tau_c (relax_wall_speed)
 
     @property
     def version(self) -> str:

@@ -216,8 +216,7 @@ class Simulation:
     def _relax(self) -> None:
         cfg, system = self.cfg, self.system
         system.drive_speed = 0.0
-        if cfg.relax_wall_speed:
-            system.wall_drag = relax_drag(cfg)
+        system.wall_drag = relax_drag(cfg)
         system.set_friction(cfg.preparation != "frictionless")
         with self._bar(None) as bar:
             while self.at.phase_steps < cfg.relax_max_steps:
@@ -243,8 +242,7 @@ class Simulation:
 
     def _shear(self, total: int) -> None:
         self.system.drive_speed = self.cfg.v_s
-        if self.cfg.relax_wall_speed:
-            self.system.wall_drag = 0.0
+        self.system.wall_drag = 0.0
         chunk = self.cfg.sample_every * 100
         with self._bar(total) as bar:
             while self.at.phase_steps < total:

@@ -166,9 +166,6 @@ class LammpsSystem:
         if cfg.wall_rotation != "locked":
             raise StickslipError(f"wall_rotation = {cfg.wall_rotation!r} is not supported "
                                  "by --engine lammps (its wall disks never spin)")  # fmt: skip
-        if cfg.relax_wall_speed:
-            raise StickslipError("relax_wall_speed is not supported by --engine lammps "
-                                 "(use 0, or the stickslip engine)")  # fmt: skip
         self.cfg = cfg
         radii = np.asarray(radii, float)
         masses = (2 * radii) ** 2 if masses is None else np.asarray(masses, float)
@@ -299,6 +296,17 @@ class LammpsSystem:
     def attach_spring(self) -> None:
         """Put the spring's end at the wall's x (zero stretch)."""
         self._set_anchor(self.wall.x, self._vs)
+
+    @property
+    def wall_drag(self) -> float:
+        """No drag on the top wall here (relax_wall_speed is not supported)."""
+        return 0.0
+
+    @wall_drag.setter
+    def wall_drag(self, c: float) -> None:
+        if c:
+            raise StickslipError("relax_wall_speed is not supported with --engine lammps; "
+                                 "use the stickslip engine")  # fmt: skip
 
     def set_friction(self, on: bool) -> None:
         """Friction as configured; a frictionless preparation is not supported here."""
