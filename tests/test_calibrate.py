@@ -391,6 +391,15 @@ def test_study_resumes_with_other_run_options(reference, client):
     other = dataclasses.replace(spec.base, mu=spec.base.mu * 1.1)
     with pytest.raises(SpecError, match="another spec"):
         run_study(type(spec)(**{**spec.__dict__, "base": other}), out, client=client)
+    saved = (out / "spec.json").read_text()
+    dragged = json.loads(saved)
+    dragged["base"]["relax_wall_speed"] = 0.05  # saved with an added key away from its default
+    (out / "spec.json").write_text(json.dumps(dragged))
+    try:
+        with pytest.raises(SpecError, match="another spec"):
+            run_study(respec, out, client=client)
+    finally:
+        (out / "spec.json").write_text(saved)
 
 
 def test_study_moved_as_its_journal_resumes_elsewhere(reference, client, tmp_path):

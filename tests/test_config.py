@@ -7,7 +7,17 @@ import tomllib
 
 import pytest
 
-from stickslip.config import GROUPS, Config, from_dict, load, load_preset, stable_dt
+from stickslip.config import (
+    GROUPS,
+    Config,
+    from_dict,
+    load,
+    load_preset,
+    stable_dt,
+    top_wall_mass,
+)
+from stickslip.dem.step import WALL_MASS
+from stickslip.dem.system import System
 from stickslip.errors import ConfigError
 
 # every field away from its default (a field the TOML dropped would come back as the
@@ -84,17 +94,26 @@ def test_default_dt_is_stable_and_damping_none_is_unbounded():
     assert stable_dt(Config(damping="none")) == math.inf
 
 
-def test_relax_wall_speed_is_refused_below_the_integrators_bound():
-    """The wall's drag p Lx / v damps its velocity at p Lx / (v m_w): Gear needs that rate
-    times dt below 0.30, so the paper cell (p Lx = 0.7, m_w = 32, dt = 0.02) needs v >=
-    0.7 * 0.02 / (0.30 * 32) = 1.458e-3 d/tau_c; a negative speed is refused too."""
-    assert Config(relax_wall_speed=1.46e-3).relax_wall_speed == 1.46e-3
-    with pytest.raises(ConfigError, match=r"'relax_wall_speed' = 0.00145 is too small .* "
-                                          r"use >= 0.00146$"):  # fmt: skip
-        Config(relax_wall_speed=1.45e-3)
-    lighter = dict(top_wall_mass=3.2, relax_wall_speed=1.45e-2)  # a tenth of the mass
-    with pytest.raises(ConfigError, match=r"use >= 0.0146$"):
+def test_relax_wall_speed_is_refused_below_half_the_integrators_bound():
+    """The wall's drag p Lx / v damps its velocity at p Lx / (v m_w): with Gear that rate
+    times dt may be half the 0.30 bound, so the paper cell (p Lx = 0.7, m_w = 32 disks of
+    mass 1, dt = 0.02) needs v >= 0.7 * 0.02 / (0.15 * 32) = 2.917e-3 d/tau_c, and
+    stable_dt is the largest dt both checks accept; a negative speed is refused too."""
+    assert top_wall_mass(Config()) == System.from_config(Config(n_particles=200, box_width=35.0)
+                                                         ).drive[WALL_MASS] == 32.0  # fmt: skip
+    assert Config(relax_wall_speed=2.92e-3).relax_wall_speed == 2.92e-3
+    with pytest.raises(ConfigError, match=r"'relax_wall_speed' = 0.0029 is too small .* "
+                                          r"use >= 0.00292$"):  # fmt: skip
+        Config(relax_wall_speed=2.9e-3)
+    lighter = dict(top_wall_mass=3.2, relax_wall_speed=2.9e-2)  # a tenth of the mass
+    with pytest.raises(ConfigError, match=r"use >= 0.0292$"):
         Config(**lighter)
-    assert Config(**(lighter | {"integrator": "verlet"})).integrator == "verlet"  # c dt < 2
+    assert Config(**(lighter | {"integrator": "verlet"})).integrator == "verlet"  # c dt < 1
+    slow = Config.unchecked(relax_wall_speed=2e-3)
+    limit = stable_dt(slow)
+    assert limit == pytest.approx(0.5 * 0.30 * 32 * 2e-3 / 0.7) and limit < stable_dt(Config())
+    assert Config(relax_wall_speed=2e-3, dt=limit).dt == limit
+    with pytest.raises(ConfigError, match="'relax_wall_speed' = 0.002 is too small"):
+        Config(relax_wall_speed=2e-3, dt=1.01 * limit)
     with pytest.raises(ConfigError, match=r"'relax_wall_speed' = -1.0 must be >= 0"):
         Config(relax_wall_speed=-1.0)

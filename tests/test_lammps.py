@@ -155,9 +155,11 @@ def test_demo_run_file_reads_like_ours(tmp_path):
             simulate(cfg, path, resume=True, progress=False, engine=engine)
     with pytest.raises(StickslipError, match="wall_rotation"):
         backend.LammpsSystem.from_config(cfg.replace(wall_rotation="free"))
-    with pytest.raises(StickslipError, match="relax_wall_speed is not supported"):
-        simulate(cfg.replace(relax_wall_speed=0.05), tmp_path / "drag.h5", progress=False,
-                 engine="lammps")  # fmt: skip
+    for key, value in (("relax_wall_speed", 0.05), ("preparation", "frictionless")):
+        with pytest.raises(StickslipError, match=f"{key} = .* is not supported by --engine"):
+            simulate(cfg.replace(**{key: value}), tmp_path / "refused.h5", progress=False,
+                     engine="lammps")  # fmt: skip
+        assert not (tmp_path / "refused.h5").exists()  # refused before the file is made
 
 
 def test_missing_lammps_says_how_to_install(monkeypatch):

@@ -106,9 +106,10 @@ def test_a_blow_up_on_the_team_stops_at_the_step_and_particle_of_one_thread():
 def test_a_sheared_run_on_two_threads_is_the_run_of_one(tmp_path):
     """The whole protocol (relaxation, shear under the spring, production through
     dem.record) with a top wall of free-spinning disks: every dataset of the run file is
-    the same on one thread and on the team, which member 0's wall work and the blocks
-    of a small cell (one short, one empty) would break."""
-    cfg = tiny(wall_rotation="free", samples=60)
+    the same on one thread and on the team, which member 0's wall work (with the wall's
+    drag while relaxing) and the blocks of a small cell (one short, one empty) would
+    break."""
+    cfg = tiny(wall_rotation="free", samples=60, relax_wall_speed=0.05)
     team = System.from_config(cfg.replace(threads=2))
     team.advance(5)
     assert step._team_advance(20, False, True, 2, team._arrays())[0] != step.NO_TEAM

@@ -156,6 +156,9 @@ RUN_OPTIONS = ("threads", "skin", "snapshot_every")
 # gives what was saved before them: a saved config that lacks one is read with it, and
 # identities leave it out at that value, so what was saved earlier stays valid.
 ADDED_KEYS = {"preparation": "standard", "relax_wall_speed": 0.0}
+# The wall's drag (relax_wall_speed) may damp its velocity at half the integrator's bound:
+# the bound is that of a free damped mode, and the wall also rests on damped contacts.
+DRAG_MARGIN = 0.5
 
 
 def physics(cfg: Config, *, ignore: tuple[str, ...] = ()) -> dict:
@@ -336,7 +339,7 @@ def _checks(cfg: Config):
     yield "integrator", cfg.integrator in ("gear", "verlet"), "must be 'gear' or 'verlet'"
     if _has_damped_mode(cfg):
         mode = damped_mode(cfg)
-        limit = stable_dt(cfg)
+        limit = _mode_stable_dt(cfg.integrator, mode)
         yield (
             "dt",
             cfg.dt <= limit,
@@ -351,13 +354,11 @@ def _checks(cfg: Config):
     yield "threads", cfg.threads >= 0, "must be >= 0"
     yield "relax_ratio", cfg.relax_ratio > 0, "must be positive"
     yield "relax_wall_speed", cfg.relax_wall_speed >= 0, "must be >= 0 (0: no drag)"
-    if cfg.relax_wall_speed > 0 and cfg.integrator in STABLE_DAMPING and top_wall_mass(cfg) > 0:
-        # the drag damps the wall's velocity at c / m_w: stable for c dt / m_w below the bound
-        slowest = cfg.pressure * cfg.box_width * cfg.dt / (
-            STABLE_DAMPING[cfg.integrator] * top_wall_mass(cfg))
+    if _drag_stable_dt(cfg) < math.inf:
+        slowest = cfg.relax_wall_speed * cfg.dt / _drag_stable_dt(cfg)
         yield (
             "relax_wall_speed",
-            cfg.relax_wall_speed >= slowest,
+            cfg.dt <= _drag_stable_dt(cfg),
             f"is too small for integrator '{cfg.integrator}' at dt = {cfg.dt:g}: the wall's "
             f"drag would damp it faster than the integrator is stable; use >= {slowest:.3g}",
         )
@@ -375,15 +376,26 @@ def _checks(cfg: Config):
 
 
 def stable_dt(cfg: Config) -> float:
-    """The largest dt (tau_c) at which cfg's integrator is stable with its damping: the
-    check that refuses "'dt' = ... is too large for integrator ... with this damping"
-    accepts exactly dt <= stable_dt(cfg) (docs/physics.md, stability). It does not
-    depend on cfg.dt, so it also serves a Config.unchecked. inf where no damped mode
-    bounds dt (damping = "none") or the values it needs are invalid (other checks
-    refuse those). validate also needs dt <= collision_time(cfg) / 10."""
-    if not _has_damped_mode(cfg):
+    """The largest dt (tau_c) at which cfg's integrator is stable with its damping and
+    the wall's drag: the checks that refuse "'dt' = ... is too large for integrator ...
+    with this damping" and "'relax_wall_speed' = ... is too small" accept exactly dt <=
+    stable_dt(cfg) (docs/physics.md, stability). It does not depend on cfg.dt, so it
+    also serves a Config.unchecked. inf where nothing bounds dt (damping = "none", no
+    drag) or the values it needs are invalid (other checks refuse those). validate also
+    needs dt <= collision_time(cfg) / 10."""
+    limit = _drag_stable_dt(cfg)
+    if _has_damped_mode(cfg):
+        limit = min(limit, _mode_stable_dt(cfg.integrator, damped_mode(cfg)))
+    return limit
+
+
+def _drag_stable_dt(cfg: Config) -> float:
+    """The largest dt at which the wall's drag damps its velocity (at c / m_w) within
+    DRAG_MARGIN of the integrator's bound; inf without a drag."""
+    drag = relax_drag(cfg)
+    if drag <= 0 or cfg.integrator not in STABLE_DAMPING or top_wall_mass(cfg) <= 0:
         return math.inf
-    return _mode_stable_dt(cfg.integrator, damped_mode(cfg))
+    return DRAG_MARGIN * STABLE_DAMPING[cfg.integrator] * top_wall_mass(cfg) / drag
 
 
 def _has_damped_mode(cfg: Config) -> bool:
@@ -404,7 +416,9 @@ def damped_mode(cfg: Config) -> float:
 
 def relax_drag(cfg: Config) -> float:
     """Drag coefficient (m / tau_c) on the top wall's y velocity while relaxing: the
-    wall's speed under the pressure alone tends to relax_wall_speed (0: none)."""
+    wall's speed under the pressure alone tends to relax_wall_speed (0: none). It decides
+    trajectories from outside the engine's kernels: a change of it needs ENGINE_REVISION
+    bumped (stickslip.dem)."""
     if cfg.relax_wall_speed <= 0:
         return 0.0
     return cfg.pressure * cfg.box_width / cfg.relax_wall_speed

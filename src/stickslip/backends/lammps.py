@@ -166,6 +166,11 @@ class LammpsSystem:
         if cfg.wall_rotation != "locked":
             raise StickslipError(f"wall_rotation = {cfg.wall_rotation!r} is not supported "
                                  "by --engine lammps (its wall disks never spin)")  # fmt: skip
+        for key, unsupported in (("relax_wall_speed", cfg.relax_wall_speed != 0),
+                                 ("preparation", cfg.preparation == "frictionless")):
+            if unsupported:  # refused before a run file exists
+                raise StickslipError(f"{key} = {getattr(cfg, key)!r} is not supported by "
+                                     "--engine lammps; use the stickslip engine")  # fmt: skip
         self.cfg = cfg
         radii = np.asarray(radii, float)
         masses = (2 * radii) ** 2 if masses is None else np.asarray(masses, float)
