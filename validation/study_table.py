@@ -31,8 +31,9 @@ LABELS = {"box_width": "Lx (d)", "top_wall_spacing": "top-wall spacing (d)",
           "top_wall_mass": "top-wall mass (x)", "gamma_t_over_gamma_n": "gamma_t/gamma_n",
           "wall_rotation": "wall rotation", "rate": "slips per 1e4 tau_c",
           "peak_vx": "median peak v_x", "v_fine": "v_f", "force_drop": "mean drop",
-          "duration": "mean duration (tau_c)", "y_jump_fraction": "y-jump fraction"}  # fmt: skip
-FORMATS = {"rate": "{:.1f}", "peak_vx": "{:.2e}", "v_fine": "{:.1e}", "force_drop": "{:.3f}",
+          "duration": "mean duration (tau_c)", "y_jump_fraction": "y-jump fraction",
+          "v_s": "v_s (x)", "pressure": "p (x)", "k_s": "k_s (x)", "restitution": "e"}  # fmt: skip
+FORMATS = {"rate": "{:.1f}", "peak_vx": "{:.2e}", "v_fine": "{:.1e}", "force_drop": "{:.1e}",
            "duration": "{:.0f}", "y_jump_fraction": "{:.2f}", "objective": "{:.2f}"}  # fmt: skip
 
 
