@@ -354,11 +354,12 @@ def _checks(cfg: Config):
     yield "threads", cfg.threads >= 0, "must be >= 0"
     yield "relax_ratio", cfg.relax_ratio > 0, "must be positive"
     yield "relax_wall_speed", cfg.relax_wall_speed >= 0, "must be >= 0 (0: no drag)"
-    if _drag_stable_dt(cfg) < math.inf:
-        slowest = cfg.relax_wall_speed * cfg.dt / _drag_stable_dt(cfg)
+    drag_dt = _drag_stable_dt(cfg)
+    if drag_dt < math.inf:
+        slowest = cfg.relax_wall_speed * cfg.dt / drag_dt
         yield (
             "relax_wall_speed",
-            cfg.dt <= _drag_stable_dt(cfg),
+            cfg.dt <= drag_dt,
             f"is too small for integrator '{cfg.integrator}' at dt = {cfg.dt:g}: the wall's "
             f"drag would damp it faster than the integrator is stable; use >= {slowest:.3g}",
         )
