@@ -2,12 +2,15 @@
 folder.
 
     python validation/study_table.py DIR [--first N] [--plots OUT --spec SPEC.toml]
+    python validation/study_table.py DIR --confirm
 
 One row per finished trial of DIR/trials.csv (from trial N on): its parameters (a
 scale-form one as its multiplier), the six statistics, the objective, and the steps its
 first seed's relaxation took (analysis.relaxation_steps; 2,000,000 is the paper preset's
 relax_max_steps: the bed was cut there, still settling), then a line with the study's
 best trial.
+--confirm prints instead the table of DIR/confirm.csv (`stickslip calibrate --confirm`):
+one row per confirmed trial, each statistic pooled over its seeds +- the standard error.
 --plots also writes the study's plots (stickslip.calibrate.plots) into OUT, from a copy
 of its journal, so it is safe while the study runs.
 """
@@ -84,6 +87,26 @@ def markdown(out: Path, first: int = 0) -> str:
     return "\n".join(lines)
 
 
+def confirm_markdown(out: Path) -> str:
+    """The Markdown table of DIR/confirm.csv: pooled statistics +- their standard errors."""
+    try:
+        table = pd.read_csv(out / "confirm.csv")
+    except FileNotFoundError:
+        return f"{out}: no confirm.csv (run stickslip calibrate --confirm K)"
+    columns = ["trial", "seeds", "study objective", "pooled objective", "slips"]
+    columns += [LABELS[s] for s in STATISTICS]
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    for row in table.to_dict("records"):
+        values = [str(row["number"]), str(row["seeds"]), cell(row["study_objective"], "{:.2f}"),
+                  cell(row["objective"], "{:.2f}"), cell(row["slips"], "{:.0f}")]  # fmt: skip
+        for s in STATISTICS:
+            fmt = FORMATS[s]
+            se = row[f"{s}_se"]
+            values.append(cell(row[s], fmt) + ("" if math.isnan(se) else " +- " + fmt.format(se)))
+        lines.append("| " + " | ".join(values) + " |")
+    return "\n".join(lines)
+
+
 def plots(out: Path, spec_path: Path, into: Path) -> list[Path]:
     """The study's plots into `into`, read from a copy of its journal."""
     import optuna
@@ -111,7 +134,11 @@ def main() -> None:
     ap.add_argument("--first", type=int, default=0, help="the first trial shown")
     ap.add_argument("--plots", type=Path, metavar="OUT", help="also the plots, into OUT")
     ap.add_argument("--spec", type=Path, help="the study's spec (with --plots)")
+    ap.add_argument("--confirm", action="store_true", help="the table of DIR/confirm.csv")
     args = ap.parse_args()
+    if args.confirm:
+        print(confirm_markdown(args.dir))
+        return
     if args.plots and not args.spec:
         ap.error("--plots needs --spec")
     print(markdown(args.dir, args.first))
