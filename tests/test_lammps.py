@@ -75,6 +75,20 @@ def test_contact_forces_at_step_0_equal_ours(bed, damping):
 
 
 @needs_lammps
+def test_a_drag_or_no_friction_set_on_a_made_system_is_refused(bed):
+    cfg, *state = bed
+    system = backend.LammpsSystem(cfg, *state)
+    system.wall_drag = 0.0  # none: what the protocol sets while shearing
+    assert system.wall_drag == 0.0
+    with pytest.raises(StickslipError, match="wall_drag = 1.5 is not supported by --engine"):
+        system.wall_drag = 1.5
+    with pytest.raises(StickslipError, match="preparation = 'frictionless' is not supported"):
+        system.set_friction(False)
+    system.set_friction(True)  # friction as configured: accepted
+    system.close()
+
+
+@needs_lammps
 def test_stored_contacts_are_the_forces_lammps_applied(bed):
     cfg, *state = bed
     system = backend.LammpsSystem(cfg, *state)

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from study_table import first_run  # this folder's (the script's folder is on sys.path)
 
-from stickslip.calibrate.study import run_path
 from stickslip.events import SlipDetection
 from stickslip.store.reader import open_run
 
@@ -40,7 +40,7 @@ def study_runs(out: Path) -> dict[str, Path]:
     """The first seed's run file of every complete trial of the study in `out`."""
     table = pd.read_csv(out / "trials.csv")
     done = table[table["status"] == "complete"]
-    return {f"trial {n}": run_path(out, int(n), int(str(seeds).split()[0]))
+    return {f"trial {n}": first_run(out, n, seeds)
             for n, seeds in zip(done["number"], done["seeds"], strict=True)}  # fmt: skip
 
 

@@ -53,10 +53,25 @@ def cell(value, fmt: str = "{:.3g}") -> str:
     return str(value)
 
 
-def relax_steps(out: Path, number: int, seed: int) -> str:
+def first_run(out: Path, number, seeds) -> Path:
+    """The run file of a trial's first seed (seeds: trials.csv's space-separated list)."""
+    return run_path(out, int(number), int(str(seeds).split()[0]))
+
+
+def row(values) -> str:
+    """One Markdown table row."""
+    return "| " + " | ".join(values) + " |"
+
+
+def header(columns) -> list[str]:
+    """A Markdown table's header and rule."""
+    return [row(columns), "|" + "---|" * len(columns)]
+
+
+def relax_steps(path: Path) -> str:
     """The steps of a run's relaxation, "-" if its file is missing or unreadable."""
     try:
-        steps = relaxation_steps(run_path(out, number, seed))
+        steps = relaxation_steps(path)
     except (OSError, StickslipError):
         return "-"
     return "-" if steps is None else f"{steps:,}"
@@ -70,15 +85,12 @@ def markdown(out: Path, first: int = 0) -> str:
     done = table[(table["status"] != "running") & (table["number"] >= first)]
     params = parameters(table)
     columns = ["trial", *params, *STATISTICS, "objective", "relaxation steps"]
-    header = [LABELS.get(c, c) for c in columns]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(columns)]
-    for row in done.itertuples(index=False):
-        row = row._asdict()
-        seed = int(str(row["seeds"]).split()[0])
-        values = [str(row["number"]), *(cell(row[p]) for p in params)]
-        values += [cell(row[s], FORMATS[s]) for s in (*STATISTICS, "objective")]
-        values.append(relax_steps(out, row["number"], seed))
-        lines.append("| " + " | ".join(values) + " |")
+    lines = header([LABELS.get(c, c) for c in columns])
+    for trial in done.to_dict("records"):
+        values = [str(trial["number"]), *(cell(trial[p]) for p in params)]
+        values += [cell(trial[s], FORMATS[s]) for s in (*STATISTICS, "objective")]
+        values.append(relax_steps(first_run(out, trial["number"], trial["seeds"])))
+        lines.append(row(values))
     complete = table[table["status"] == "complete"]
     if len(complete):
         best = complete.loc[complete["objective"].idxmin()]
@@ -95,15 +107,15 @@ def confirm_markdown(out: Path) -> str:
         return f"{out}: no confirm.csv (run stickslip calibrate --confirm K)"
     columns = ["trial", "seeds", "study objective", "pooled objective", "slips"]
     columns += [LABELS[s] for s in STATISTICS]
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    for row in table.to_dict("records"):
-        values = [str(row["number"]), str(row["seeds"]), cell(row["study_objective"], "{:.2f}"),
-                  cell(row["objective"], "{:.2f}"), cell(row["slips"], "{:.0f}")]  # fmt: skip
+    lines = header(columns)
+    for trial in table.to_dict("records"):
+        values = [str(trial["number"]), str(trial["seeds"]),
+                  cell(trial["study_objective"], "{:.2f}"), cell(trial["objective"], "{:.2f}"),
+                  cell(trial["slips"], "{:.0f}")]  # fmt: skip
         for s in STATISTICS:
-            fmt = FORMATS[s]
-            se = row[f"{s}_se"]
-            values.append(cell(row[s], fmt) + ("" if math.isnan(se) else " +- " + fmt.format(se)))
-        lines.append("| " + " | ".join(values) + " |")
+            fmt, se = FORMATS[s], trial[f"{s}_se"]
+            values.append(cell(trial[s], fmt) + ("" if math.isnan(se) else " +- " + fmt.format(se)))
+        lines.append(row(values))
     return "\n".join(lines)
 
 

@@ -149,6 +149,12 @@ def _lammps_restitution(cfg: Config) -> float:
     return math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta * zeta))
 
 
+def _unsupported(key: str, value) -> StickslipError:
+    """The error for a config choice this backend cannot run."""
+    return StickslipError(f"{key} = {value!r} is not supported by --engine lammps; "
+                          "use the stickslip engine")  # fmt: skip
+
+
 class LammpsSystem:
     """The cell of stickslip.dem.system.System (same arguments) simulated by LAMMPS.
 
@@ -169,8 +175,7 @@ class LammpsSystem:
         for key, unsupported in (("relax_wall_speed", cfg.relax_wall_speed != 0),
                                  ("preparation", cfg.preparation == "frictionless")):
             if unsupported:  # refused before a run file exists
-                raise StickslipError(f"{key} = {getattr(cfg, key)!r} is not supported by "
-                                     "--engine lammps; use the stickslip engine")  # fmt: skip
+                raise _unsupported(key, getattr(cfg, key))
         self.cfg = cfg
         radii = np.asarray(radii, float)
         masses = (2 * radii) ** 2 if masses is None else np.asarray(masses, float)
@@ -310,14 +315,12 @@ class LammpsSystem:
     @wall_drag.setter
     def wall_drag(self, c: float) -> None:
         if c:
-            raise StickslipError("relax_wall_speed is not supported with --engine lammps; "
-                                 "use the stickslip engine")  # fmt: skip
+            raise _unsupported("wall_drag", c)  # relax_wall_speed: refused in __init__
 
     def set_friction(self, on: bool) -> None:
         """Friction as configured; a frictionless preparation is not supported here."""
         if not on:
-            raise StickslipError("preparation = 'frictionless' is not supported with "
-                                 "--engine lammps; use the stickslip engine")  # fmt: skip
+            raise _unsupported("preparation", "frictionless")
 
     def _anchor(self) -> float:
         return self._a0 + self._vs * (self.step_count - self._s0) * self.cfg.dt
