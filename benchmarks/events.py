@@ -6,7 +6,9 @@ A synthetic wall series of the paper's length (3e5 samples, 0.2 tau_c apart) sti
 noisy creep speed and slips `--slips` times; a measure table of the same length carries
 every measure column. Prints one JSON line per case with the best wall time over the
 repeats: `detect_slips` on the series, and `epoch_average` of the table over the 20 tau_c
-windows before the onsets.
+windows before the onsets; and the verdict (bootstrap included) over those events
+pooled from 13 realizations, on the fixed, cycle and all windows with as many control
+times.
 """
 
 from __future__ import annotations
@@ -18,8 +20,10 @@ import time
 import numpy as np
 import pandas as pd
 
+from stickslip.effects import Epochs
 from stickslip.events import detect_slips, epoch_average
 from stickslip.measures.registry import COLUMNS
+from stickslip.verdict import WindowSet, verdict_table
 
 DT = 0.2  # tau_c between samples (the paper's sampling)
 
@@ -66,6 +70,13 @@ def main() -> None:
     result = {"case": "epoch_average", "events": len(events), "window": window,
               "columns": len(COLUMNS), "ms": round(seconds * 1e3, 2)}  # fmt: skip
     print(json.dumps(result), flush=True)
+    stats = epoch_average(table, events.onsets, window=window, dt=DT, exclude_overlap=False)
+    groups = np.arange(stats.n_used) % 13
+    ep = Epochs(stats.values, stats.delta_t, stats.measures, groups)
+    windows = [WindowSet(name, ep, ep, 20.0, 0.15) for name in ("fixed", "cycle", "all")]
+    seconds = best(lambda: verdict_table(windows), 1)
+    print(json.dumps({"case": "verdict", "events": stats.n_used, "controls": stats.n_used,
+                      "windows": len(windows), "s": round(seconds, 2)}), flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":

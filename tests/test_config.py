@@ -117,3 +117,36 @@ def test_relax_wall_speed_is_refused_below_half_the_integrators_bound():
         Config(relax_wall_speed=2e-3, dt=1.01 * limit)
     with pytest.raises(ConfigError, match=r"'relax_wall_speed' = -1.0 must be >= 0"):
         Config(relax_wall_speed=-1.0)
+
+
+def test_a_top_wall_too_light_for_the_integrator_is_refused_naming_its_bound():
+    """A wall disk's share of the wall's mass, m_w = M / 32, is damped by its contact's
+    dashpot gamma_n m_i (the large disk's, 1.418 with e = 0.5) at gamma_n m_i / m_w; Gear
+    needs that times dt <= 0.30, so the paper cell at dt = 0.02 needs M >= 32 x 0.02 x
+    1.418 / 0.30 = 3.025: a wall a tenth of its disks' mass (3.2) is accepted, one just
+    below the bound refused in one line naming 'top_wall_mass', the largest stable dt
+    and the lightest stable mass; Verlet (bound 2.0) takes it; stable_dt is the wall's
+    bound where that is the smaller."""
+    from stickslip.dem.damping import clipped_damping_ratio
+
+    cfg = Config()
+    large = cfg.large_diameter**2
+    dashpot = 2 * clipped_damping_ratio(0.5) * math.sqrt(cfg.k_n / large) * large
+    lightest = 32 * 0.02 * dashpot / 0.30
+    assert lightest == pytest.approx(3.025, abs=1e-3)
+    assert Config(top_wall_mass=3.2).top_wall_mass == 3.2
+    assert Config(top_wall_mass=1.001 * lightest).top_wall_mass == 1.001 * lightest
+    with pytest.raises(ConfigError) as err:
+        Config(top_wall_mass=0.999 * lightest)
+    message = str(err.value)
+    assert message.startswith(f"config: 'top_wall_mass' = {0.999 * lightest!r} is too light")
+    assert "needs dt <= 0.0199 (docs/physics.md" in message
+    assert "use top_wall_mass >= 3.03 or integrator = 'verlet'" in message
+    assert "\n" not in message
+    assert Config(top_wall_mass=0.999 * lightest, integrator="verlet").integrator == "verlet"
+    half = Config.unchecked(top_wall_mass=lightest / 2)  # bound halves: dt <= 0.01
+    assert stable_dt(half) == pytest.approx(0.01, rel=1e-9) and stable_dt(half) < stable_dt(cfg)
+    assert Config(top_wall_mass=lightest / 2, dt=stable_dt(half)).dt == stable_dt(half)
+    with pytest.raises(ConfigError, match=r"'top_wall_mass' = 1.51\d* is too light .* needs dt"):
+        Config(top_wall_mass=lightest / 2, dt=1.01 * stable_dt(half))
+    assert stable_dt(Config(damping="none", top_wall_mass=0.01)) == math.inf  # no dashpot

@@ -66,7 +66,8 @@ def test_broken_contacts_none_and_new(cell, frame_a, frame_b):
     # b -> a: (0,3) is broken, the others survive; new contacts never count
     r_bc, f_bc = broken_contacts(cell, frame_b, frame_a)
     assert (r_bc, f_bc) == (1 / 3, 1.0)
-    assert broken_contacts(cell, frame_a, frame_a) == (0.0, 0.0)
+    r_bc, f_bc = broken_contacts(cell, frame_a, frame_a)  # none broke: f_bc is undefined
+    assert r_bc == 0.0 and np.isnan(f_bc)
     empty = make_frame(cell, POS, [])
     r_bc, f_bc = broken_contacts(cell, empty, frame_a)
-    assert np.isnan(r_bc) and f_bc == 0.0
+    assert np.isnan(r_bc) and np.isnan(f_bc)

@@ -1,5 +1,8 @@
 """Dask measures and sweeps (stickslip.distributed)."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -256,3 +259,50 @@ def test_unreachable_scheduler_is_one_line():
             pass
     assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in str(err.value)
     assert "\n" not in str(err.value)
+
+
+LEFT_RUNNING = """
+import time
+from stickslip.distributed import dask_client
+
+def bar_then_sleep(seconds):
+    from tqdm import tqdm
+
+    with tqdm(disable=True):  # as a task with progress off makes its bars
+        pass
+    time.sleep(seconds)
+
+if __name__ == "__main__":
+    with dask_client(2) as client:
+        client.gather([client.submit(bar_then_sleep, 0, pure=False) for _ in range(2)])
+        running = [client.submit(bar_then_sleep, 60, pure=False) for _ in range(2)]
+        time.sleep(1)
+    print("closed")
+"""
+
+
+def test_workers_killed_at_close_leave_no_semaphore_behind(tmp_path):
+    """A worker that has not stopped when the cluster closes (a task still running) is
+    killed by its nanny; the bars it made must not leave a semaphore to the resource
+    tracker, which would end the command with a "leaked semaphore" warning."""
+    script = tmp_path / "left_running.py"
+    script.write_text(LEFT_RUNNING)
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert proc.returncode == 0 and proc.stdout == "closed\n", proc.stderr
+    assert "leaked semaphore" not in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+
+
+@pytest.mark.slow
+def test_an_ensemble_ends_without_warnings_from_the_libraries_under_it(tmp_path):
+    """`stickslip run demo --realizations 2 --workers 2` (the tiny slippy cell of
+    tests/test_ensemble.py), as a user starts it: no traceback, no "leaked semaphore"."""
+    from test_ensemble import SETS
+
+    cmd = [sys.executable, "-m", "stickslip.cli", "run", "demo", "--realizations", "2",
+           "--workers", "2", "-o", str(tmp_path / "ensemble"), *SETS]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "realizations: 2 (0 failed)" in proc.stdout
+    assert "leaked semaphore" not in proc.stderr, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr, proc.stderr[-3000:]

@@ -3,6 +3,7 @@
 import math
 import os
 
+import numba
 import numpy as np
 import pytest
 
@@ -11,6 +12,7 @@ from stickslip.dem.damping import gamma_coefficients
 from stickslip.dem.neighbors import MAX_HALF_NEIGHBORS
 from stickslip.dem.packing import random_placement
 from stickslip.dem.system import System
+from stickslip.dem.threads import usable_cores
 from stickslip.errors import ConfigError, InstabilityError, StickslipError
 from stickslip.frame import BOTTOM, SYSTEM, TOP
 
@@ -260,12 +262,58 @@ def test_neighbour_lists_do_not_change_the_trajectory():
     assert_same_trajectory(runs, 3000, 500)
 
 
-def test_the_skin_is_a_run_option():
-    """Bitwise the same trajectories (above), so runs that differ only in it are one run."""
-    from stickslip.config import same_physics
+def skin_runs(tmp_path, first, then):
+    """The datasets of a tiny run stopped under skin `first` and resumed under `then`
+    (or, then None, run whole under `first`): name -> array."""
+    from stickslip.run import checkpoint_path, simulate
+    from test_run import _interrupted, all_datasets, tiny
 
-    assert same_physics(Config(skin=0.05), Config(skin=0.3))
-    assert not same_physics(Config(skin=0.05), Config(skin=0.05, dt=0.01))
+    path = tmp_path / f"skin-{first}-{then}.h5"
+    if then is None:
+        simulate(tiny(samples=60, skin=first), path, progress=False)
+    else:
+        _interrupted(tiny(samples=60, skin=first), path, 25)
+        assert checkpoint_path(path).exists()
+        simulate(tiny(samples=60, skin=then), path, resume=True, progress=False)
+    return path, all_datasets(path)
+
+
+def assert_same_run(a: dict, b: dict) -> None:
+    """The same bits in every dataset but the snapshots (whose pair lists the skin sets)."""
+    assert a.keys() == b.keys()
+    for name in a:
+        if not name.startswith("snapshots/"):
+            np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_the_skin_is_a_run_option(tmp_path):
+    """Runs that differ only in the skin are one run: through the whole protocol they
+    store the same bits (all but the snapshots' pair lists), and the measure rows one
+    recorded in production serve the other."""
+    import pandas as pd
+
+    from stickslip.forecast import strided_measures
+
+    narrow, a = skin_runs(tmp_path, 0.05, None)
+    wide, b = skin_runs(tmp_path, 0.3, None)
+    assert_same_run(a, b)
+    lists = [n for n in a if n.startswith("snapshots/")]
+    assert any(a[n].shape != b[n].shape or np.any(a[n] != b[n]) for n in lists)  # it acted
+    rows = strided_measures(narrow, 10)  # the rows recorded beside the narrow run
+    assert rows["sample"].tolist() == list(range(0, 60, 10))
+    narrow.with_name(narrow.name + ".rows.npz").replace(wide.with_name(wide.name + ".rows.npz"))
+    pd.testing.assert_frame_equal(strided_measures(wide, 10), rows, check_exact=True)
+
+
+@pytest.mark.parametrize("first,then", [
+    (0.3, 0.05),
+    (0.05, 0.3),  # the resume rebuilds the narrower skin's pair list
+])  # fmt: skip
+def test_a_run_resumes_under_another_skin_to_the_same_bits(tmp_path, first, then):
+    """The resume accepts another skin (a run option) and goes on with the same bits."""
+    _, whole = skin_runs(tmp_path, first, None)
+    _, resumed = skin_runs(tmp_path, first, then)
+    assert_same_run(whole, resumed)
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity here")
@@ -298,6 +346,10 @@ def test_even_blocks_cover_every_item_once_with_equal_work_per_thread(threads):
         assert max(work) - min(work) < size or n < size * threads, (n, work)
 
 
+@pytest.mark.skipif(
+    min(numba.config.NUMBA_NUM_THREADS, usable_cores()) < 2,
+    reason="one core for the engine here: two threads would run as one",
+)
 def test_threads_do_not_change_the_trajectory():
     from stickslip.dem.contact import PAIR_BLOCK
     from stickslip.dem.step import PARTICLE_BLOCK
@@ -365,6 +417,7 @@ def oscillator_error(dt, integrator):
         pressure=0.0,
         k_s=1.0,
         top_wall_mass=1.0,
+        damping="none",  # no contacts: the light wall's damping bound does not apply
     )
     x = np.array([[1.0, 1.0], [3.0, 30.0]])
     s = System(cfg, x, [0.5, 0.5], [SYSTEM, TOP])

@@ -18,10 +18,9 @@ from stickslip.cli import main
 from stickslip.config import apply_overrides, load_preset
 from stickslip.ensemble import checkpoint_meta, realization_dir
 from stickslip.events import epoch_average, pool_epochs
-from stickslip.job import WINDOW
 from stickslip.run import checkpoint_path, simulate
 from stickslip.store import open_run
-from stickslip.verdict import CLAIMS, MIN_EVENTS, verdict_table
+from stickslip.verdict import AFTER_CLAIMS, CLAIMS, COLUMNS, VERDICTS
 
 DT = 0.2
 
@@ -59,52 +58,6 @@ def curves(shapes, n_events=60, seed=5, noise=0.05):
 
 def line(d):
     return 2 + 0.1 * (d + 20)
-
-
-def steepens_at_minus_5(d):
-    return 1 + 0.05 * np.maximum(d + 5, 0) ** 2
-
-
-def relaxes_then_rises(d):  # falls to a minimum at -3.3, then rises: late / early = 0.57
-    return 3 - 0.1 * (d + 20) + 0.03 * np.maximum(d + 5, 0) ** 2
-
-
-def test_verdict_on_known_curves():
-    shapes = {"TP0": line, "W2B0": steepens_at_minus_5, "W2B1": relaxes_then_rises,
-              "v_mean": line, "Z": steepens_at_minus_5, "f_plr": lambda d: 1 + 0 * d,
-              "RMN": lambda d: 1 + 0 * d, "TP1": lambda d: 1 + 0 * d}  # fmt: skip
-    table = verdict_table(curves(shapes))
-    assert list(table.index) == [m for m in CLAIMS if m in shapes]
-    verdict = table["verdict"].to_dict()
-    assert verdict["TP0"] == "agrees"  # a straight line for a "linear" measure
-    assert verdict["TP1"] == "agrees"  # flat within errors: no sign of the slip
-    assert verdict["RMN"] == "inconclusive"  # flat, but the paper says it increases
-    assert verdict["W2B0"] == "agrees"  # steepens from -5 for a "rises sharply" measure
-    assert verdict["W2B1"] == "agrees"  # slow decrease, then the rise: still the paper's
-    assert verdict["Z"] == "disagrees"  # a global measure that bends from -5
-    assert verdict["v_mean"] == "disagrees"  # rises, but along a straight line
-    assert verdict["f_plr"] == "disagrees"  # no rise at all
-    assert table.loc["W2B0", "departs_at"] == pytest.approx(-4.5, abs=1.0)
-    assert table.loc["W2B1", "rise_from"] == pytest.approx(-3.3, abs=1.0)
-    assert table.loc["W2B1", "ratio"] < 1  # the ratio alone would call it a fall
-    assert np.isnan(table.loc["TP0", "departs_at"])
-    assert (table["n_events"] == 60).all()
-
-
-def test_verdict_inconclusive_with_few_events_or_much_noise():
-    shapes = {"TP0": line, "W2B0": steepens_at_minus_5}
-    few = verdict_table(curves(shapes, n_events=MIN_EVENTS - 1))
-    assert set(few["verdict"]) == {"inconclusive"}
-    assert all("too few events" in r for r in few["reason"])
-    noisy = verdict_table(curves({"W2B0": steepens_at_minus_5}, noise=5.0))
-    assert noisy.loc["W2B0", "verdict"] == "inconclusive"
-
-
-def test_ratio_replaced_by_change_near_zero():
-    stats = curves({"wall_vx": lambda d: 0.3 * np.maximum(d + 5, 0)})
-    row = verdict_table(stats).loc["wall_vx"]
-    assert np.isnan(row["ratio"]) and row["change_z"] > 10
-    assert "ratio undefined" in row["reason"] and row["verdict"] == "agrees"
 
 
 def test_pool_epochs_is_the_concatenation():
@@ -177,10 +130,18 @@ def test_ensemble_layout_and_report(ensemble, capsys):
     events = pd.read_csv(report / "events.csv")
     assert set(events["realization"]) <= {0, 1} and len(events) > 0
     verdict = pd.read_csv(report / "verdict.csv")
-    for column in ("measure", "paper", "ratio", "departs_at", "shape", "n_events", "verdict"):
-        assert column in verdict.columns
-    assert set(verdict["verdict"]) <= {"agrees", "disagrees", "inconclusive"}
-    assert set(verdict["measure"]) == set(CLAIMS)
+    assert list(verdict.columns) == list(COLUMNS)
+    windows = {w: set(verdict.loc[verdict["window"] == w, "measure"]) for w in
+               ("fixed", "cycle", "all", "after")}  # fmt: skip
+    assert windows["fixed"] == windows["cycle"] == windows["all"] == set(CLAIMS)
+    assert windows["after"] == set(AFTER_CLAIMS) and len(verdict) == 3 * len(CLAIMS) + 1
+    assert verdict["verdict"].isin(VERDICTS).all() and verdict["reason"].str.len().min() > 5
+    fixed = verdict[(verdict["window"] == "fixed") & (verdict["verdict"] != "untestable")]
+    used = pd.read_csv(report / "realizations.csv")["used"].sum()
+    assert (fixed["n_events"] <= used).all() and (fixed["n_controls"] > 0).all()
+    phase = pd.read_csv(report / "phase.csv", index_col="phase")  # the cycle, 0 -> 1
+    assert np.all(np.diff(phase.index) > 0) and 0 < phase.index[0] < phase.index[-1] < 1
+    assert {"W2B0_mean", "W2B0_sem", "n"} <= set(phase.columns)
     table = pd.read_csv(report / "realizations.csv")
     assert table["seed"].tolist() == [1, 2] and set(table["status"]) == {"ran"}
     page = (report / "index.html").read_text()
@@ -212,12 +173,45 @@ def test_pooled_events_are_the_single_runs(ensemble, tmp_path):
         events = run_events(alone)
         own = pooled[pooled["realization"] == k].drop(columns=["realization", "event"])
         pd.testing.assert_frame_equal(own.reset_index(drop=True), events.table)
-        table = with_derived(measure_windows(alone, events.onsets, WINDOW))
+        table = with_derived(measure_windows(alone, events.onsets, 100))
         seen.append(run_stats(table, events, time_))
     epoch = pd.read_csv(ensemble / "report" / "epoch.csv", index_col="delta_t")
     expected = pool_epochs(enumerate(seen)).frame
     assert sum(s.n_used for s in seen) > 0
     pd.testing.assert_frame_equal(epoch, expected, check_exact=True)
+
+
+def test_kept_verdict_inputs_pool_to_the_ensembles_verdict(ensemble, tmp_path):
+    """Each realization's verdict inputs kept as small tables (stickslip.verdict_inputs)
+    give back its RunTables, and pooled they give the ensemble's verdict.csv byte for
+    byte; a folder of something else is refused with its name."""
+    from stickslip.analysis import bed_height
+    from stickslip.ensemble import realization_config, realization_tables, run_realization
+    from stickslip.errors import StickslipError
+    from stickslip.verdict_inputs import pooled_verdict_of, read_inputs, write_inputs
+
+    cfg = apply_overrides(load_preset("demo"), SLIPPY)
+    kept = []
+    for k in (0, 1):
+        r = run_realization(realization_config(cfg, k), realization_dir(ensemble, k), k,
+                            forecast=False)  # fmt: skip
+        assert r.status == "reused"
+        original = realization_tables(r)
+        kept.append(write_inputs(original, bed_height(r.run), tmp_path / f"r{k}"))
+        back, height = read_inputs(kept[-1])
+        assert height == bed_height(r.run) and back.realization == k
+        measured = [c for c in original.table.columns if c not in ("time", "sample")]
+        for a, b in ((original.table, back.table), (original.controls, back.controls)):
+            pd.testing.assert_frame_equal(a[measured], b[measured], check_exact=True)
+        pd.testing.assert_frame_equal(original.strided, back.strided, check_exact=True)
+        pd.testing.assert_frame_equal(original.events.table, back.events.table)
+        np.testing.assert_array_equal(original.control_at, back.control_at)
+    verdict, _ = pooled_verdict_of(kept)
+    text = io.StringIO()
+    verdict.to_csv(text, index=False)
+    assert text.getvalue().encode() == (ensemble / "report" / "verdict.csv").read_bytes()
+    with pytest.raises(StickslipError, match="not a folder of verdict inputs"):
+        read_inputs(tmp_path)
 
 
 def _tables(out):

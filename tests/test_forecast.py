@@ -6,6 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from measure_fixtures import lattice_cell
 from stickslip.config import Config
 from stickslip.events import detect_slips
 from stickslip.forecast import (
@@ -24,13 +25,14 @@ from stickslip.forecast import (
     slip_cycles,
     split_leaks,
     stick_labels,
-    strided_measures,
     time_split,
 )
-from stickslip.measures.pipeline import COLUMNS
+from stickslip.frame import Wall
+from stickslip.measures.pipeline import COLUMNS, measure_table
+from stickslip.measures.strided import rows_path
 from stickslip.report import forecast_html
 from stickslip.run import simulate
-from stickslip.store import open_run
+from stickslip.store import RunWriter, open_run
 
 SLIP = 4.0  # tau_c, duration of every synthetic slip
 
@@ -153,53 +155,125 @@ def test_too_few_slips_is_a_clear_result():
     assert "more slips" in forecast_html(result)
 
 
+def too_few_message(n_cycles: int) -> str:
+    return (f"the forecast needs more slips: {n_cycles} slip cycles with stick samples, at "
+            "least 6 (and two on each side of the split)")  # fmt: skip
+
+
 def test_forecast_run_end_to_end_on_a_tiny_run(tmp_path):
+    """A real run: the rows its production recorded are those measure_table gives on the
+    frames stored in its file, and a run with too few slips says so, exactly."""
     cfg = Config(n_particles=60, box_width=8.0, top_wall_particles=7, relax_ratio=1e-2,
-                 prepare_steps=2000, samples=3000, frame_every=100, checkpoint_every=500,
+                 prepare_steps=2000, samples=1000, frame_every=1, checkpoint_every=500,
                  threads=1)  # fmt: skip
-    path = simulate(cfg, tmp_path / "run.h5", progress=False)
+    path = simulate(cfg, tmp_path / "run.h5", progress=False, measure_every=5)
+    assert rows_path(path).exists()  # recorded in production: strided_measures reads them
     result = forecast_run(path, tmp_path / "fc", stride=5)
     data = json.loads((tmp_path / "fc" / "forecast.json").read_text())
     assert data == result.to_json() == ForecastResult.from_json(data).to_json()
     assert set(data["horizons"]) == {"1", "2", "5"}
-    # the same forecast made step by step from the run's own wall series and measures
-    with open_run(path) as run:
-        wall = run.wall
-        time, n_samples = np.asarray(wall["time"]), run.n_samples
-        events = detect_slips(time, wall["vx"], x=wall["x"], y=wall["y"],
-                              spring_force=wall["spring_force"])  # fmt: skip
-    table = strided_measures(path, 5)
-    assert table["sample"].tolist() == list(range(0, n_samples - 1, 5))
-    by_hand = forecast_table(table, slip_cycles(events, time), horizons=(1, 2, 5),
-                             delay=float(np.median(np.diff(time))))  # fmt: skip
-    assert data["n_slips"] == result.n_slips == len(events)
-    assert data["status"] == result.status == by_hand.status
-    assert data["n_events"] == by_hand.n_events
-    assert data["message"] == by_hand.message
-    if data["status"] == "too_few_slips":  # the tiny cell slips rarely, if at all
-        assert data["n_events"] < 6
-        assert headline_lines(result) == [f"forecast: {data['message']}"]
-        assert data["message"] in forecast_html(result)
     measured = pd.read_parquet(tmp_path / "fc" / "forecast_measures.parquet")
-    assert measured["sample"].tolist() == table["sample"].tolist()
-    np.testing.assert_allclose(measured[list(COLUMNS)].to_numpy(float),
-                               table[list(COLUMNS)].to_numpy(float), rtol=1e-12)  # fmt: skip
     assert (measured["realization"] == 0).all()
+    with open_run(path) as run:
+        n_samples = run.n_samples
+        wall = {k: np.asarray(run.wall[k]) for k in ("time", "vx", "x", "y", "spring_force")}
+        assert run.n_frames == n_samples  # every frame stored
+        stored = measure_table(run.cell, run.frames())
+    samples = list(range(0, n_samples - 1, 5))
+    assert measured["sample"].tolist() == samples
+    expected = stored.iloc[samples].reset_index(drop=True)
+    # the file keeps velocities in float32, the engine measured them in float64
+    rounded = ["v_mean", "v_std", "Ek", "Ek_Ep"]
+    exact = [c for c in COLUMNS if c not in rounded]
+    pd.testing.assert_frame_equal(measured[exact], expected[exact], check_exact=True)
+    np.testing.assert_allclose(measured[rounded], expected[rounded], rtol=1e-5)
+    # the slips, from the run's wall series
+    time = wall["time"]
+    events = detect_slips(time, wall["vx"], x=wall["x"], y=wall["y"],
+                          spring_force=wall["spring_force"])  # fmt: skip
+    assert data["n_slips"] == result.n_slips == len(events)
+    cycles = slip_cycles(events, time)
+    with_stick = stick_labels(measured, cycles, float(np.median(np.diff(time))))
+    n_cycles = with_stick["cycle"].nunique()
+    assert n_cycles < 6  # the tiny cell slips rarely, if at all
+    assert data["status"] == result.status == "too_few_slips"
+    assert data["n_events"] == n_cycles
+    assert data["message"] == too_few_message(n_cycles)
+    assert {h: r.status for h, r in result.primary.horizons.items()} == dict.fromkeys(
+        ("1", "2", "5"), "too_few_slips")  # fmt: skip
+    assert all(e == {"auc": None, "ap": None} for h in data["horizons"].values()
+               for e in h.values())  # no score  # fmt: skip
+    assert headline_lines(result) == [f"forecast: {too_few_message(n_cycles)}"]
+    assert too_few_message(n_cycles) in forecast_html(result)
 
     pooled = forecast_runs([path, path], tmp_path / "two", stride=5, progress=False)
     data = json.loads((tmp_path / "two" / "forecast.json").read_text())
     assert data == pooled.to_json() == ForecastResult.from_json(data).to_json()
     assert data["n_realizations"] == 2 and data["run"] == ["run.h5", "run.h5"]
     assert data["n_slips"] == pooled.n_slips == 2 * len(events)
-    cycles = slip_cycles(events, time)
-    delay = float(np.median(np.diff(time)))
-    twice = forecast_tables([table, table], [cycles, cycles], [delay, delay],
-                            horizons=(1, 2, 5))  # fmt: skip
-    assert data["status"] == pooled.status == twice.status
-    assert data["split_kind"] == "realization"
+    assert data["split_kind"] == "realization" and data["status"] == "too_few_slips"
+    assert data["message"] == (
+        "the split by realization needs at least two slip cycles on "
+        f"each side: {n_cycles} in training, {n_cycles} in test"
+    )
+    assert pooled.other_splits["time"].message == too_few_message(2 * n_cycles)
     rows = pd.read_parquet(tmp_path / "two" / "forecast_measures.parquet")
-    assert rows["realization"].tolist() == [0] * len(table) + [1] * len(table)
-    assert all({"auc", "ap"} <= set(e) for e in data["horizons"]["2"].values())
+    assert rows["realization"].tolist() == [0] * len(measured) + [1] * len(measured)
+
+
+def planted_run(path, n_slips=34, seed=0, dt=0.2):
+    """A run file of a wall series only (no frames): quiet stick (v_x ~ 1e-4) and n_slips
+    slips of 3 tau_c, 35-45 tau_c apart. Returns the planted onset times."""
+    rng = np.random.default_rng(seed)
+    onsets = 10.0 + np.cumsum(rng.uniform(35.0, 45.0, n_slips))
+    time = np.arange(0.0, onsets[-1] + 20.0, dt)
+    vx = 1e-4 + 2e-5 * rng.standard_normal(time.size)
+    for onset in onsets:
+        s = time - onset
+        vx += np.where((s > 0) & (s < 3.0), 2e-2 * np.sin(np.pi * s / 3.0), 0.0)
+    x = np.cumsum(vx) * dt
+    force = 0.012 * (1.5e-3 * time + 1.0 - x)
+    cell, *_ = lattice_cell()
+    with RunWriter.create(path, cell, "", {}, seed, frame_every=10**9) as writer:
+        for k in range(time.size):
+            writer.append_sample(10 * k, time[k], Wall(x[k], 4.0, vx[k], 0.0, 0.0, 0.0,
+                                                      force[k], 1.5e-3 * time[k]))  # fmt: skip
+    return onsets
+
+
+def test_forecast_run_scores_a_run_with_enough_slips(tmp_path):
+    """forecast_run on a run file with 34 slips and a measure table in which W2B0 ramps up
+    over the 3 tau_c before every onset: scored, found, and written out."""
+    path = tmp_path / "planted.h5"
+    onsets = planted_run(path)
+    with open_run(path) as run:
+        time = np.asarray(run.wall["time"])
+    stride = 5
+    samples = np.arange(0, time.size - 1, stride)
+    rng = np.random.default_rng(1)
+    table = pd.DataFrame(rng.normal(size=(samples.size, len(COLUMNS))), columns=COLUMNS)
+    table.insert(0, "sample", samples)
+    table["time"] = time[samples]
+    k = np.searchsorted(onsets, table["time"], "right")
+    to_onset = np.where(k < onsets.size, onsets[np.minimum(k, onsets.size - 1)] - table["time"],
+                        np.inf)  # fmt: skip
+    table["W2B0"] += 5.0 * np.clip(4.0 - to_onset, 0.0, None)
+    result = forecast_run(path, tmp_path / "fc", stride=stride, horizons=(2,), table=table)
+    assert result.n_slips == onsets.size  # every planted slip detected in the wall series
+    assert result.n_events == onsets.size - 1  # the first has no stick phase before it
+    assert result.status == "ok" and result.split_kind == "time"
+    h2 = result.primary.horizons["2"]
+    assert h2.counts.test_slips >= MIN_TEST_SLIPS
+    assert h2.sets["local"].auc > 0.95 and h2.sets["local"].beats_baselines
+    assert h2.sets["global"].auc < 0.8  # noise only
+    assert next(iter(h2.importance["local"])) == "W2B0"
+    data = json.loads((tmp_path / "fc" / "forecast.json").read_text())
+    assert data == result.to_json() and data["horizons"]["2"]["local"]["auc"] > 0.95
+    assert data["stride"] == stride and data["sample_spacing"] == pytest.approx(0.2)
+    written = pd.read_parquet(tmp_path / "fc" / "forecast_measures.parquet")
+    pd.testing.assert_frame_equal(written.drop(columns="realization"), table)
+    assert all((tmp_path / "fc" / name).stat().st_size > 0 for name in result.figures.values())
+    assert any("test AUC" in line for line in headline_lines(result))
 
 
 def test_realization_split_never_shares_a_realization():

@@ -2,6 +2,7 @@
 
 import io
 import re
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -9,6 +10,7 @@ import pytest
 
 from stickslip.analysis import run_events
 from stickslip.config import Config
+from stickslip.dem import replays
 from stickslip.io import LammpsFormatError, export_gsd, export_lammps, import_lammps
 from stickslip.io.lammps import read_dump
 from stickslip.measures.pipeline import measure_table
@@ -73,6 +75,9 @@ def test_round_trip_is_exact(run_path, dumps, tmp_path, to_run):
         for name in WALL_COLUMNS:
             np.testing.assert_array_equal(a.wall[name], b.wall[name])
         assert (b.n_samples, b.n_frames, b.frame_every) == (a.n_samples, a.n_frames, 2)
+        # the import records itself as the engine, not our engine's fingerprint
+        assert b.versions["engine"] == f"LAMMPS dump import ({Path(dumps['atoms']).name})"
+        assert not replays(b.versions["engine"]) and replays(a.versions["engine"])
         _assert_same_frames(a, b)
         ta, tb = measure_table(a.cell, a.frames()), measure_table(b.cell, b.frames())
     np.testing.assert_allclose(tb.to_numpy(), ta.to_numpy(), rtol=1e-9, atol=1e-12)

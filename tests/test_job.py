@@ -12,7 +12,6 @@ from stickslip.config import load_preset
 from stickslip.errors import StickslipError
 from stickslip.events import SlipDetection, detect_slips
 from stickslip.job import (
-    WINDOW,
     cached_table,
     forecast_is_fresh,
     read_json,
@@ -21,6 +20,7 @@ from stickslip.job import (
 )
 from stickslip.run import checkpoint_path, simulate
 from stickslip.store import open_run
+from stickslip.windows import window_samples
 from test_run import tiny
 
 TINY = ["--set", "n_particles=60", "--set", "box_width=8.0", "--set", "top_wall_particles=7",
@@ -169,7 +169,8 @@ def test_window_measures_are_reused_until_the_run_changes(tmp_path):
     events = _events(run, [40, 110])
     cache = tmp_path / "measures.parquet"
     table = window_measures(run, cache, events, progress=False)
-    expected = measure_windows(run, events.onsets, WINDOW)
+    window = window_samples(cfg.dt * cfg.sample_every)  # 20 tau_c at the run's spacing
+    expected = measure_windows(run, events.onsets, window)
     pd.testing.assert_frame_equal(table, expected)
     written = _identity(cache)
     # a rerun reads the finished stage: the cache is not written again
@@ -180,7 +181,7 @@ def test_window_measures_are_reused_until_the_run_changes(tmp_path):
     simulate(other, run, force=True, progress=False)
     again = window_measures(run, cache, events, progress=False)
     assert _identity(cache) != written
-    pd.testing.assert_frame_equal(again, measure_windows(run, events.onsets, WINDOW))
+    pd.testing.assert_frame_equal(again, measure_windows(run, events.onsets, window))
     assert not again["wall_x"].equals(table["wall_x"])
 
 

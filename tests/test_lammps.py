@@ -89,6 +89,24 @@ def test_a_drag_or_no_friction_set_on_a_made_system_is_refused(bed):
 
 
 @needs_lammps
+def test_both_engines_satisfy_the_engine_protocol(bed):
+    """The run protocol calls either without asking which: ours also checkpoints and
+    records in place, LAMMPS does neither, and each says so through its flags."""
+    from stickslip.engine import CheckpointingEngine, Engine, RecordingEngine
+
+    ours, theirs = both_engines(*bed)
+    try:
+        assert isinstance(ours, RecordingEngine) and isinstance(theirs, Engine)
+        assert (ours.can_checkpoint, ours.records_in_place) == (True, True)
+        assert (theirs.can_checkpoint, theirs.records_in_place) == (False, False)
+        assert not isinstance(theirs, CheckpointingEngine)
+        assert ours.is_root and theirs.is_root  # one process: each is its own root
+        assert ours.version != theirs.version and theirs.version.startswith("lammps ")
+    finally:
+        theirs.close()
+
+
+@needs_lammps
 def test_stored_contacts_are_the_forces_lammps_applied(bed):
     cfg, *state = bed
     system = backend.LammpsSystem(cfg, *state)

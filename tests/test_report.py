@@ -164,14 +164,22 @@ window.addEventListener("load", function () {
   var p = document.createElement("pre");
   p.id = "imagecheck";
   p.textContent = "IMAGES " + imgs.length + " BAD " + bad.length + " [" + bad.join(",") + "]";
+  var right = function (sel) {
+    var r = 0, cells = document.querySelectorAll(sel);
+    for (var k = 0; k < cells.length; k++) r = Math.max(r, cells[k].getBoundingClientRect().right);
+    return Math.round(r) + " of " + cells.length;
+  };
+  p.textContent += " WIDTH " + window.innerWidth + " VERDICT " +
+    right("table.verdict tr:not(.why) td:nth-child(2)") + " RANKING " + right("table tr td");
   document.body.appendChild(p);
 });
 </script>"""
 
 
 def dump_dom(page: Path, tmp_path: Path) -> str:
-    """The DOM of ``page`` after load in headless chromium."""
+    """The DOM of ``page`` after load in headless chromium, in a 1280 px wide window."""
     args = [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+            "--window-size=1280,900",
             "--no-first-run", "--disable-background-networking", "--disable-component-update",
             "--disable-sync", f"--user-data-dir={tmp_path / 'profile'}",
             "--virtual-time-budget=5000", "--dump-dom", page.resolve().as_uri()]  # fmt: skip
@@ -256,11 +264,16 @@ def test_csv_tables(report):
     assert rise.loc["W2B0", "shape"] == "accelerating"
     assert rise.loc["TP0", "shape"] == "linear"
     assert rise.loc["W2B0", "rank"] < rise.loc["TP0", "rank"]
-    verdict = pd.read_csv(out / "verdict.csv", index_col="measure")
-    assert {"paper", "ratio", "departs_at", "shape", "n_events", "verdict"} <= set(verdict)
-    assert (verdict["n_events"] <= len(ONSETS)).all()
-    assert set(verdict["verdict"]) == {"inconclusive"}  # 5 slips: too few to tell
-    assert all("too few events" in reason for reason in verdict["reason"])
+    verdict = pd.read_csv(out / "verdict.csv")
+    assert {"measure", "window", "paper", "n_events", "effect", "effect_lo", "effect_hi",
+            "control_effect", "control_lo", "control_hi", "verdict", "reason"} <= set(verdict)
+    assert not verdict.duplicated(["measure", "window"]).any()
+    assert (verdict["n_events"].fillna(0) <= len(ONSETS)).all()
+    tested = verdict[verdict["verdict"] != "untestable"]
+    assert set(tested["verdict"]) == {"inconclusive"}  # 5 slips: too few to tell
+    assert all("too few events" in reason for reason in tested["reason"])
+    untestable = verdict[verdict["verdict"] == "untestable"]  # each says why
+    assert untestable["reason"].str.len().min() > 10
 
 
 def test_page_links_exist_and_are_relative(report):
@@ -290,6 +303,12 @@ def test_page_in_headless_chromium(report, tmp_path):
     assert int(found.group(1)) == len(list(report.parent.glob("*.png"))) + 1  # PNGs + GIF
     assert found.group(2) == "0", found.group(3)
     assert "What changes before a slip" in dom
+    layout = re.search(r"WIDTH (\d+) VERDICT (\d+) of (\d+) RANKING (\d+) of (\d+)", dom)
+    assert layout, dom[-2000:]
+    width, verdict_right, n_verdict, table_right, n_cells = map(int, layout.groups())
+    assert width == 1280 and n_verdict > 0 and n_cells > 0
+    assert verdict_right <= width  # the verdict column is on screen at 1280 px
+    assert table_right <= width  # and so is every table cell
 
 
 @pytest.mark.parametrize("n_slips", [0, 1])
@@ -368,7 +387,10 @@ def test_report_command_measures_by_replay_and_writes_the_report(run_file, tmp_p
     for target in links(page):
         assert (out / target).exists(), target
     assert list(rise["rank"]) == list(range(1, len(rise) + 1))
-    verdict = pd.read_csv(out / "verdict.csv", index_col="measure")
-    assert set(verdict.index) == set(rise.index)
-    assert (verdict["n_events"] == len(ONSETS)).all()
-    assert set(verdict["verdict"]) == {"inconclusive"}  # 5 slips: too few to tell
+    verdict = pd.read_csv(out / "verdict.csv")
+    before = verdict[verdict["window"] != "after"]
+    # one shear stress: |sxy| = |syx| is ranked twice, judged once
+    assert set(before["measure"]) == set(rise.index) - {"syx_abs"}
+    fixed = before[(before["window"] == "fixed") & (before["verdict"] != "untestable")]
+    assert (fixed["n_events"] == len(ONSETS)).all()
+    assert set(fixed["verdict"]) == {"inconclusive"}  # 5 slips: too few to tell

@@ -533,3 +533,83 @@ def advance_then_die(self, n):
 System.advance = advance_then_die
 simulate(cfg, sys.argv[1], progress=False)
 """
+
+
+# ----------------------------------------------------------------------------- progress
+
+
+def test_bars_start_after_the_kernels_compile_and_change_nothing(tmp_path, capsys):
+    """With bars, the kernels compile first, under a bar of their own, and no phase's bar
+    opens with a rate or a remaining time; the run is bit for bit the run without bars."""
+    shown = simulate(tiny(), tmp_path / "shown.h5", progress=True)
+    lines = [line.strip() for line in re.split(r"[\r\n]", capsys.readouterr().err)]
+    plain = simulate(tiny(), tmp_path / "plain.h5", progress=False)
+    assert capsys.readouterr().err == ""
+    lines = [line for line in lines if line]
+    relax = next(k for k, line in enumerate(lines) if line.startswith("relax"))
+    assert lines[0].startswith("compiling kernels (0/3)")  # engine, recorder, measures
+    assert lines[relax - 1].startswith("compiling kernels (3/3)")
+    assert lines[relax - 1].endswith(", done]")
+    for phase in ("relax", "prepare", "discard", "production"):
+        first = next(line for line in lines if line.startswith(phase))
+        assert "/s" not in first and "<" not in first, first
+    a, b = all_datasets(shown), all_datasets(plain)
+    assert a.keys() == b.keys()
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_a_phase_bar_times_only_the_steps_after_its_first_chunk():
+    """The first chunk (compiling, say) is counted, not timed: the rate is that of the
+    chunks after it, and shows only once measured."""
+    import io
+    import time
+
+    from stickslip.run import PhaseBar
+
+    out = io.StringIO()
+    with PhaseBar(total=10_000, desc="production", unit="step", file=out, mininterval=0,
+                  smoothing=0.1) as bar:  # fmt: skip
+        start = time.perf_counter()
+        time.sleep(1.0)  # the first chunk compiles
+        bar.update(100)
+        untimed = out.getvalue().split("\r")[-1]
+        timed_from = time.perf_counter()
+        time.sleep(0.05)
+        bar.update(1000)
+        timed_to = time.perf_counter()
+        rate = bar.format_dict["rate"]
+    assert untimed.startswith("production:   1%") and "/s" not in untimed
+    assert "<" not in untimed and "?" not in untimed
+    assert "step/s" in out.getvalue().split("\r")[-1]  # from the second chunk on
+    assert rate == pytest.approx(1000 / (timed_to - timed_from), rel=0.5)
+    assert rate > 3 * 1100 / (timed_to - start)  # the rate had it timed the first chunk
+
+
+NOTHING_LEFT_TO_COMPILE = """
+import sys
+from numba.core.dispatcher import Dispatcher
+from stickslip.config import Config
+from stickslip.run import compile_kernels, simulate
+
+def compiled():
+    return {{f"{{name}}.{{attr}}": len(obj.overloads) for name, module in list(sys.modules.items())
+             if name.startswith("stickslip") for attr, obj in vars(module).items()
+             if isinstance(obj, Dispatcher)}}
+
+cfg = Config(**{cfg!r})
+compile_kernels(cfg, measures=True, progress=False)
+before = compiled()
+simulate(cfg, sys.argv[1], progress=False)
+print({{k: n for k, n in compiled().items() if n != before.get(k, 0)}})
+"""
+
+
+def test_compile_kernels_leaves_the_run_nothing_to_compile(tmp_path):
+    """In a fresh process, after compile_kernels on its small cell, a run of the config
+    compiles (or loads) no kernel: its bars time compiled steps only."""
+    script = NOTHING_LEFT_TO_COMPILE.format(cfg=TINY | {"frame_every": 3})
+    proc = subprocess.run([sys.executable, "-c", script, str(tmp_path / "run.h5")],
+                          capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "{}"

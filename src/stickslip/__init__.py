@@ -9,7 +9,26 @@ and measure what changes in the force network before a slip starts.
     run = stickslip.open_run("run.h5")
 """
 
-__version__ = "0.1.0"
+
+def _version() -> str:
+    """The installed package's version (pyproject.toml is its one source); from the
+    pyproject.toml beside src/ for a source tree used without being installed."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("stickslip")
+    except metadata.PackageNotFoundError:
+        import tomllib
+        from pathlib import Path
+
+        pyproject = Path(__file__).parents[2] / "pyproject.toml"
+        try:
+            return tomllib.loads(pyproject.read_text())["project"]["version"]
+        except (OSError, KeyError, tomllib.TOMLDecodeError):
+            return "0+unknown"
+
+
+__version__ = _version()
 
 from stickslip.kernel_cache import use_keyed_cache  # noqa: E402
 

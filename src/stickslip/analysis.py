@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
+from stickslip.errors import StickslipError
 from stickslip.events import (
     SlipDetection,
     SlipEvents,
@@ -27,16 +28,23 @@ from stickslip.measures import registry
 from stickslip.measures.pipeline import COLUMNS, MeasureAccumulator, measure_table, warm_up
 from stickslip.replay import frame_source
 from stickslip.store import open_run
+from stickslip.windows import RunTables, control_times, pooled_verdict, window_samples
 
-WINDOW = 20.0  # tau_c before each onset (Sec. 4.2: Delta t = -20 .. 0)
-MIN_EVENTS = 2  # events needed for means with standard errors
-WALL_COLUMNS = {"time": "time", "wall_x": "x", "wall_y": "y", "wall_vx": "vx",
-                "wall_ax": "ax", "spring_force": "spring_force"}  # fmt: skip
+MIN_MEAN_EVENTS = 2  # events for means with standard errors (a verdict: verdict.MIN_EVENTS)
+TABLE_WALL_COLUMNS = {"time": "time", "wall_x": "x", "wall_y": "y", "wall_vx": "vx",
+                      "wall_ax": "ax", "spring_force": "spring_force"}  # table -> wall series
 
 
 def run_events(path, params: SlipDetection | None = None) -> SlipEvents:
-    """Slip events of a run, detected from its wall series (Sec. 3.1)."""
+    """Slip events of a run, detected from its wall series (Sec. 3.1); a StickslipError
+    when it has no wall v_x (a run imported without a wall table)."""
     with open_run(path) as run:
+        vx = np.asarray(run.wall["vx"])
+        if vx.size and np.isnan(vx).all():
+            raise StickslipError(
+                f"{path}: no wall vx (NaN at every sample: imported without a wall table "
+                "or without its vx column): slip detection needs it; "
+                f"'stickslip measures {path}' works without it")  # fmt: skip
         return wall_slips(run.wall, params)
 
 
@@ -53,7 +61,7 @@ def wall_table(path) -> pd.DataFrame:
     with open_run(path) as run:
         n = run.n_samples
         table = pd.DataFrame(np.full((n, len(COLUMNS)), np.nan), columns=list(COLUMNS))
-        for column, name in WALL_COLUMNS.items():
+        for column, name in TABLE_WALL_COLUMNS.items():
             table[column] = run.wall[name]
     return table
 
@@ -160,9 +168,13 @@ def run_stats(table: pd.DataFrame, events: SlipEvents, wall_time):
 
 
 def with_derived(table: pd.DataFrame) -> pd.DataFrame:
-    """The table plus the moduli of the shear stresses plotted in the appendix."""
+    """The table plus the moduli of the shear stresses plotted in the appendix; f_bc
+    undefined (NaN) where no contact broke (r_bc = 0), also in tables measured before it
+    was (they hold 0 there)."""
     table = table.reset_index(drop=True)
     extra = {name: table[c].abs() for name, c in registry.MODULI.items() if c in table.columns}
+    if "f_bc" in table.columns and "r_bc" in table.columns:
+        extra["f_bc"] = table["f_bc"].where(table["r_bc"] != 0)
     return table.assign(**extra)
 
 
@@ -183,10 +195,93 @@ def table_rows(events: SlipEvents, wall_time, table_time) -> tuple[np.ndarray, n
 
 def event_stats(table: pd.DataFrame, onsets, previous):
     """Superposed-epoch statistics over the WINDOW before each onset, all measures."""
-    times = table["time"].to_numpy()
-    dt = float(np.median(np.diff(times))) if len(times) > 1 else 0.2
-    window = max(4, int(round(WINDOW / dt)))
-    return epoch_average(table, onsets, window=window, previous_ends=previous, dt=dt)
+    dt = sample_spacing(table["time"].to_numpy())
+    return epoch_average(table, onsets, window=window_samples(dt), previous_ends=previous,
+                         dt=dt)  # fmt: skip
+
+
+def sample_spacing(time) -> float:
+    """The spacing of a series' samples (tau_c): the median step, 0.2 for fewer than two."""
+    time = np.asarray(time, dtype=float)
+    return float(np.median(np.diff(time))) if time.size > 1 else 0.2
+
+
+# ----------------------------------------------------------------------------- verdict inputs
+
+
+def run_seed(path) -> int:
+    """The seed of the config a run file was made with (0 when it records none)."""
+    import tomllib
+
+    with open_run(path) as run:
+        return int(tomllib.loads(run.config_toml or "").get("seed", 0))
+
+
+def bed_height(path) -> float:
+    """The bed's height (d): the top wall's particles above the bottom wall's, their
+    mean y in the run's first stored frame (NaN without one)."""
+    from stickslip.frame import BOTTOM, TOP
+
+    with open_run(path) as run:
+        if run.n_frames == 0:
+            return float("nan")
+        kind, y = run.cell.kind, run.frame(0).positions[:, 1]
+    return float(y[kind == TOP].mean() - y[kind == BOTTOM].mean())
+
+
+def run_spacing(path) -> tuple[int, float]:
+    """(samples, their spacing in tau_c) of a run's wall series."""
+    with open_run(path) as run:
+        return run.n_samples, sample_spacing(run.wall["time"])
+
+
+def run_control_times(path, events: SlipEvents) -> np.ndarray:
+    """The control times of a run (windows.control_times, seeded by its config's seed)."""
+    return control_times(events, run_spacing(path)[1], run_seed(path))
+
+
+def control_measures(path, events: SlipEvents, *, at=None, progress: bool = False,
+                     aside: bool = False) -> tuple[np.ndarray, pd.DataFrame]:  # fmt: skip
+    """The control times of a run (`at`, default run_control_times) and the measure
+    table of the WINDOW before each (measure_windows)."""
+    at = run_control_times(path, events) if at is None else at
+    window = window_samples(run_spacing(path)[1])
+    return at, measure_windows(path, at, window, progress=progress, aside=aside)
+
+
+def strided_rows(path, stride: int, cache=None) -> pd.DataFrame | None:
+    """The run's strided measure rows where they are at hand without replay: the
+    forecast's cached table `cache` (Parquet), else the rows recorded in production;
+    None otherwise."""
+    import tomllib
+    from pathlib import Path
+
+    from stickslip.config import from_dict
+    from stickslip.measures.strided import recorded_rows
+
+    if cache is not None and Path(cache).exists():
+        try:
+            return pd.read_parquet(cache)
+        except Exception:  # noqa: BLE001 (pyarrow raises many kinds on a damaged file)
+            pass
+    with open_run(path) as run:
+        text, n = run.config_toml, run.n_samples
+    try:
+        config = from_dict(tomllib.loads(text), source=str(path)).to_dict()
+    except (ValueError, StickslipError):  # not our config (an imported run): no rows
+        return None
+    return recorded_rows(path, int(stride), config, n)
+
+
+def run_tables(path, events: SlipEvents, table: pd.DataFrame, controls=None, strided=None,
+               stride: int = 10, realization: int | None = None) -> RunTables:  # fmt: skip
+    """What the verdict's windows of one run are cut from (stickslip.windows.RunTables).
+    controls: (control times, their measure table) or None; strided: rows or None."""
+    at, ctrl = controls if controls is not None else (np.zeros(0, np.int64), None)
+    n, dt = run_spacing(path)
+    derived = None if strided is None or len(table) != n else with_derived(strided)
+    return RunTables(events, with_derived(table), None if ctrl is None else with_derived(ctrl),
+                     at, derived, int(stride), dt, run_seed(path), realization)  # fmt: skip
 
 
 def ranking(stats) -> pd.DataFrame:
@@ -206,7 +301,7 @@ def ranking(stats) -> pd.DataFrame:
         "curvature",
         "curvature_sem",
     ]
-    if stats.n_used < MIN_EVENTS or not measures:
+    if stats.n_used < MIN_MEAN_EVENTS or not measures:
         return pd.DataFrame(columns=columns, index=pd.Index([], name="measure"))
     rise = rise_summary(stats).loc[measures]
     ratio = rise["ratio"].to_numpy(dtype=float)
@@ -216,3 +311,12 @@ def ranking(stats) -> pd.DataFrame:
     rise = rise.sort_values("_score", ascending=False, na_position="last")
     rise["rank"] = np.arange(1, len(rise) + 1)
     return rise[columns]
+
+
+def run_verdict(path, events: SlipEvents, table: pd.DataFrame, controls=None,
+                strided=None, stride: int = 10) -> tuple[pd.DataFrame, pd.DataFrame]:  # fmt: skip
+    """(verdict, phase) of one run: the verdict table (stickslip.verdict) on every window
+    it supports and the cycle-phase curves (windows.phase_table); controls and strided
+    as `run_tables`."""
+    tables = run_tables(path, events, table, controls, strided, stride)
+    return pooled_verdict([tables], [events], [bed_height(path)])

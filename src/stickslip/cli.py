@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 from pathlib import Path
 
 from stickslip import __version__
-from stickslip.errors import StickslipError, one_line_warnings
+from stickslip.errors import DiskFullError, StickslipError, disk_full, one_line_warnings
 
 EPILOG = """examples:
   stickslip run                                 the main job on the demo cell
@@ -22,6 +23,7 @@ EPILOG = """examples:
   stickslip info run.h5                         what a run file holds
   stickslip salvage cut.h5 -o ok.h5             the intact part of a damaged run file
   stickslip measures run.h5 -o run.parquet      every measure of the paper, per sample
+  stickslip import-table p.csv c.csv --box-width 40 -o run.h5   other codes' tables in
   stickslip calibrate --example > spec.toml     search parameters for slip statistics
 """
 
@@ -230,6 +232,38 @@ def _add_dask_args(p, workers: int):
     )
 
 
+def cmd_import_table(args) -> int:
+    from stickslip.io.tables import import_table
+
+    path = import_table(args.particles, args.contacts, args.output, box_width=args.box_width,
+                        wall=args.wall, dt=args.dt, k_n=args.k_n, mu=args.mu,
+                        mu_wall=args.mu_wall, overwrite=args.force)  # fmt: skip
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_verdict(args) -> int:
+    from stickslip import verdict_text
+
+    if not args.verdict.exists():
+        raise StickslipError(f"{args.verdict}: no such file")
+    if (args.doc is None) != (args.name is None):
+        raise StickslipError("--doc and --name go together")
+    try:
+        text = verdict_text.markdown_section(verdict_text.read_verdict(args.verdict))
+    except (KeyError, ValueError) as exc:
+        raise StickslipError(f"{args.verdict}: not a verdict table (missing {exc})") from None
+    if args.doc is None:
+        print(text, end="")
+        return 0
+    try:
+        args.doc.write_text(verdict_text.replace_section(args.doc.read_text(), args.name, text))
+    except ValueError as exc:
+        raise StickslipError(f"{args.doc}: {exc}") from None
+    print(f"{args.doc}: section {args.name} written from {args.verdict}")
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(
         prog="stickslip",
@@ -407,6 +441,29 @@ def parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_import_lammps)
 
     p = sub.add_parser(
+        "import-table",
+        help="convert CSV or Parquet tables (other codes, experiments) into a run file",
+        description="Read a particles table (frame, id, x, y, radius; optional vx, vy, "
+        "omega, kind, mass), a contacts table (frame, i, j, fn; optional ft) and optionally "
+        "a wall table (time; optional x, y, vx, vy, ax, ay, spring_force, anchor), each CSV "
+        "or Parquet, into a run file (docs/interop.md). Values are taken as given.",
+    )
+    p.add_argument("particles", type=Path, metavar="PARTICLES")
+    p.add_argument("contacts", type=Path, metavar="CONTACTS")
+    p.add_argument("--wall", type=Path, default=None, metavar="WALL",
+                   help="wall table, one row per frame (without it: no slip detection)")
+    p.add_argument("--box-width", type=float, required=True, metavar="LX",
+                   help="periodic x length Lx")
+    p.add_argument("--dt", type=float, default=None,
+                   help="time per frame number without --wall (time = frame x dt)")
+    p.add_argument("--k-n", type=float, default=None, help="normal spring constant (Ep)")
+    p.add_argument("--mu", type=float, default=None, help="friction coefficient (RMN)")
+    p.add_argument("--mu-wall", type=float, default=None, help="particle-wall friction")
+    p.add_argument("-o", "--output", type=Path, required=True, metavar="RUN.h5")
+    p.add_argument("--force", action="store_true", help="replace an existing run file")
+    p.set_defaults(func=cmd_import_table)
+
+    p = sub.add_parser(
         "export",
         help="write a run as GSD (OVITO, freud) or LAMMPS dump files",
         description="GSD: contacts as bonds with per-bond forces. LAMMPS: dump custom + "
@@ -418,6 +475,18 @@ def parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser(
+        "verdict",
+        help="the verdict's sentences and tables as Markdown, from a verdict.csv",
+        description="Print the summary sentences and per-window tables of a verdict.csv "
+        "(report/verdict.csv) as Markdown, or write them into the section NAME of a "
+        "Markdown page (between <!-- verdict:NAME --> and <!-- /verdict:NAME -->).",
+    )
+    p.add_argument("verdict", type=Path, metavar="VERDICT.csv")
+    p.add_argument("--doc", type=Path, default=None, metavar="PAGE.md")
+    p.add_argument("--name", default=None, help="the section of --doc to rewrite")
+    p.set_defaults(func=cmd_verdict)
+
+    p = sub.add_parser(
         "config",
         help="print the resolved config of a preset or file",
         description="Print the full resolved config as TOML.",
@@ -425,6 +494,31 @@ def parser() -> argparse.ArgumentParser:
     _add_config_args(p)
     p.set_defaults(func=cmd_config)
     return top
+
+
+# how an interrupted command goes on (`run` and `sweep` resume when run again)
+INTERRUPTED = {"simulate": " (resume with --resume)",
+               "run": " (rerun the same command to resume)",
+               "sweep": " (rerun the same command to resume)"}  # fmt: skip
+
+
+def error_line(exc: BaseException, args) -> str:
+    """What `exc` prints as after "stickslip: error: ", on one line. A full disk says
+    what happened and what to do: a run names the samples its file keeps and the command
+    that resumes it (`stickslip run` resumes by itself, `simulate` with --resume)."""
+    if isinstance(exc, DiskFullError):
+        if exc.action == DiskFullError.RESUME:
+            again = args.command == "simulate" and not getattr(args, "resume", False)
+            exc = exc.advising("rerun the same command with --resume" if again
+                               else "rerun the same command to resume")  # fmt: skip
+        return str(exc)
+    text = " ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+    if isinstance(exc, OSError) and disk_full(exc):  # not a run's file (h5py names it in text)
+        named = re.search(r"filename = '([^']*)'", text)
+        name = exc.filename or (named.group(1) if named else None)
+        where = f"{name}: " if name else ""
+        return f"{where}the disk is full; free space and rerun the same command"
+    return text
 
 
 def main(argv=None) -> int:
@@ -435,10 +529,10 @@ def main(argv=None) -> int:
     except (StickslipError, ValueError, OSError) as exc:
         if os.environ.get("STICKSLIP_DEBUG"):
             raise
-        print(f"stickslip: error: {exc}", file=sys.stderr)
+        print(f"stickslip: error: {error_line(exc, args)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("stickslip: interrupted (resume with --resume)", file=sys.stderr)
+        print(f"stickslip: interrupted{INTERRUPTED.get(args.command, '')}", file=sys.stderr)
         return 130
 
 

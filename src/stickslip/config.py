@@ -18,7 +18,12 @@ from pathlib import Path
 
 import tomli_w
 
-from stickslip.dem.damping import DAMPINGS, STABLE_DAMPING, fastest_contact_mode
+from stickslip.dem.damping import (
+    DAMPINGS,
+    STABLE_DAMPING,
+    fastest_contact_mode,
+    gamma_coefficients,
+)
 from stickslip.dem.damping import stable_dt as _mode_stable_dt
 from stickslip.errors import ConfigError
 
@@ -159,6 +164,11 @@ ADDED_KEYS = {"preparation": "standard", "relax_wall_speed": 0.0}
 # The wall's drag (relax_wall_speed) may damp its velocity at half the integrator's bound:
 # the bound is that of a free damped mode, and the wall also rests on damped contacts.
 DRAG_MARGIN = 0.5
+# The top wall is one rigid body: each of its disks carries m_w = M / top_wall_particles,
+# and the contacts that damp that share are those of the disk, one in the settled cells
+# (13 of 13 and 28 of 32 wall disks touch the bed): the wall's mode counts one contact a
+# disk where a system disk's counts MODE_CONTACTS (docs/physics.md, stability).
+WALL_MODE_CONTACTS = 1
 
 
 def physics(cfg: Config, *, ignore: tuple[str, ...] = ()) -> dict:
@@ -350,6 +360,20 @@ def _checks(cfg: Config):
                 + ("; or use integrator = 'verlet'" if cfg.integrator == "gear" else "")
             ),
         )
+    wall_dt = _wall_stable_dt(cfg)
+    if wall_dt < math.inf and cfg.dt > 0:
+        lightest = _round(top_wall_mass(cfg) * cfg.dt / wall_dt, up=True)  # rate ~ 1 / M
+        verlet = STABLE_DAMPING["verlet"] / STABLE_DAMPING[cfg.integrator] * wall_dt
+        yield (
+            "top_wall_mass",
+            cfg.dt <= wall_dt,
+            f"is too light for integrator '{cfg.integrator}' at dt = {cfg.dt:g}: its "
+            f"{cfg.top_wall_particles} disks' contacts damp the wall at "
+            f"{wall_mode(cfg):.3g} / tau_c, which needs dt <= {_round(wall_dt, up=False):.3g} "
+            f"(docs/physics.md, stability); use top_wall_mass >= {lightest:.3g}"
+            + (" or integrator = 'verlet'" if cfg.integrator == "gear" and cfg.dt <= verlet
+               else ""),  # fmt: skip
+        )
     yield "skin", 0 < cfg.skin <= 1, "must lie in (0, 1] d"
     yield "threads", cfg.threads >= 0, "must be >= 0"
     yield "relax_ratio", cfg.relax_ratio > 0, "must be positive"
@@ -377,17 +401,48 @@ def _checks(cfg: Config):
 
 
 def stable_dt(cfg: Config) -> float:
-    """The largest dt (tau_c) at which cfg's integrator is stable with its damping and
-    the wall's drag: the checks that refuse "'dt' = ... is too large for integrator ...
-    with this damping" and "'relax_wall_speed' = ... is too small" accept exactly dt <=
-    stable_dt(cfg) (docs/physics.md, stability). It does not depend on cfg.dt, so it
-    also serves a Config.unchecked. inf where nothing bounds dt (damping = "none", no
-    drag) or the values it needs are invalid (other checks refuse those). validate also
-    needs dt <= collision_time(cfg) / 10."""
-    limit = _drag_stable_dt(cfg)
+    """The largest dt (tau_c) at which cfg's integrator is stable with its damping, the
+    top wall's mass and the wall's drag: the checks that refuse "'dt' = ... is too large
+    for integrator ... with this damping", "'top_wall_mass' = ... is too light" and
+    "'relax_wall_speed' = ... is too small" accept exactly dt <= stable_dt(cfg)
+    (docs/physics.md, stability). It does not depend on cfg.dt, so it also serves a
+    Config.unchecked. inf where nothing bounds dt (damping = "none", no drag) or the
+    values it needs are invalid (other checks refuse those). validate also needs dt <=
+    collision_time(cfg) / 10."""
+    limit = min(_drag_stable_dt(cfg), _wall_stable_dt(cfg))
     if _has_damped_mode(cfg):
         limit = min(limit, _mode_stable_dt(cfg.integrator, damped_mode(cfg)))
     return limit
+
+
+def wall_mode(cfg: Config) -> float:
+    """Rate (1 / tau_c) at which the contacts damp the top wall's velocity: a wall disk's
+    share of its mass, m_w = M / top_wall_particles, on WALL_MODE_CONTACTS contacts,
+    each the dashpot of a wall pair, gamma_n m_i (m_eff = m_i, dem.contact) of the
+    heavier of a small and a large disk, and gamma_t / gamma_n of it along the wall
+    where that is larger: WALL_MODE_CONTACTS max(1, gamma_t / gamma_n) max_i gamma_n(m_i)
+    m_i / m_w. Only for a config with _has_damped_mode."""
+    g0, g1 = gamma_coefficients(cfg.damping, cfg.restitution, collision_time(cfg))
+    dashpot = max((g0 + g1 * math.sqrt(cfg.k_n / m)) * m for m in (1.0, cfg.large_diameter**2))
+    share = top_wall_mass(cfg) / cfg.top_wall_particles
+    return WALL_MODE_CONTACTS * max(1.0, cfg.gamma_t_over_gamma_n) * dashpot / share
+
+
+def _wall_stable_dt(cfg: Config) -> float:
+    """The largest dt at which the integrator is stable on the top wall's mode
+    (wall_mode, as dem.damping.stable_dt on a disk's); inf without a damped mode."""
+    if (not _has_damped_mode(cfg) or cfg.top_wall_particles < 1 or top_wall_mass(cfg) <= 0
+            or cfg.gamma_t_over_gamma_n < 0):  # fmt: skip
+        return math.inf
+    rate = wall_mode(cfg)
+    return STABLE_DAMPING[cfg.integrator] / rate if rate > 0 else math.inf
+
+
+def _round(x: float, *, up: bool) -> float:
+    """x > 0 rounded up (or down) at its third significant digit: a bound a message
+    names, on its safe side."""
+    step = 10.0 ** (math.floor(math.log10(x)) - 2)
+    return (math.ceil(x / step) if up else math.floor(x / step)) * step
 
 
 def _drag_stable_dt(cfg: Config) -> float:

@@ -72,8 +72,28 @@ def dask_client(workers: int = 2, scheduler: str | None = None, *, connect_timeo
         raise StickslipError(f"workers must be >= 1, got {workers}")
     cluster = dd.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                               dashboard_address=":0", silence_logs=logging.ERROR)  # fmt: skip
-    with cluster, dd.Client(cluster) as client:
+    with cluster, dd.Client(cluster) as client:  # the client closes first, then the cluster
+        client.register_worker_callbacks(setup=bars_without_semaphore)
         yield client
+
+
+def bars_without_semaphore() -> None:
+    """In a local cluster's worker (before its first task): tqdm's bars lock with a lock
+    of the process, not a multiprocessing one.
+
+    tqdm makes its first bar in a process, shown or not, take a multiprocessing RLock: a
+    named POSIX semaphore, registered with the resource tracker that the worker shares
+    with the process that started the cluster. The nanny kills a worker that has not
+    stopped a few seconds after it was asked to (a task still running, a loaded machine);
+    a killed worker cannot unregister its semaphore, and the tracker then ends the whole
+    command with "resource_tracker: There appear to be N leaked semaphore objects to
+    clean up at shutdown". A worker's bars are never drawn beside another process's (its
+    tasks run with progress off, one thread each), so a lock of its own is enough."""
+    import threading
+
+    from tqdm import tqdm
+
+    tqdm.set_lock(threading.RLock())
 
 
 def gather_tasks(futures: list, *, progress: bool = False, desc: str = "tasks",

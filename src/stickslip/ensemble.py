@@ -42,6 +42,7 @@ from stickslip.job import (
     FORECAST_STRIDE,
     cached_forecast,
     check_counts,
+    control_table,
     forecast_is_fresh,
     forecast_measures,
     run_duration,
@@ -131,6 +132,7 @@ def run_realization(cfg: Config, directory, index: int, forecast: bool = True) -
     events = run_events(run_path)
     events.table.to_csv(d / "events.csv", index=False)
     table = window_measures(run_path, d / "measures.parquet", events, progress=False)
+    control_table(run_path, d / "controls.parquet", events, progress=False)
     with open_run(run_path) as run:
         stats = run_stats(with_derived(table), events, run_wall(run)["time"])
     del table
@@ -309,13 +311,38 @@ def pool(out: Path, cfgs: list[Config], outcomes: list, *, progress: bool = True
     first = ok[0]
     featured = (first.index, first.run, pd.read_parquet(Path(first.run).with_name(
         "measures.parquet")), first.events)  # fmt: skip
+    verdict, phase = pooled_verdict(ok)
     forecast_dir = out / "report" / "forecast"
     if forecast and not _forecast_is_fresh(ok, forecast_dir):  # the verdict first
-        write_ensemble_report(out / "report", table, events, stats, featured=featured)
+        write_ensemble_report(out / "report", table, events, stats, verdict, phase=phase,
+                              featured=featured)  # fmt: skip
     result = _forecast(ok, forecast_dir, progress) if forecast else None
-    page = write_ensemble_report(out / "report", table, events, stats, featured=featured)
-    verdict = pd.read_csv(out / "report" / "verdict.csv", index_col="measure")
+    page = write_ensemble_report(out / "report", table, events, stats, verdict, phase=phase,
+                                 featured=featured)  # fmt: skip
     return EnsembleResult(page, table, events, stats, verdict, result)
+
+
+def pooled_verdict(realizations: list[Realization]):
+    """(verdict, phase): the verdict over every realization's events and the pooled
+    cycle-phase curves (stickslip.windows.pooled_verdict), each realization's tables read
+    from its cache in turn (bounded memory), the bootstrap over realizations as clusters."""
+    from stickslip.analysis import bed_height
+    from stickslip.windows import pooled_verdict as pooled
+
+    tables = (realization_tables(r) for r in realizations)
+    heights = [bed_height(r.run) for r in realizations]
+    return pooled(tables, [r.events for r in realizations], heights)
+
+
+def realization_tables(r: Realization):
+    """The RunTables of a finished realization (stickslip.windows), from its caches."""
+    from stickslip.analysis import run_tables, strided_rows
+
+    run, d = Path(r.run), Path(r.run).parent
+    controls = control_table(run, d / "controls.parquet", r.events, progress=False)
+    strided = strided_rows(run, FORECAST_STRIDE, d / "forecast_measures.parquet")
+    return run_tables(run, r.events, pd.read_parquet(d / "measures.parquet"), controls,
+                      strided, FORECAST_STRIDE, r.index)  # fmt: skip
 
 
 def pooled_events(realizations: list[Realization]) -> pd.DataFrame:
@@ -355,7 +382,8 @@ def headline(result: EnsembleResult) -> str:
              f"slips: {n} pooled in {duration:.0f} tau_c"
              + (f" (one per {duration / n:.0f} tau_c)" if n else "")
              + f", {result.stats.n_used} used for the averages"]  # fmt: skip
-    counts = result.verdict["verdict"].value_counts()
-    kinds = ("agrees", "disagrees", "inconclusive")
-    lines.append("verdict: " + ", ".join(f"{int(counts.get(v, 0))} {v}" for v in kinds))
+    from stickslip.verdict_text import counts_line
+
+    fixed = result.verdict[result.verdict["window"] == "fixed"]
+    lines.append(f"verdict (fixed window): {counts_line(fixed)}")
     return "\n".join(lines + headline_lines(result.forecast))

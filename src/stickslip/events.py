@@ -168,9 +168,15 @@ def detect_slips(
 
 def wall_slips(wall, params: SlipDetection | None = None) -> SlipEvents:
     """`detect_slips` on a run's wall series (a mapping with time, vx, x, y and
-    spring_force, such as `RunReader.wall`)."""
-    return detect_slips(wall["time"], wall["vx"], x=wall["x"], y=wall["y"],
-                        spring_force=wall["spring_force"],
+    spring_force, such as `RunReader.wall`); x, y or spring_force NaN at every sample
+    (not recorded: an imported run) count as not given."""
+
+    def given(name):
+        values = np.asarray(wall[name], dtype=float)
+        return None if values.size and np.isnan(values).all() else values
+
+    return detect_slips(wall["time"], wall["vx"], x=given("x"), y=given("y"),
+                        spring_force=given("spring_force"),
                         params=params or SlipDetection())  # fmt: skip
 
 

@@ -23,7 +23,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis import measure_windows, run_events
+from stickslip.analysis import (
+    control_measures,
+    measure_windows,
+    run_control_times,
+    run_events,
+    run_spacing,
+    run_verdict,
+    strided_rows,
+    window_samples,
+)
 from stickslip.checkpoint import atomic_replace
 from stickslip.config import Config, from_dict, same_physics
 from stickslip.dem.threads import usable_cores
@@ -36,7 +45,6 @@ from stickslip.store import open_run
 if TYPE_CHECKING:
     from stickslip.forecast_results import ForecastResult
 
-WINDOW = 100  # samples before each onset (20 tau_c at the paper's sampling)
 FORECAST_STRIDE = MEASURE_EVERY  # samples between the forecast's rows, made in production
 
 
@@ -88,12 +96,16 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
         events.table.to_csv(out / "events.csv", index=False)
         table = window_measures(run_path, out / "measures.parquet", events, progress,
                                 aside=spare)  # fmt: skip
+        controls = control_table(run_path, out / "controls.parquet", events, progress,
+                                 aside=spare)  # fmt: skip
+        verdict, phase = run_verdict(run_path, events, table, controls,
+                                     strided_rows(run_path, FORECAST_STRIDE), FORECAST_STRIDE)
     forecast_dir = out / "report" / "forecast"
     from stickslip.report import write_report
 
     def report(before_page=None):
         return write_report(run_path, out / "report", table=table, events=events,
-                            before_page=before_page)  # fmt: skip
+                            verdict=verdict, phase=phase, before_page=before_page)  # fmt: skip
 
     if forecast and spare:  # the forecast in a second process while the figures are drawn
         from stickslip.aside import call_aside
@@ -174,13 +186,31 @@ def window_measures(run_path: Path, path: Path, events: SlipEvents, progress: bo
     """The window measure table (a row per sample), cached beside the run (recomputed if
     the run is newer or the cache is damaged or of another length). aside: measure half
     of it in a second process (analysis.measure_windows)."""
-    with open_run(run_path) as run:
-        n = run.n_samples
+    n, dt = run_spacing(run_path)
+    window = window_samples(dt)
 
     def compute():
-        return measure_windows(run_path, events.onsets, WINDOW, progress=progress, aside=aside)
+        return measure_windows(run_path, events.onsets, window, progress=progress, aside=aside)
 
     return cached_table(path, run_path, compute, lambda t: _has(t, COLUMNS) and len(t) == n)
+
+
+def control_table(run_path: Path, path: Path, events: SlipEvents, progress: bool,
+                  aside: bool = False) -> tuple[np.ndarray, pd.DataFrame]:  # fmt: skip
+    """The control times of a run (windows.control_times) and the measure table of the
+    window before each, cached like `window_measures` (and measured again when it lacks
+    a control time's row)."""
+    n = run_spacing(run_path)[0]
+    at = run_control_times(run_path, events)
+
+    def compute():
+        return control_measures(run_path, events, at=at, progress=progress, aside=aside)[1]
+
+    def valid(t):
+        return (_has(t, COLUMNS) and len(t) == n
+                and bool(np.all(np.isfinite(t["Z"].to_numpy()[at]))))  # fmt: skip
+
+    return at, cached_table(path, run_path, compute, valid)
 
 
 def _has(table: pd.DataFrame, columns) -> bool:
@@ -295,8 +325,13 @@ def report_run(run_path, out_dir=None, *, progress: bool = True, animate: bool =
     run_path = Path(run_path)
     out = Path(out_dir) if out_dir else run_path.with_name(run_path.stem + "-report")
     events = run_events(run_path)
-    table = measure_windows(run_path, events.onsets, WINDOW, progress=progress,
-                            aside=usable_cores() > 1)  # fmt: skip
+    window = window_samples(run_spacing(run_path)[1])
+    aside = usable_cores() > 1
+    table = measure_windows(run_path, events.onsets, window, progress=progress, aside=aside)
+    controls = control_measures(run_path, events, progress=progress, aside=aside)
+    verdict, phase = run_verdict(run_path, events, table, controls,
+                                 strided_rows(run_path, FORECAST_STRIDE), FORECAST_STRIDE)
     from stickslip.report import write_report
 
-    return write_report(run_path, out, table=table, events=events, animate=animate)
+    return write_report(run_path, out, table=table, events=events, verdict=verdict,
+                        phase=phase, animate=animate)  # fmt: skip

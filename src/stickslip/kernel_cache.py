@@ -27,7 +27,8 @@ def kernel_sources() -> list[Path]:
 
 
 def kernels_key() -> str:
-    """Hash of the kernel sources and of the Python and numba versions that compile them."""
+    """Hash of the kernel sources and of the Python version (numba itself drops a cache
+    index made by another numba version, so its version need not be in the key)."""
     digest = hashlib.sha256(sys.version.encode())
     for path in kernel_sources():
         digest.update(path.name.encode())

@@ -17,7 +17,14 @@ import numpy as np
 import pandas as pd
 
 from . import plots
-from .analysis import MIN_EVENTS, WINDOW, ranking, run_stats, table_rows, with_derived
+from .analysis import (
+    MIN_MEAN_EVENTS,
+    ranking,
+    run_stats,
+    run_verdict,
+    table_rows,
+    with_derived,
+)
 from .events import SlipEvents, epoch_derivative, wall_slips
 from .forecast import BASELINES, MIN_TEST_SLIPS, SETS, with_interval
 from .forecast_results import ForecastResult, SetScore, SplitResult
@@ -25,7 +32,8 @@ from .measures import registry
 from .measures.pipeline import frame_diagrams
 from .replay import frame_source
 from .store import open_run
-from .verdict import verdict_table
+from .verdict_text import WINDOW_TITLES, counts_line, row_numbers, summary_lines, with_se
+from .windows import WINDOW
 
 EVENT_SPAN = (-20.0, 5.0)  # Delta t range of the single-event figure (Fig. 5)
 ANIMATION_SPAN = (-8.0, 3.0)  # Delta t range of the animation
@@ -74,12 +82,14 @@ def read_table(path) -> pd.DataFrame:
     return pd.read_parquet(path) if path.suffix.lower() == ".parquet" else pd.read_csv(path)
 
 
-def write_report(run_path, out_dir, *, table=None, events=None, animate=True,
-                 before_page=None) -> Path:  # fmt: skip
+def write_report(run_path, out_dir, *, table=None, events=None, verdict=None, phase=None,
+                 animate=True, before_page=None) -> Path:  # fmt: skip
     """Write the report folder of a run and return its index.html.
 
     table: the run's measure table (one row per frame; computed if None); events: slips
-    detected in the run's wall series (detected if None); before_page: called before the
+    detected in the run's wall series (detected if None); verdict: its verdict table
+    (analysis.run_verdict; without control times if None); phase: its cycle-phase curves
+    (phase.csv; none if None); before_page: called before the
     page is written (it shows the forecast in out_dir/forecast, if there: e.g. wait for
     it). Contents: PNG figures, their PDFs in pdf/, slip.gif (``animate``), events.csv,
     epoch.csv, rise.csv, verdict.csv, index.html.
@@ -97,7 +107,9 @@ def write_report(run_path, out_dir, *, table=None, events=None, animate=True,
         before, after = illustrations(out, run_path, run, wall, table, events, stats, animate)
         summary = run_summary(run, wall, events, stats)
     events.to_csv(out / "events.csv")
-    figures, rise, verdict = statistics_outputs(out, stats)
+    if verdict is None:
+        verdict, phase = run_verdict(run_path, events, table)
+    figures, rise = statistics_outputs(out, stats, verdict, phase)
     if before_page is not None:
         before_page()
     title = html.escape(str(summary.pop("Run file")))
@@ -108,12 +120,14 @@ def write_report(run_path, out_dir, *, table=None, events=None, animate=True,
 
 
 def write_ensemble_report(out_dir, realizations: pd.DataFrame, events: pd.DataFrame, stats,
-                          *, featured=None, animate=True) -> Path:  # fmt: skip
+                          verdict: pd.DataFrame, *, phase=None, featured=None,
+                          animate=True) -> Path:  # fmt: skip
     """Write the report folder of an ensemble of realizations; returns its index.html.
 
     realizations: one row per realization (stickslip.ensemble.REALIZATION_COLUMNS);
     events: every onset with its `realization`; stats: the pooled EpochStats
-    (events.pool_epochs); featured: (index, run_path, measure table, SlipEvents) of the
+    (events.pool_epochs); verdict: the pooled verdict table; featured: (index, run_path,
+    measure table, SlipEvents) of the
     realization whose slip is shown in detail (Figs. 2-5, the animation), or None.
     Contents as `write_report`, plus realizations.csv.
     """
@@ -130,7 +144,7 @@ def write_ensemble_report(out_dir, realizations: pd.DataFrame, events: pd.DataFr
         note = f"Figs. 2-5 and the animation show realization r{index:03d}."
     events.to_csv(out / "events.csv", index=False)
     realizations.to_csv(out / "realizations.csv", index=False)
-    figures, rise, verdict = statistics_outputs(out, stats)
+    figures, rise = statistics_outputs(out, stats, verdict, phase)
     summary = ensemble_summary(realizations, events, stats)
     title = f"ensemble of {len(realizations)} realizations"
     page = out / "index.html"
@@ -164,16 +178,18 @@ def illustrations(out: Path, run_path, run, wall, table, events, stats, animate)
     return before, after
 
 
-def statistics_outputs(out: Path, stats):
-    """Figs. 6-9 and the appendix (with at least MIN_EVENTS events), the ranking and the
-    verdict; writes epoch.csv, rise.csv and verdict.csv. Returns (figures, rise, verdict)."""
-    figures = statistics_figures(out, stats) if stats.n_used >= MIN_EVENTS else []
+def statistics_outputs(out: Path, stats, verdict: pd.DataFrame, phase=None):
+    """Figs. 6-9 and the appendix (with at least MIN_MEAN_EVENTS events) and the ranking;
+    writes epoch.csv, rise.csv, verdict.csv and (given) phase.csv. Returns (figures,
+    rise)."""
+    if phase is not None and len(phase):
+        phase.to_csv(out / "phase.csv")
+    figures = statistics_figures(out, stats) if stats.n_used >= MIN_MEAN_EVENTS else []
     rise = ranking(stats)
-    verdict = verdict_table(stats)
     stats.to_csv(out / "epoch.csv")
     rise.to_csv(out / "rise.csv")
-    verdict.to_csv(out / "verdict.csv")
-    return figures, rise, verdict
+    verdict.to_csv(out / "verdict.csv", index=False)
+    return figures, rise
 
 
 def forecast_section(out: Path) -> str:
@@ -440,6 +456,8 @@ figure{margin:1.5em 0}figure img{max-width:100%;border:1px solid #eee}
 figcaption{font-size:.92em;color:#333}.note{background:#fff8d6;padding:.6em 1em;
 border-left:4px solid #e0b000}.muted{color:#666;font-size:.9em}
 td.agrees{color:#1b7a2e}td.disagrees{color:#b0300b}td.inconclusive{color:#777}
+td.untestable{color:#999}tr.why td{font-size:.85em;color:#555;border-top:none}
+table.verdict{max-width:100%}summary{cursor:pointer;margin:.4em 0}
 td.wrap{white-space:normal;min-width:16em}tr.failed td{background:#fde8e8}
 """
 
@@ -479,43 +497,40 @@ def render_page(title: str, summary: dict, figures: list[Figure], rise: pd.DataF
 
 
 def verdict_section(verdict: pd.DataFrame | None) -> str:
-    """The verdict table: per measure, the paper's statement, our numbers, the verdict."""
+    """The verdict: a sentence per window, then a table per window (the fixed one open):
+    measure, verdict, effect with its interval, the control's, where the curve bends,
+    events; the paper's claim and the reason under each row."""
     if verdict is None or verdict.empty:
         return '<p class="note">No measure of the paper in the table.</p>'
-    counts = verdict["verdict"].value_counts()
-    lead = ", ".join(f"{int(counts.get(v, 0))} {v}" for v in VERDICTS)
-    head = ("<tr><th class='l'>measure</th><th class='l'>paper</th><th>ratio −0.2 / −20"
-            "</th><th>departs at</th><th>rise above minimum (from)</th><th class='l'>shape"
-            "</th><th>events</th><th class='l'>verdict</th><th class='l'>why</th>"
-            "</tr>")  # fmt: skip
-    rows = [_verdict_row(m, r) for m, r in verdict.iterrows()]
-    return (f"<p><b>{lead}</b> of {len(verdict)} measures (criterion: docs/events.md, "
-            "section 3; Δt in τ<sub>c</sub>, errors are standard errors over events).</p>"
-            f"<table>{head}{''.join(rows)}</table>")  # fmt: skip
+    lines = "".join(f"<li>{html.escape(line)}</li>" for line in summary_lines(verdict))
+    parts = [f"<ul>{lines}</ul>", '<p class="muted">Criterion: docs/events.md, section 3 '
+             "(effect sizes with 95 % bootstrap intervals; Δt in τ<sub>c</sub>).</p>"]
+    for window in dict.fromkeys(verdict["window"]):
+        sub = verdict[verdict["window"] == window]
+        table = _verdict_table(sub)
+        what = html.escape(WINDOW_TITLES.get(window, ""))
+        title = f"<b>{html.escape(window)}</b> window: {what} ({counts_line(sub)})"
+        opened = " open" if window == "fixed" else ""
+        parts.append(f"<details{opened}><summary>{title}</summary>{table}</details>")
+    return "\n".join(parts)
 
 
-VERDICTS = ("agrees", "disagrees", "inconclusive")
-
-
-def _verdict_row(measure: str, r) -> str:
-    group = registry.group_of(measure)
-    if np.isfinite(float(r["ratio"])):
-        ratio = f"{_fmt(r['ratio'])} ± {_fmt(r['ratio_sem'])}"
-    else:
-        ratio = f"change {_fmt(r['change_z'])} SE (no ratio)"
-    rise = f"{_fmt(r['rise'])} ± {_fmt(r['rise_sem'])} ({_fmt(r['rise_from'])})"
-    cells = [
-        f'<td class="l">{html.escape(measure)}</td>',
-        f'<td class="l">{html.escape(str(r["paper"]))}</td>',
-        f"<td>{ratio}</td>",
-        f"<td>{_fmt(r['departs_at']) if np.isfinite(float(r['departs_at'])) else 'no'}</td>",
-        f"<td>{rise}</td>",
-        f'<td class="l">{html.escape(str(r["shape"]))}</td>',
-        f"<td>{int(r['n_events'])}</td>",
-        f'<td class="l {r["verdict"]}"><b>{r["verdict"]}</b></td>',
-        f'<td class="l wrap">{html.escape(str(r["reason"]))}</td>',
-    ]
-    return f'<tr class="{group}">{"".join(cells)}</tr>'
+def _verdict_table(sub: pd.DataFrame) -> str:
+    head = ("<tr><th class='l'>measure</th><th class='l'>verdict</th><th>effect [95 %]</th>"
+            "<th>control</th><th>bends at</th><th>events</th></tr>")  # fmt: skip
+    rows = []
+    for _, r in sub.iterrows():
+        num = row_numbers(r)
+        n = "" if pd.isna(r["n_events"]) else str(int(r["n_events"]))
+        cells = (f'<td class="l"><b>{html.escape(r["measure"])}</b></td>'
+                 f'<td class="l {r["verdict"]}"><b>{r["verdict"]}</b></td>'
+                 f"<td>{num['effect']}</td><td>{num['control']}</td><td>{num['hinge']}</td>"
+                 f"<td>{n}</td>")  # fmt: skip
+        why = (f'<tr class="why"><td colspan="6" class="l wrap"><i>paper</i>: '
+               f'{html.escape(str(r["paper"]))}. <i>why</i>: {html.escape(str(r["reason"]))}'
+               "</td></tr>")  # fmt: skip
+        rows.append(f'<tr class="{registry.group_of(r["measure"])}">{cells}</tr>{why}')
+    return f"<table class='verdict'>{head}{''.join(rows)}</table>"
 
 
 def ensemble_summary(realizations: pd.DataFrame, events: pd.DataFrame, stats) -> dict:
@@ -572,7 +587,7 @@ def _ranking_section(rise: pd.DataFrame, stats) -> str:
     if rise.empty:
         return (
             f'<p class="note">Too few slip events for statistics: {stats.n_used} usable '
-            f"event(s), at least {MIN_EVENTS} are needed whose {WINDOW:g} τ<sub>c</sub> "
+            f"event(s), at least {MIN_MEAN_EVENTS} are needed whose {WINDOW:g} τ<sub>c</sub> "
             "window before the onset stays clear of the previous slip. The averages "
             "(Figs. 6-9) and the ranking are left out; run longer for more slips.</p>"
         )
@@ -624,26 +639,27 @@ def _ranking_table(rise: pd.DataFrame, early: str, late: str) -> str:
 def _ranking_row(measure: str, r) -> str:
     ratio = float(r["ratio"])
     score = abs(np.log(abs(ratio))) if np.isfinite(ratio) and ratio != 0 else 0.0
-    bar = f'<span class="bar" style="width:{min(score, 5.0) * 40:.0f}px"></span>'
+    bar = f'<span class="bar" style="width:{min(score, 5.0) * 16:.0f}px"></span>'
     cells = [
         str(r["rank"]),
         f'<td class="l">{html.escape(measure)}</td>',
         f'<td class="l">{r["group"]}</td>',
         _fmt(r["early_mean"]),
         _fmt(r["late_mean"]),
-        f"{_fmt(ratio)} ± {_fmt(r['ratio_sem'])}",
+        with_se(ratio, float(r["ratio_sem"])),
         f'<td class="l">{bar}</td>',
         f'<td class="l {r["shape"]}">{r["shape"]}</td>',
-        _fmt(r["nonlinearity"]),
-        _fmt(r["curvature_z"]),
+        _fmt(r["nonlinearity"], 2),
+        _fmt(r["curvature_z"], 2),
     ]
     tds = "".join(c if c.startswith("<td") else f"<td>{c}</td>" for c in cells)
     return f'<tr class="{r["group"]}">{tds}</tr>'
 
 
-def _fmt(value) -> str:
+def _fmt(value, digits: int = 3) -> str:
+    """A number to `digits` significant digits ('n/a' if not finite)."""
     value = float(value)
-    return f"{value:.3g}" if np.isfinite(value) else "n/a"
+    return f"{value:.{digits}g}" if np.isfinite(value) else "n/a"
 
 
 def _figure(fig: Figure) -> str:

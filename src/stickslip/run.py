@@ -22,11 +22,19 @@ engine="lammps" runs the same protocol on stickslip.backends.lammps.LammpsSystem
 sample is a frame (frame_every = 1; there are no snapshots to replay from), integration
 is velocity Verlet, nothing but the run file is saved, and such a run cannot be resumed.
 Under mpirun every rank runs the protocol; only rank 0 writes the file.
+
+Progress: with bars shown, the kernels are first compiled (or loaded from numba's cache)
+on a small cell of their own, under a bar of their own ("compiling kernels": tens of
+seconds for the first run of a build), and every phase's bar shows its rate and the
+remaining time only once they are measured on compiled steps (`PhaseBar`). A full disk
+ends the run with a `DiskFullError` that says how many samples the file keeps.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import tempfile
+import time
 import tomllib
 import warnings
 from collections.abc import Callable
@@ -41,7 +49,7 @@ from stickslip.dem import record
 from stickslip.dem.system import System
 from stickslip.dem.threads import engine_threads, usable_cores
 from stickslip.engine import Engine
-from stickslip.errors import StickslipError, StickslipWarning
+from stickslip.errors import DiskFullError, StickslipError, StickslipWarning, disk_full
 from stickslip.frame import Frame
 from stickslip.measures.pipeline import warm_up
 from stickslip.measures.strided import RowRecorder, identity
@@ -52,6 +60,10 @@ ENGINES = ("stickslip", "lammps")
 RELAX_CHECK = 100  # steps between E_k/E_p checks while relaxing
 RECORD_CHUNK = 256  # production samples per compiled call (and progress update) at most
 MEASURE_EVERY = 10  # samples between the forecast's measure rows made during production
+# the cell that compile_kernels compiles the engine's kernels on (tests/test_run.py's tiny
+# cell), and the steps it runs there in each setting of the protocol
+WARM_CELL = {"n_particles": 60, "box_width": 8.0, "top_wall_particles": 7, "threads": 1}
+WARM_STEPS = 20
 
 
 @dataclasses.dataclass
@@ -110,6 +122,8 @@ class Simulation:
         self.measure_every = int(measure_every) if engine == "stickslip" else 0
         self.rows: RowRecorder | None = None
         self.measure_aside = bool(measure_aside)
+        self.kept = Progress()  # where the last checkpoint stands (what a resume keeps)
+        self._compiled = False
         self._phases = {"relax": self._relax, "prepare": self._prepare,
                         "discard": self._discard, "production": self._production}  # fmt: skip
 
@@ -123,6 +137,7 @@ class Simulation:
                 "--force to replace it)"
             )
         ckpt.unlink(missing_ok=True)
+        self._compile()
         self.system = _new_system(self.cfg, self.engine)
         failure = None
         if self.system.is_root:
@@ -178,9 +193,13 @@ class Simulation:
                 f"{ckpt}: was made with a different config; resume it with "
                 "the same config, or start again with --force"
             )
+        self._compile()
         self.system = System.from_config(self.cfg)
         self.system.restore(arrays, source=str(ckpt))
+        if self.cfg.skin > saved.skin:  # its pair list misses pairs the wider skin needs
+            self.system.rebuild()
         self.at = Progress(**meta["progress"])
+        self.kept = dataclasses.replace(self.at)
         self.writer = RunWriter.reopen(
             self.path, self.at.samples, self.at.frames, n_phases=self.at.phase, tail=arrays
         )
@@ -190,6 +209,15 @@ class Simulation:
             if self.rows is not None and self.at.name == "production":
                 self.rows.after_sample(self.at.samples, self.system.frame)
 
+    def _compile(self) -> None:
+        """With bars shown: compile the engine's kernels (and the measures production
+        computes here) before the bars start timing (see compile_kernels). Without, the
+        first steps compile them, as they would anyway: nothing then waits on a bar."""
+        if self._compiled or not self.show_progress or self.engine != "stickslip":
+            return
+        compile_kernels(self.cfg, measures=bool(self.measure_every and not self.measure_aside))
+        self._compiled = True
+
     def _rows_args(self) -> tuple:
         """What a RowRecorder of this run is made with, after its path."""
         return (self.system.cell, self.measure_every, self.cfg.samples,
@@ -198,20 +226,33 @@ class Simulation:
     # ---- running ------------------------------------------------------------------------
     def run(self) -> Path | None:
         """Run every remaining phase; the file is closed (and complete) on return. Returns
-        its path (None on MPI ranks that do not write)."""
+        its path (None on MPI ranks that do not write). A full disk raises DiskFullError
+        (the file then holds the samples of the last checkpoint, and resumes from it)."""
         try:
-            while self.at.phase < len(PHASES):
-                self._phases[self.at.name]()
-                self._end_phase()
-        finally:
-            if self.rows is not None:
-                self.rows.stop()
-            if self.writer is not None:
-                self.writer.close()
+            try:
+                while self.at.phase < len(PHASES):
+                    self._phases[self.at.name]()
+                    self._end_phase()
+            finally:
+                if self.rows is not None:
+                    self.rows.stop()
+                if self.writer is not None:
+                    self.writer.close()
+        except (OSError, StickslipError) as exc:
+            if not disk_full(exc):  # ENOSPC, also when raised again while closing
+                raise
+            raise self._disk_full() from exc
         if isinstance(self.writer, _NullWriter):
             return None
         checkpoint_path(self.path).unlink(missing_ok=True)
         return self.path
+
+    def _disk_full(self) -> DiskFullError:
+        if self.system is not None and self.system.can_checkpoint:
+            return DiskFullError(self.path, self.kept.samples, self.at.name)
+        return DiskFullError(self.path, self.kept.samples, self.at.name,  # LAMMPS
+                             "start it again with --force (a run with --engine lammps "
+                             "cannot be resumed)")  # fmt: skip
 
     def _relax(self) -> None:
         cfg, system = self.cfg, self.system
@@ -254,7 +295,7 @@ class Simulation:
         cfg = self.cfg
         self.system.drive_speed = cfg.v_s
         in_place = self.system.records_in_place and not self.observers
-        if self.rows is not None and not self.measure_aside:
+        if self.rows is not None and not self.measure_aside and not self._compiled:
             warm_up()  # compile the measures before the bar starts timing
         with self._bar(cfg.samples * cfg.sample_every) as bar:
             while self.at.samples < cfg.samples:
@@ -331,6 +372,7 @@ class Simulation:
         cannot checkpoint (LAMMPS) only flushes the file."""
         if not self.system.can_checkpoint:
             self.writer.flush()
+            self.kept = dataclasses.replace(self.at)
             return
         state = self.system.state()
         if self.at.name == "production":
@@ -340,9 +382,10 @@ class Simulation:
             self.rows.save()
         meta = {"config": self.cfg.to_toml(), "progress": dataclasses.asdict(self.at)}
         save_checkpoint(checkpoint_path(self.path), state | tail, meta)
+        self.kept = dataclasses.replace(self.at)
 
     def _bar(self, total):
-        return tqdm(
+        return PhaseBar(
             total=total,
             desc=f"{self.at.name:>10}",
             unit="step",
@@ -353,6 +396,84 @@ class Simulation:
             smoothing=0.1,
             mininterval=1.0,
         )
+
+
+class PhaseBar(tqdm):
+    """A phase's bar that shows a rate and the remaining time only once they are measured
+    on compiled steps: its first update (the phase's first chunk, which may have compiled
+    a kernel, started the engine's threads or the writer's) is counted but not timed, and
+    until the first display after a timed update the bar shows counts and elapsed time
+    only. Otherwise a tqdm bar (mininterval, smoothing: as given)."""
+
+    UNTIMED = "{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]"
+    UNTIMED_OPEN = "{desc}: {n_fmt}{unit} [{elapsed}{postfix}]"  # no total (relax)
+
+    def __init__(self, *args, bar_format=None, **kwargs):
+        untimed = self.UNTIMED if kwargs.get("total") else self.UNTIMED_OPEN
+        super().__init__(*args, bar_format=untimed, **kwargs)
+        self.timed_format = bar_format  # None: tqdm's own, with rate and remaining time
+        self.timing = "untimed"  # then "timing" (counting timed steps), then "timed"
+
+    def update(self, n=1):
+        if self.disable:
+            return super().update(n)
+        if self.timing == "untimed":  # the clock of the rate starts after these n
+            self.timing = "timing"
+            self.n += n
+            self.last_print_n, self.last_print_t = self.n, self._time()
+            self.refresh()
+            return True
+        shown = super().update(n)  # a display here follows a rate measured since then
+        if shown and self.timing == "timing":
+            self.timing = "timed"
+            self.bar_format = self.timed_format
+            self.refresh()
+        return shown
+
+
+def compile_kernels(cfg: Config, *, measures: bool = False, progress: bool = True) -> float:
+    """Compile (or load from numba's cache) every kernel that a run of cfg calls, on a
+    small cell of its own (WARM_CELL) through each setting of the protocol and a
+    production into a temporary file, under a bar labelled "compiling kernels"; with
+    `measures`, also the measures production computes (measures.pipeline.warm_up).
+    Returns the seconds it took. It touches no state of any run (the kernels' types do
+    not depend on the cell's size, so the run then compiles nothing); a config whose
+    small cell cannot be built or run leaves the compiling to the run's first steps."""
+    start = time.perf_counter()
+    stages = ["engine", "recorder"] + (["measures"] if measures else [])
+    with tqdm(total=len(stages), desc="compiling kernels", disable=not progress,
+              bar_format="{desc} ({n}/{total}) [{elapsed}{postfix}]", dynamic_ncols=True,
+              leave=False,
+              mininterval=1.0) as bar:  # fmt: skip
+        try:
+            bar.set_postfix_str(stages[0])
+            small = cfg.replace(**WARM_CELL)
+            system = System.from_config(small)
+            system.energies()
+            system.wall_drag = relax_drag(small)  # as the relaxation ...
+            system.set_friction(small.preparation != "frictionless")
+            system.advance(WARM_STEPS)
+            system.attach_spring()  # ... and the shear after it
+            system.set_friction(True)
+            system.drive_speed, system.wall_drag = small.v_s, 0.0
+            system.advance(WARM_STEPS)
+            system.frame()
+            bar.update()
+            bar.set_postfix_str(stages[1])
+            with tempfile.TemporaryDirectory(prefix="stickslip-kernels-") as tmp:
+                with RunWriter.create(Path(tmp) / "kernels.h5", system.cell, small.to_toml(),
+                                      small.to_dict(), small.seed, frame_every=1,
+                                      background=False) as writer:  # fmt: skip
+                    record_samples(system, writer, 2, small.sample_every)
+            bar.update()
+            if measures:
+                bar.set_postfix_str(stages[2])
+                warm_up()
+                bar.update()
+            bar.set_postfix_str("done")
+        except (StickslipError, ValueError, OSError):  # e.g. a cell too small for cfg
+            pass  # the run's first steps compile what is left
+    return time.perf_counter() - start
 
 
 def record_samples(system, writer: RunWriter, n_samples: int, sample_every: int) -> None:

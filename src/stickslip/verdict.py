@@ -1,221 +1,294 @@
-"""Does the run reproduce the paper? One verdict per measure the paper discusses.
+"""Does the run reproduce the paper? One verdict per measure the paper discusses and per
+kind of window, from effect sizes with bootstrap intervals, tested in both directions.
 
-Pure functions over the superposed-epoch statistics (stickslip.events.EpochStats); no
-I/O. The paper (Sec. 4.2) makes two kinds of claims about the mean before a slip:
+Pure functions over per-event windows (stickslip.effects.Epochs); no I/O. The paper
+(Sec. 4.2, the Appendix, the abstract) makes three kinds of claims about the mean before
+a slip:
 
-- ``linear``: global measures (spring force, wall y, F_t/F_n, RMN, TP0, TP1, Z, the
-  stresses) change at most linearly; "no clear change in their behaviour almost until
-  the slip starts" (only a couple of samples right before the onset).
-- ``rises``: local, time-differential measures (W2B0, W2B1, f_plr, f_ptb, r_bc, f_bc,
-  mean and spread of the particle speed, E_k/E_p) and the wall's v_x and a_x "start
-  growing rapidly" before the onset, after a slow decrease (relaxation from the
-  previous slip).
+- ``linear``: global measures change (at most) linearly, "no clear change in their
+  behaviour almost until the slip starts"; where the paper gives a direction (the
+  spring force, y, F_t/F_n, RMN, TP0 and the shear stress grow, Z falls) it is tested.
+- ``rises``: the local, time-differential measures and the wall's v_x "start growing
+  rapidly" before the onset, from about Delta t = -5, after a slow decrease.
+- ``oscillates``: TP1 oscillates after a slip (damped aftershocks: compression waves,
+  their period scaling with the bed height).
 
-Every statistic is computed per event and then averaged, so its standard error is that
-of independent events (the samples of one event's window are correlated). The exact
-criterion is written in docs/events.md, section 3. Time in tau_c.
+Each claim has an effect size (docs/events.md, section 3) and is decided by where its
+CONFIDENCE interval lies against the paper's effect: *agrees* when the interval lies on
+the paper's side of it, *disagrees* when it lies on the other side (the data rule the
+paper's effect out), *inconclusive* otherwise, *untestable* when the window cannot hold
+the claim. A precursor also has to beat the same statistic at control times (random
+stick times not followed by a slip within the window), by the same confidence.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pandas as pd
 
-from stickslip.events import EpochStats, rise_summary
+from stickslip.cycles import spectra, spectral_peak
+from stickslip.effects import (
+    HINGE_MARGIN,
+    N_BOOT,
+    Epochs,
+    bootstrap_weights,
+    interval,
+    mean_curves,
+    window_effects,
+)
 from stickslip.measures.registry import Claim, claims
 
-MIN_EVENTS = 20  # fewer usable events: inconclusive
-Z_MIN = 3.0  # significance, in standard errors
-EARLY, LATE = -20.0, -0.2  # Delta t of the ratio's two means
-FIT = (-20.0, -10.0)  # Delta t range of the straight line fitted to each event
-LAST = 1.0  # tau_c before the onset in which a global measure may leave its line
-BIN = 1.0  # tau_c: the minimum before the rise is that of 1 tau_c running means
-LINEAR_TOL = 0.25  # a line agrees when its departure is below this part of the change
-FLAT_TOL = 0.10  # no rise: the rise is below this part of the level
-COLUMNS = ("paper", "ratio", "ratio_sem", "change_z", "departs_at", "rise", "rise_sem",
-           "rise_from", "shape", "n_events", "verdict", "reason")  # fmt: skip
+MIN_EVENTS = 20  # fewer events (or control times): inconclusive
+HINGE_AT = 0.25  # the paper's rise starts this part of the window before the onset (-5 of 20)
+HINGE_BAND = (0.5, 0.125)  # "about -5": the rise may start between these parts (-10 .. -2.5)
+LINEAR_TOL = 0.25  # a linear claim tolerates a bend of this part of its change
+LINEAR_END = -0.6  # tau_c: a linear claim leaves out the samples after (the "couple of points")
+DECREASE_COVER = 0.1  # a window shorter than this part of a cycle cannot show the slow decrease
+PERIOD_SPREAD = 2.0  # a wave's period is resolved when its interval spans less than this ratio
+WINDOWS = ("fixed", "cycle", "all")  # the kinds of window before onsets; "after" follows slips
+VERDICTS = ("agrees", "disagrees", "inconclusive", "untestable")
+COLUMNS = ("measure", "window", "paper", "kind", "n_events", "n_controls", "resampled",
+           "window_length", "cycle_part", "effect_name", "effect", "effect_lo", "effect_hi",
+           "control_effect", "control_lo", "control_hi", "excess_lo", "excess_hi", "hinge",
+           "hinge_lo", "hinge_hi", "early_slope", "early_lo", "early_hi", "late_slope", "late_lo",
+           "late_hi", "change", "change_lo",
+           "change_hi", "late_mean", "ratio_m5", "ratio_m5_lo", "ratio_m5_hi", "n_undefined",
+           "period", "period_lo", "period_hi", "decrease", "verdict", "reason")  # fmt: skip
+EFFECT_NAMES = {"rises": "doubling", "linear": "bend", "oscillates": "spectral_peak",
+                "shown": ""}  # fmt: skip
+
+CLAIMS = claims()  # measure -> what the paper states before a slip (measures.registry)
+AFTER_CLAIMS = claims(after=True)  # ... and after one
 
 
-CLAIMS = claims()  # measure -> what the paper states (stickslip.measures.registry)
+@dataclass(frozen=True)
+class WindowSet:
+    """One kind of window: the events' and the control times' values.
+
+    name: 'fixed' (20 tau_c, the clean events), 'cycle' (CYCLE_PART of the mean interval),
+    'all' (20 tau_c, every event, as the paper averaged) or 'after' (from each slip's
+    end on); length: the window (tau_c); cycle_part: length over the mean interval
+    between slips; note: why the window is missing (events None); height: the bed's
+    height (d), for the period of the 'after' window."""
+
+    name: str
+    events: Epochs | None
+    controls: Epochs | None
+    length: float
+    cycle_part: float = float("nan")
+    note: str = ""
+    height: float = float("nan")
 
 
 # ----------------------------------------------------------------------------- statistics
 
 
-def _index(delta_t: np.ndarray, t: float) -> int:
-    return int(np.argmin(np.abs(delta_t - t)))
-
-
-def _mean_sem(x: np.ndarray) -> tuple[float, float]:
-    """Mean and standard error (ddof=1) over events (NaN sem for fewer than two)."""
-    if x.size == 0:
-        return float("nan"), float("nan")
-    sem = x.std(ddof=1) / np.sqrt(x.size) if x.size >= 2 else float("nan")
-    return float(x.mean()), float(sem)
-
-
-def ratio_or_change(early: np.ndarray, late: np.ndarray) -> dict:
-    """late/early of the means with its delta-method SE, and the change late - early in
-    units of its SE (paired events). The ratio is NaN, and `ratio_note` says why, when
-    the early mean is within Z_MIN SE of zero or the late mean has the other sign."""
-    ma, sa = _mean_sem(early)
-    mb, _ = _mean_sem(late)
-    change, change_sem = _mean_sem(late - early)
-    out = {"change_z": change / change_sem if change_sem > 0 else float("nan")}
-    if not (ma != 0 and abs(ma) >= Z_MIN * sa):
-        return out | {"ratio": np.nan, "ratio_sem": np.nan,
-                      "ratio_note": f"early mean within {Z_MIN:g} SE of 0"}  # fmt: skip
-    if np.sign(mb) != np.sign(ma):
-        return out | {"ratio": np.nan, "ratio_sem": np.nan, "ratio_note": "changes sign"}
-    cov = np.cov(early, late, ddof=1) / early.size
-    rel = cov[1, 1] / mb**2 + cov[0, 0] / ma**2 - 2 * cov[0, 1] / (ma * mb)
-    return out | {"ratio": mb / ma, "ratio_sem": abs(mb / ma) * np.sqrt(max(rel, 0.0)),
-                  "ratio_note": ""}  # fmt: skip
-
-
-def line_departure(values: np.ndarray, delta_t: np.ndarray, fit=FIT) -> tuple[np.ndarray, ...]:
-    """Mean and SE over events of each event's departure from the straight line fitted
-    (least squares) to that event on `fit`; values: (n_events, len(delta_t))."""
-    inside = (delta_t >= fit[0] - 1e-9) & (delta_t <= fit[1] + 1e-9)
-    design = np.column_stack([delta_t[inside], np.ones(int(inside.sum()))])
-    coef = np.linalg.lstsq(design, values[:, inside].T, rcond=None)[0]  # (2, n)
-    dep = values - (np.outer(coef[0], delta_t) + coef[1][:, None])
-    n = dep.shape[0]
-    mean = dep.mean(axis=0) if n else np.full(delta_t.size, np.nan)
-    sem = dep.std(axis=0, ddof=1) / np.sqrt(n) if n >= 2 else np.full(delta_t.size, np.nan)
-    return mean, sem
-
-
-def departs_at(delta_t: np.ndarray, z: np.ndarray, start: float = FIT[1]) -> float:
-    """First Delta t of the unbroken run of samples after `start` that ends at the last
-    one with |z| > Z_MIN, all on the side of the last; NaN when the last is within."""
-    after = np.flatnonzero(delta_t > start + 1e-9)
-    if after.size == 0 or not abs(z[after[-1]]) > Z_MIN:
-        return float("nan")
-    off = np.sign(z[after[-1]]) * z[after] > Z_MIN
-    inside = np.flatnonzero(~off)
-    first = after[inside[-1] + 1] if inside.size else after[0]
-    return float(delta_t[first])
-
-
-def rise_above_minimum(values: np.ndarray, delta_t: np.ndarray, late: int) -> dict:
-    """The rise of the mean from its minimum before `late` (a sample index) to `late`.
-
-    The minimum is that of the BIN-long running mean of the mean curve, its centre at
-    least BIN before `late`; per event the rise is the value at `late` minus that
-    event's mean over the bin. Returns rise, rise_sem, rise_from (Delta t of the bin's
-    centre) and level (the mean over the bin)."""
-    dt = float(np.median(np.diff(delta_t)))
-    width = max(1, int(round(BIN / dt)))
-    kernel = np.ones(width) / width
-    running = np.convolve(values.mean(axis=0)[: late + 1], kernel, mode="valid")
-    last = late - width - width // 2  # the bin's centre at least BIN before `late`
-    if last < 0:
-        return {"rise": np.nan, "rise_sem": np.nan, "rise_from": np.nan, "level": np.nan}
-    k = int(np.argmin(running[: last + 1]))
-    base = values[:, k : k + width].mean(axis=1)
-    rise, rise_sem = _mean_sem(values[:, late] - base)
-    centre = float(delta_t[k : k + width].mean())
-    return {"rise": rise, "rise_sem": rise_sem, "rise_from": centre, "level": float(base.mean())}
-
-
-def measure_statistics(stats: EpochStats, measure: str) -> dict:
-    """Everything the verdict of one measure needs, over its events with a complete
-    window from EARLY to LATE."""
-    dts = stats.delta_t
-    i0, i1 = _index(dts, EARLY), _index(dts, LATE)
-    span = slice(i0, i1 + 1)
-    values = stats.values[:, span, stats.measures.index(measure)]
-    values = values[np.all(np.isfinite(values), axis=1)]
-    tau = dts[span]
-    out = {"n_events": int(values.shape[0])}
+def claim_effects(window: WindowSet, measure: str, claim: Claim,
+                  seed: int = 0) -> dict:  # fmt: skip
+    """The effect sizes of one claim on one window, with intervals: the columns of its
+    verdict row other than the verdict."""
+    ev = _span(window.events, claim)
+    ctrl = _span(window.controls, claim)
+    values = ev.column(measure)
+    controls = ctrl.column(measure) if ctrl is not None else np.zeros((0, ev.tau.size))
+    out = {"n_events": int(values.shape[0]), "n_controls": int(controls.shape[0]),
+           "n_undefined": int(np.sum(~np.isfinite(values)))}  # fmt: skip
     if values.shape[0] < 2:
         return out
-    out |= ratio_or_change(values[:, 0], values[:, -1])
-    dep, sem = line_departure(values, tau)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        z = dep / sem
-    j = _index(tau, -LAST)  # where the last tau_c before the onset begins
-    out |= {"departs_at": departs_at(tau, z), "z_end": float(z[-1]),
-            "dep_end": float(dep[-1]), "dep_end_sem": float(sem[-1]),
-            "dep_before_last": float(dep[j]), "dep_before_last_sem": float(sem[j]),
-            "change": float(values[:, -1].mean() - values[:, 0].mean())}  # fmt: skip
-    return out | rise_above_minimum(values, tau, values.shape[1] - 1)
+    groups = [ev.groups_of(measure)] + ([ctrl.groups_of(measure)] if len(controls) else [])
+    weights, resampled = bootstrap_weights(groups, N_BOOT, seed)
+    out["resampled"] = resampled
+    if claim.kind == "oscillates":
+        return out | _oscillation(values, controls, weights, ev.tau)
+    at = -HINGE_AT * window.length
+    e = window_effects(values, ev.tau, weights[0], at=at)
+    c = None
+    if len(controls) >= 2:  # departures in the events' scale: the two bends compare
+        c = window_effects(controls, ev.tau, weights[1], at=at, scale=e["scale"])
+    name = EFFECT_NAMES[claim.kind]
+    out |= _estimate("effect", e[name]) | _estimate("hinge", e["hinge"])
+    out |= _estimate("change", e["change"]) | _estimate("ratio_m5", e["ratio_m5"])
+    out |= _estimate("early", e["early_at"], "early_slope")
+    out |= _estimate("late", e["late_at"], "late_slope") | {"late_mean": float(e["late"][0])}
+    if c is not None:
+        out |= _estimate("control", c[name], "control_effect")
+        out["excess_lo"], out["excess_hi"] = interval(e["bend"][1:] - c["bend"][1:])
+    return out
+
+
+def _span(epochs: Epochs | None, claim: Claim) -> Epochs | None:
+    """The samples a claim is judged on: before the onset sample (tau < 0), and for a
+    linear claim before LINEAR_END; the 'after' window whole."""
+    if epochs is None or epochs.tau[-1] > 0:
+        return epochs
+    last = LINEAR_END if claim.kind == "linear" else -1e-6
+    keep = epochs.tau <= last + 1e-9
+    if keep.sum() < 2 * HINGE_MARGIN + 1:  # too short to leave them out: all before the onset
+        keep = epochs.tau < -1e-6
+    return Epochs(epochs.values[:, keep], epochs.tau[keep], epochs.measures, epochs.groups)
+
+
+def _estimate(prefix: str, samples: np.ndarray, key: str | None = None) -> dict:
+    """{key: the estimate (samples[0]), prefix_lo, prefix_hi: its interval}."""
+    lo, hi = interval(samples[1:])
+    return {key or prefix: float(samples[0]), f"{prefix}_lo": lo, f"{prefix}_hi": hi}
+
+
+def _oscillation(values, controls, weights, tau) -> dict:
+    """TP1's wave after the slips: each resample's periodogram over the background (the
+    control times' mean periodogram: no phase locking to a slip), its peak and period."""
+    dt = float(np.median(np.diff(tau)))
+    if len(controls) < 2:
+        return {}
+    c_curves = mean_curves(controls, weights[1])
+    background = spectra(c_curves[1:], dt)[1].mean(axis=0)
+    e = spectral_peak(mean_curves(values, weights[0]), dt, background)
+    c = spectral_peak(c_curves, dt, background)
+    out = _estimate("effect", e["peak"]) | _estimate("period", e["period"])
+    out |= _estimate("control", c["peak"], "control_effect")
+    out["excess_lo"], out["excess_hi"] = interval(e["peak"][1:] - c["peak"][1:])
+    return out
 
 
 # ----------------------------------------------------------------------------- verdicts
 
 
-def judge(claim: Claim, s: dict, min_events: int = MIN_EVENTS) -> tuple[str, str]:
-    """(verdict, reason) of one measure from its `measure_statistics`."""
-    if s["n_events"] < min_events:
-        return "inconclusive", f"too few events ({s['n_events']} < {min_events})"
-    return (_judge_linear if claim.kind == "linear" else _judge_rise)(claim, s)
+def judge(claim: Claim, s: dict, window: WindowSet) -> tuple[str, str]:
+    """(verdict, reason) of one claim on one window from its `claim_effects`."""
+    n, nc = s["n_events"], s.get("n_controls", 0)
+    if n < MIN_EVENTS:
+        return "inconclusive", f"too few events ({n} < {MIN_EVENTS})"
+    if claim.kind == "oscillates":
+        return _judge_oscillation(s, window)
+    if claim.kind == "linear":
+        return _judge_linear(claim, s)
+    verdict, reason = _judge_rise(s, window)
+    if verdict == "agrees" and nc < MIN_EVENTS:
+        return "inconclusive", f"{reason}; too few control times ({nc} < {MIN_EVENTS})"
+    return verdict, reason
+
+
+def _ci(s: dict, key: str) -> str:
+    lo = s.get(f"{key}_lo", np.nan)
+    hi = s.get(f"{key}_hi", np.nan)
+    return f"[{lo:.3g}, {hi:.3g}]"
+
+
+def _judge_rise(s: dict, window: WindowSet) -> tuple[str, str]:
+    band = (-HINGE_BAND[0] * window.length, -HINGE_BAND[1] * window.length)
+    at = -HINGE_AT * window.length
+    double = (f"late slope {s['effect']:+.2f} {_ci(s, 'effect')} past twice the early one "
+              f"at {at:+.3g}")  # fmt: skip
+    hinge = f"bends from {s['hinge']:+.3g} {_ci(s, 'hinge')}"
+    if s["effect_hi"] < 0:
+        return "disagrees", f"{double}: the data rule out a doubling of the slope"
+    if s["late_hi"] < 0:
+        return "disagrees", f"falls towards the onset (late slope {_ci(s, 'late')})"
+    if not s["effect_lo"] > 0:
+        return "inconclusive", f"{double}: a doubling of the slope is not resolved"
+    if not s["late_lo"] > 0:
+        return "inconclusive", (f"{double}, but the late slope's rise is not resolved "
+                                f"({_ci(s, 'late')})")  # fmt: skip
+    if s["hinge_hi"] < band[0] or s["hinge_lo"] > band[1]:
+        return "disagrees", (f"{double}, but it {hinge}, outside [{band[0]:+.3g}, "
+                             f"{band[1]:+.3g}]")  # fmt: skip
+    control = f"control {s.get('control_effect', np.nan):+.2f} {_ci(s, 'control')}"
+    if not s.get("excess_lo", np.nan) > 0:
+        return "inconclusive", f"{double}; {hinge}; but not more than at stick times ({control})"
+    return "agrees", f"{double}; {hinge}; {control}"
 
 
 def _judge_linear(claim: Claim, s: dict) -> tuple[str, str]:
-    start = s["departs_at"]
-    if np.isfinite(start) and start < -LAST - 1e-9:
-        side = "above" if s["z_end"] > 0 else "below"
-        return "disagrees", (f"leaves the straight line of [{FIT[0]:g}, {FIT[1]:g}] ({side}) "
-                             f"from {start:+.1f}, before the last {LAST:g} tau_c")  # fmt: skip
-    z = s["change_z"]
-    if claim.direction and np.sign(z) == -claim.direction and abs(z) >= Z_MIN:
-        return "disagrees", f"changes the other way ({z:+.1f} SE over the window)"
-    if not abs(z) >= Z_MIN:
-        flat = f"flat within errors ({z:+.1f} SE over the window), no departure"
-        if claim.direction:
-            return "inconclusive", f"{flat}, but the paper's trend is not resolved"
-        return "agrees", flat
-    bound = abs(s["dep_before_last"]) + 2 * s["dep_before_last_sem"]
-    part = bound / abs(s["change"])
-    if part <= LINEAR_TOL:
-        return "agrees", (f"linear: departure before the last {LAST:g} tau_c below "
-                          f"{part:.0%} of the change ({z:+.1f} SE)")  # fmt: skip
-    return "inconclusive", (f"departure before the last {LAST:g} tau_c not resolved "
-                            f"(up to {part:.0%} of the change)")  # fmt: skip
+    b_lo, b_hi = s["effect_lo"], s["effect_hi"]
+    d = claim.direction
+    bend = f"bend {s['effect']:+.2f} {_ci(s, 'effect')} of the change"
+    if b_lo > LINEAR_TOL or b_hi < -LINEAR_TOL:
+        return "disagrees", f"{bend}: more than {LINEAR_TOL:.0%} of it"
+    change = f"change {s['change']:+.3g} {_ci(s, 'change')}"
+    way = {1: "grows", -1: "falls"}
+    along = sorted((d * s["change_lo"], d * s["change_hi"]))  # the change along the paper's
+    if d and along[1] < 0:
+        return "disagrees", f"{change}: it {way[-d]}, the paper says it {way[d]}"
+    linear = -LINEAR_TOL <= b_lo and b_hi <= LINEAR_TOL
+    if linear and (not d or along[0] > 0):
+        return "agrees", f"{bend}, within {LINEAR_TOL:.0%}; {change}"
+    if not linear:
+        return "inconclusive", f"{bend}: not resolved against {LINEAR_TOL:.0%}"
+    return "inconclusive", f"{bend}; {change}: the trend is not resolved"
 
 
-def _judge_rise(claim: Claim, s: dict) -> tuple[str, str]:
-    rise, rise_sem, z_end = s["rise"], s["rise_sem"], s["z_end"]
-    rise_z = rise / rise_sem if rise_sem > 0 else float("nan")
-    above = f"rises {rise:.3g} +- {rise_sem:.2g} ({rise_z:.1f} SE) above its minimum at " \
-            f"{s['rise_from']:+.1f}"  # fmt: skip
-    if rise_z >= Z_MIN and z_end >= Z_MIN:
-        return "agrees", f"{above}, above the early line from {s['departs_at']:+.1f}"
-    if z_end <= -Z_MIN:
-        return "disagrees", f"ends {-z_end:.1f} SE below the straight line of the early window"
-    straight = abs(s["dep_end"]) + 2 * s["dep_end_sem"]
-    if rise_z >= Z_MIN and straight <= LINEAR_TOL * rise:
-        return "disagrees", f"{above}, but along the early straight line (no sharp rise)"
-    if rise + 2 * rise_sem <= FLAT_TOL * abs(s["level"]):
-        return "disagrees", f"no rise: under {FLAT_TOL:.0%} of its level ({rise_z:.1f} SE)"
-    return "inconclusive", f"{above}; {z_end:+.1f} SE off the early line: not resolved"
+def _judge_oscillation(s: dict, window: WindowSet) -> tuple[str, str]:
+    if s.get("n_controls", 0) < MIN_EVENTS or "excess_lo" not in s:
+        return "inconclusive", f"too few control times ({s.get('n_controls', 0)})"
+    peak = f"spectral peak {s['effect']:.3g} {_ci(s, 'effect')} x the background"
+    control = f"control {s['control_effect']:.3g} {_ci(s, 'control')}"
+    if s["excess_lo"] > 0 and not s["period_hi"] < PERIOD_SPREAD * s["period_lo"]:
+        return "inconclusive", (f"{peak}, above the {control}, but its period "
+                                f"{s['period']:.3g} {_ci(s, 'period')} tau_c is not resolved "
+                                "(a shape locked to the slips, not yet a wave)")  # fmt: skip
+    if s["excess_lo"] > 0:
+        period = s["period"]
+        speed = 2 * window.height / period if np.isfinite(window.height) else np.nan
+        return "agrees", (f"{peak}, above the {control}: period {period:.3g} "
+                          f"{_ci(s, 'period')} tau_c; a wave crossing the {window.height:.3g}"
+                          f" d bed twice would travel at {speed:.2g} d/tau_c; the scaling "
+                          "with the height needs a second height")  # fmt: skip
+    if s["excess_hi"] < 0:
+        return "disagrees", f"{peak}, below the {control}: no wave locked to the slips"
+    return "inconclusive", f"{peak}, {control}: not resolved"
 
 
-def verdict_table(stats: EpochStats, *, min_events: int = MIN_EVENTS) -> pd.DataFrame:
-    """One row per measure of CLAIMS present in `stats` (columns: COLUMNS, index
-    measure): what the paper states, the statistics, and agrees / disagrees /
-    inconclusive with the reason."""
-    measures = [m for m in CLAIMS if m in stats.measures]
-    shapes = _shapes(stats)
-    rows = {}
-    for m in measures:
-        s = measure_statistics(stats, m)
-        if s["n_events"] < 2:
-            verdict, reason = "inconclusive", f"too few events ({s['n_events']} < {min_events})"
-        else:
-            verdict, reason = judge(CLAIMS[m], s, min_events)
-            if s["ratio_note"]:
-                reason += f"; ratio undefined ({s['ratio_note']}): change {s['change_z']:+.1f} SE"
-        rows[m] = {"paper": CLAIMS[m].paper, **s, "shape": shapes.get(m, "n/a"),
-                   "verdict": verdict, "reason": reason}  # fmt: skip
-    table = pd.DataFrame.from_dict(rows, orient="index").reindex(columns=list(COLUMNS))
-    table.index.name = "measure"
-    return table
+def judge_decrease(s: dict, window: WindowSet, claim: Claim) -> str:
+    """The 'slow decrease' before the rise, from the early slope: agrees (falls),
+    disagrees (grows), inconclusive, untestable (the window covers under DECREASE_COVER
+    of a cycle), or '' for claims without it."""
+    if claim.kind != "rises" or "decrease" not in claim.paper:
+        return ""
+    if not window.cycle_part >= DECREASE_COVER:
+        return "untestable"
+    if "early_lo" not in s or s["n_events"] < MIN_EVENTS:
+        return "inconclusive"
+    if s["early_hi"] < 0:
+        return "agrees"
+    if s["early_lo"] > 0:
+        return "disagrees"
+    return "inconclusive"
 
 
-def _shapes(stats: EpochStats) -> dict[str, str]:
-    if stats.n_used < 2 or stats.values.shape[1] < 6:
-        return {}
-    return rise_summary(stats)["shape"].to_dict()
+# ----------------------------------------------------------------------------- the table
+
+
+def verdict_table(windows: list[WindowSet], *, seed: int = 0) -> pd.DataFrame:
+    """One row per (measure, window): the claims of CLAIMS on every window before onsets,
+    those of AFTER_CLAIMS (TP1's oscillation) on the 'after' window (columns: COLUMNS)."""
+    rows = []
+    for window in windows:
+        chosen = AFTER_CLAIMS if window.name == "after" else CLAIMS
+        rows += [verdict_row(window, m, claim, seed) for m, claim in chosen.items()]
+    return pd.DataFrame(rows).reindex(columns=list(COLUMNS))
+
+
+def verdict_row(window: WindowSet, measure: str, claim: Claim, seed: int = 0) -> dict:
+    """The verdict row of one claim on one window."""
+    row = {"measure": measure, "window": window.name, "paper": claim.paper, "kind": claim.kind,
+           "window_length": window.length, "cycle_part": window.cycle_part,
+           "effect_name": EFFECT_NAMES[claim.kind]}  # fmt: skip
+    if claim.kind == "shown":
+        return row | {"verdict": "untestable", "reason": "the paper shows it and states "
+                      "nothing of it"}  # fmt: skip
+    if window.events is None or measure not in window.events.measures:
+        note = window.note or f"{measure} is not measured on this window"
+        return row | {"n_events": 0, "verdict": "untestable", "reason": note}
+    s = claim_effects(window, measure, claim, seed)
+    verdict, reason = judge(claim, s, window) if s["n_events"] >= 2 else (
+        "inconclusive", f"too few events ({s['n_events']} < {MIN_EVENTS})")  # fmt: skip
+    decrease = judge_decrease(s, window, claim)
+    if decrease == "untestable":
+        reason += (f"; the slow decrease is untestable here: the window is "
+                   f"{window.cycle_part:.1%} of a cycle, under {DECREASE_COVER:.0%}")  # fmt: skip
+    if s.get("n_undefined"):
+        reason += f"; {s['n_undefined']} samples undefined (left out)"
+    keep = {k: v for k, v in s.items() if k in COLUMNS}
+    return row | keep | {"decrease": decrease, "verdict": verdict, "reason": reason}

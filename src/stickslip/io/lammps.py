@@ -538,6 +538,15 @@ def _frame_every(frame_samples: list[int]) -> int:
     return 1
 
 
+IMPORT_ENGINE = "LAMMPS dump import"  # what an imported run records as its engine
+
+
+def import_record(atoms_dump) -> str:
+    """The engine record of a run imported from LAMMPS dumps: not our engine's
+    fingerprint (the run was not computed by it and is never replayed by it)."""
+    return f"{IMPORT_ENGINE} ({Path(atoms_dump).name})"
+
+
 def import_lammps(
     atoms_dump,
     contacts_dump,
@@ -591,7 +600,8 @@ def import_lammps(
     flat = _config_record(layout.cell, dt, config)
     out_path = Path(out_path)
     with RunWriter.create(out_path, layout.cell, tomli_w.dumps(flat), flat, 0,
-                          frame_every=1, overwrite=overwrite) as writer:  # fmt: skip
+                          frame_every=1, overwrite=overwrite,
+                          engine=import_record(atoms_dump)) as writer:  # fmt: skip
         sink = _Sink(writer)
         mass = wall_mass or float(layout.cell.masses[layout.cell.kind == TOP].sum())
         frame_samples = _write(sink, _with_accelerations(frames, mass, k_s), walls)

@@ -26,7 +26,7 @@ def friction_measures(
     """(Ft_Fn, RMN): mean |ft|/fn over contacts with fn > 0, and mobile / non-mobile.
 
     Mobile: |ft|/fn > cell.mu - 1e-3. Ft_Fn is NaN without contacts, RMN is NaN when no
-    contact is non-mobile.
+    contact is non-mobile or mu is unknown (NaN: an imported run given none).
     """
     sc = resolve(cell, frame, sc)
     loaded = sc.fn > 0
@@ -34,7 +34,7 @@ def friction_measures(
     ft_fn = float(ratio.mean()) if ratio.size else np.nan
     n_mobile = int(np.count_nonzero(ratio > cell.mu - MOBILE_EPS))
     n_non = ratio.size - n_mobile
-    rmn = n_mobile / n_non if n_non else np.nan
+    rmn = n_mobile / n_non if n_non and not np.isnan(cell.mu) else np.nan  # mu unknown: NaN
     return ft_fn, rmn
 
 
@@ -49,13 +49,13 @@ def broken_contacts(
     """(r_bc, f_bc) between frames t (a) and t+1 (b).
 
     A contact of t is broken if it is missing at t+1. r_bc = broken / contacts at t (NaN if
-    t has none); f_bc = mean fn at t of the broken contacts, 0.0 if none broke (so in a
-    measure table NaN only marks a missing next frame).
+    t has none); f_bc = mean fn at t of the broken contacts, NaN if none broke (the
+    paper's mean over an empty set is undefined; r_bc = 0 tells it from a missing frame).
     """
     sc_a, sc_b = resolve(cell, frame_a, sc_a), resolve(cell, frame_b, sc_b)
     if len(sc_a) == 0:
-        return np.nan, 0.0
+        return np.nan, np.nan
     broken = ~match_keys(sc_a.keys, sc_b.keys)
     n_broken = int(np.count_nonzero(broken))
-    f_bc = float(sc_a.fn[broken].mean()) if n_broken else 0.0
+    f_bc = float(sc_a.fn[broken].mean()) if n_broken else np.nan
     return n_broken / len(sc_a), f_bc

@@ -223,3 +223,5 @@ def warm_up() -> None:
     frames = [Frame(k, 0.2 * k, pos + 0.01 * k, np.full((6, 2), 1e-3), np.zeros(6), contacts,
                     wall) for k in range(2)]  # fmt: skip
     measure_table(cell, frames)
+    # a tiny frame's diagrams have every death 0 (the 1D path): the general W2 matching
+    wasserstein([[0.1, 0.5], [0.2, 0.3]], [[0.15, 0.45]])

@@ -18,8 +18,9 @@ GROUPS = ("wall", "global", "local")
 
 @dataclass(frozen=True)
 class Claim:
-    """What the paper states for a measure: a few words, the kind of behaviour before a
-    slip ('linear' or 'rises') and, for linear ones, the sign of the change (0: none)."""
+    """What the paper states for a measure: a few words, the kind of behaviour ('linear'
+    or 'rises' before a slip, 'oscillates' after one, 'shown': drawn, nothing stated)
+    and, for linear ones, the sign of the change (0: none)."""
 
     paper: str
     kind: str
@@ -30,8 +31,8 @@ class Claim:
 class Measure:
     """One measure: its name (the table column), symbol (matplotlib mathtext), unit,
     group, whether it compares two frames, the paper's figure panel ('7e'; '' if none),
-    what it means, what the paper claims of it before a slip, and the column it is the
-    modulus of ('' for a table column)."""
+    what it means, what the paper claims of it before a slip (and after one), and the
+    column it is the modulus of ('' for a table column)."""
 
     name: str
     symbol: str
@@ -42,6 +43,7 @@ class Measure:
     claim: Claim | None = None
     pair: bool = False
     modulus_of: str = ""
+    after: Claim | None = None  # what the paper states of it after a slip
 
 
 _F = "m d / tau_c^2"
@@ -67,7 +69,7 @@ MEASURES = (
     Measure("wall_vx", "$v_x$", _V, "wall", "top-wall x velocity", "6a",
             _rises("fluctuates, rises steadily from about -5, doubles over [-5, -0.2]")),
     Measure("wall_ax", "$a_x$", "d / tau_c^2", "wall", "top-wall x acceleration", "6b",
-            _rises("shown with v_x; grows with it")),
+            Claim("shown with v_x; the caption states nothing of it", "shown")),
     Measure("spring_force", "$f_s$", _F, "global", "driving spring force k_s (anchor - x)",
             "7a", _linear("increases linearly", +1)),
     Measure("Z", "$Z$", "1", "global", "2 system-system contacts / n_system", "A1",
@@ -81,7 +83,9 @@ MEASURES = (
     Measure("TP0", "TP0", _F, "global", "total persistence of PD0 of FN(t)", "7e",
             _linear("increases linearly", +1)),
     Measure("TP1", "TP1", _F, "global", "total persistence of PD1 of FN(t)", "7f",
-            _linear("oscillates (aftershock waves), no precursor")),
+            _linear("no precursor: no clear change until the slip starts"),
+            after=Claim("oscillates after a slip: damped aftershocks, compression waves "
+                        "whose period scales with the bed height", "oscillates")),
     Measure("W2B0", "W2B0", _F, "local", "2-Wasserstein distance PD0(FN(t)) to PD0(FN(t+1))",
             "9a", _rises(), pair=True),
     Measure("W2B1", "W2B1", _F, "local", "2-Wasserstein distance PD1(FN(t)) to PD1(FN(t+1))",
@@ -92,7 +96,8 @@ MEASURES = (
             "9d", _rises(), pair=True),
     Measure("r_bc", "$r_{bc}$", "1", "local", "broken contacts / contacts at t", "9e",
             _rises(), pair=True),
-    Measure("f_bc", "$f_{bc}$", _F, "local", "mean fn at t of the broken contacts, 0 if none",
+    Measure("f_bc", "$f_{bc}$", _F, "local",
+            "mean fn at t of the broken contacts; undefined (NaN) if none",
             "9f", _rises(), pair=True),
     Measure("v_mean", r"$\overline{v_p}$", _V, "local", "mean speed of the system particles",
             "9g", _rises()),
@@ -108,10 +113,12 @@ MEASURES = (
     Measure("syx", r"$\sigma_{yx}$", _S, "global", "Cauchy stress yx (drawn as |syx|)"),
     Measure("syy", r"$\sigma_{yy}$", _S, "global", "Cauchy stress yy (tension > 0)", "A2d",
             _linear("like the other global measures")),
-    Measure("sxy_abs", r"$|\sigma_{xy}|$", _S, "global", "|sxy|", "A2b",
-            _linear("like the other global measures"), modulus_of="sxy"),
-    Measure("syx_abs", r"$|\sigma_{yx}|$", _S, "global", "|syx|", "A2c",
-            _linear("like the other global measures"), modulus_of="syx"),
+    Measure("sxy_abs", r"$|\sigma_{xy}|$", _S, "global", "|sxy|: the shear stress", "A2b",
+            _linear("the shear stress (|sigma_xy| = |sigma_yx|: sigma is symmetric) grows "
+                    "with the spring force, like the global measures (abstract)", +1),
+            modulus_of="sxy"),
+    Measure("syx_abs", r"$|\sigma_{yx}|$", _S, "global", "|syx| (equal to |sxy|)", "A2c",
+            modulus_of="syx"),
 )  # fmt: skip
 
 BY_NAME = {m.name: m for m in MEASURES}
@@ -144,11 +151,12 @@ def group_of(name: str) -> str:
     return measure.group if measure else ""
 
 
-def claims() -> dict[str, Claim]:
-    """measure -> what the paper claims, for every measure with a claim, figure order;
-    the claim's text names the figure panel."""
-    return {m.name: Claim(f"{m.claim.paper} (Fig. {m.figure})", m.claim.kind, m.claim.direction)
-            for m in precursors() if m.claim}  # fmt: skip
+def claims(after: bool = False) -> dict[str, Claim]:
+    """measure -> what the paper claims before a slip (after one, with `after`), for
+    every measure with such a claim, figure order; the claim's text names the figure."""
+    chosen = ((m, m.after if after else m.claim) for m in precursors())
+    return {m.name: Claim(f"{c.paper} (Fig. {m.figure})", c.kind, c.direction)
+            for m, c in chosen if c}  # fmt: skip
 
 
 def table_columns(group: str, *, exclude=()) -> tuple[str, ...]:
