@@ -200,9 +200,12 @@ def test_kept_verdict_inputs_pool_to_the_ensembles_verdict(ensemble, tmp_path):
         kept.append(write_inputs(original, bed_height(r.run), tmp_path / f"r{k}"))
         back, height = read_inputs(kept[-1])
         assert height == bed_height(r.run) and back.realization == k
-        measured = [c for c in original.table.columns if c not in ("time", "sample")]
+        columns = [c for c in original.table.columns if c not in ("time", "sample")]
         for a, b in ((original.table, back.table), (original.controls, back.controls)):
-            pd.testing.assert_frame_equal(a[measured], b[measured], check_exact=True)
+            rows = np.isfinite(a["Z"].to_numpy())  # the measured frames: kept exactly
+            assert 0 < rows.sum() < len(a) and np.isnan(b["wall_x"].to_numpy()[~rows]).all()
+            pd.testing.assert_frame_equal(a.loc[rows, columns], b.loc[rows, columns],
+                                          check_exact=True)  # fmt: skip
         pd.testing.assert_frame_equal(original.strided, back.strided, check_exact=True)
         pd.testing.assert_frame_equal(original.events.table, back.events.table)
         np.testing.assert_array_equal(original.control_at, back.control_at)

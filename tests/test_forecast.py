@@ -30,6 +30,7 @@ from stickslip.forecast import (
 from stickslip.frame import Wall
 from stickslip.measures.pipeline import COLUMNS, measure_table
 from stickslip.measures.strided import rows_path
+from stickslip.plots import forecast_figures
 from stickslip.report import forecast_html
 from stickslip.run import simulate
 from stickslip.store import RunWriter, open_run
@@ -258,7 +259,8 @@ def test_forecast_run_scores_a_run_with_enough_slips(tmp_path):
     to_onset = np.where(k < onsets.size, onsets[np.minimum(k, onsets.size - 1)] - table["time"],
                         np.inf)  # fmt: skip
     table["W2B0"] += 5.0 * np.clip(4.0 - to_onset, 0.0, None)
-    result = forecast_run(path, tmp_path / "fc", stride=stride, horizons=(2,), table=table)
+    result = forecast_run(path, tmp_path / "fc", stride=stride, horizons=(2,), table=table,
+                          draw=forecast_figures)  # fmt: skip
     assert result.n_slips == onsets.size  # every planted slip detected in the wall series
     assert result.n_events == onsets.size - 1  # the first has no stick phase before it
     assert result.status == "ok" and result.split_kind == "time"
@@ -272,6 +274,7 @@ def test_forecast_run_scores_a_run_with_enough_slips(tmp_path):
     assert data["stride"] == stride and data["sample_spacing"] == pytest.approx(0.2)
     written = pd.read_parquet(tmp_path / "fc" / "forecast_measures.parquet")
     pd.testing.assert_frame_equal(written.drop(columns="realization"), table)
+    assert set(result.figures) == {"roc", "lead_times"}  # drawn by the draw handed in
     assert all((tmp_path / "fc" / name).stat().st_size > 0 for name in result.figures.values())
     assert any("test AUC" in line for line in headline_lines(result))
 

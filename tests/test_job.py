@@ -11,14 +11,14 @@ from stickslip.cli import main
 from stickslip.config import load_preset
 from stickslip.errors import StickslipError
 from stickslip.events import SlipDetection, detect_slips
-from stickslip.job import (
+from stickslip.run import checkpoint_path, simulate
+from stickslip.stages import (
     cached_table,
     forecast_is_fresh,
     read_json,
     simulate_stage,
     window_measures,
 )
-from stickslip.run import checkpoint_path, simulate
 from stickslip.store import open_run
 from stickslip.windows import window_samples
 from test_run import tiny

@@ -79,7 +79,8 @@ def main() -> None:
     verdict, phase = pooled_verdict_of(done)
     verdict.to_csv(kept / "verdict.csv", index=False)
     phase.to_csv(kept / "phase.csv")
-    print(f"{len(done)} of {args.realizations} realizations kept; verdict in {kept / 'verdict.csv'}")
+    print(f"{len(done)} of {args.realizations} realizations kept; "
+          f"verdict in {kept / 'verdict.csv'}")
     print("\n".join(summary_lines(verdict)))
 
 

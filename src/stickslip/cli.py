@@ -174,11 +174,11 @@ def cmd_import_lammps(args) -> int:
 
 def cmd_forecast(args) -> int:
     from stickslip.forecast import forecast_run
+    from stickslip.plots import forecast_figures
 
     out = args.output or args.run.with_name(args.run.stem + "-forecast")
-    forecast_run(
-        args.run, out, horizons=tuple(args.horizons), stride=args.stride, progress=not args.quiet
-    )
+    forecast_run(args.run, out, horizons=tuple(args.horizons), stride=args.stride,
+                 progress=not args.quiet, draw=forecast_figures)  # fmt: skip
     print(f"wrote {out / 'forecast.json'}")
     return 0
 

@@ -38,7 +38,8 @@ from stickslip.config import Config, from_dict, same_physics
 from stickslip.distributed import dask_client, gather_tasks
 from stickslip.errors import StickslipError, one_line_warnings
 from stickslip.events import EpochStats, SlipEvents, pool_epochs
-from stickslip.job import (
+from stickslip.run import PHASES, checkpoint_path
+from stickslip.stages import (
     FORECAST_STRIDE,
     cached_forecast,
     check_counts,
@@ -49,7 +50,6 @@ from stickslip.job import (
     simulate_stage,
     window_measures,
 )
-from stickslip.run import PHASES, checkpoint_path
 
 if TYPE_CHECKING:
     from stickslip.forecast_results import ForecastResult
@@ -362,7 +362,7 @@ def _forecast_is_fresh(realizations: list[Realization], out: Path) -> bool:
 
 def _forecast(realizations: list[Realization], out: Path, progress: bool) -> ForecastResult:
     """The forecast over the finished realizations (index = position among them), with the
-    main job's cache rule (`job.cached_forecast`)."""
+    main job's cache rule (`stages.cached_forecast`)."""
     return cached_forecast([Path(r.run) for r in realizations], out, progress,
                            lambda: [pd.read_parquet(r.forecast_table) for r in realizations])
 

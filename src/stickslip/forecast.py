@@ -818,29 +818,30 @@ def _too_few(horizons, n_cycles: int, min_events: int, message: str = "") -> Spl
 # ----------------------------------------------------------------------------- the run
 
 MEASURES_TABLE = "forecast_measures.parquet"
-ROC_PNG = "forecast_roc.png"
-LEAD_PNG = "forecast_lead_times.png"
 
 
 def forecast_run(run_path, out_dir, *, horizons=(1, 2, 5), stride: int = 5, progress: bool = False,
-                 table: pd.DataFrame | None = None) -> ForecastResult:  # fmt: skip
+                 table: pd.DataFrame | None = None, draw=None) -> ForecastResult:  # fmt: skip
     """Forecast the slips of one run: `forecast_runs` of one realization.
 
     stride: samples between measured rows (5 = 1 tau_c at the paper's spacing);
     table: an already measured `strided_measures` table to reuse instead.
     """
     return forecast_runs([run_path], out_dir, stride=stride, horizons=horizons,
-                         progress=progress, tables=None if table is None else [table])  # fmt: skip
+                         progress=progress, tables=None if table is None else [table],
+                         draw=draw)  # fmt: skip
 
 
 def forecast_runs(run_paths, out_dir, *, stride: int = 10, horizons=(1, 2, 5),
-                  progress: bool = True, tables=None) -> ForecastResult:  # fmt: skip
+                  progress: bool = True, tables=None, draw=None) -> ForecastResult:  # fmt: skip
     """Forecast the slips of one or more realizations (run files, index = realization);
-    write forecast.json, the strided measures as Parquet (with a `realization` column) and
-    the figures into `out_dir`; return the result (see `forecast_tables`).
+    write forecast.json and the strided measures as Parquet (with a `realization` column)
+    into `out_dir`; return the result (see `forecast_tables`).
 
     tables: the realizations' `strided_measures(run_path, stride)` tables, if already
-    measured (else measured here, or read from what the run measured in production).
+    measured (else measured here, or read from what the run measured in production);
+    draw: draw(result, out_dir) -> {figure: file name} draws its figures before
+    forecast.json is written (stickslip.plots.forecast_figures), None: no figures.
     """
     paths = [Path(p) for p in run_paths]
     if not paths:
@@ -872,10 +873,8 @@ def forecast_runs(run_paths, out_dir, *, stride: int = 10, horizons=(1, 2, 5),
     result = replace(result, run=paths[0].name if len(paths) == 1 else [p.name for p in paths],
                      stride=int(stride), sample_spacing=delays[0], n_slips=int(sum(n_slips)),
                      measures_table=MEASURES_TABLE)  # fmt: skip
-    from stickslip.plots import forecast_figures
-
-    figures = forecast_figures(result, out, {"roc": ROC_PNG, "lead_times": LEAD_PNG}, BASELINES)
-    result = replace(result, figures=figures)
+    if draw is not None:
+        result = replace(result, figures=draw(result, out))
     tmp = out / "forecast.json.tmp"  # whole or absent, even if killed while writing
     tmp.write_text(json.dumps(result.to_json(), indent=1) + "\n")
     atomic_replace(tmp, out / "forecast.json")

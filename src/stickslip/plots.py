@@ -312,12 +312,19 @@ def plot_persistence(pd0, pd1, *, ax=None, title=None) -> plt.Axes:
 # ----------------------------------------------------------------------------- forecast
 
 
-def forecast_figures(result: ForecastResult, out: Path, names: dict[str, str],
-                     baselines) -> dict:  # fmt: skip
+FORECAST_FIGURES = {"roc": "forecast_roc.png", "lead_times": "forecast_lead_times.png"}
+
+
+def forecast_figures(result: ForecastResult, out: Path, names: dict[str, str] | None = None,
+                     baselines=None) -> dict:  # fmt: skip
     """The forecast's ROC curves per scored horizon of its primary split and its sustained
     lead-time histograms as PNG files in `out` (`names`: "roc" and "lead_times" to file
-    names); returns `names`, or {} for a result without scores. `baselines`: the sets
-    drawn dashed."""
+    names, default FORECAST_FIGURES); returns `names`, or {} for a result without scores.
+    `baselines`: the sets drawn dashed (default stickslip.forecast.BASELINES)."""
+    if names is None:
+        names = FORECAST_FIGURES
+    if baselines is None:
+        from stickslip.forecast import BASELINES as baselines
     split = result.primary
     hs = [h for h, r in split.horizons.items() if r.roc is not None]
     if not hs:

@@ -7,9 +7,10 @@ The verdict of a run (or of an ensemble's realization) is cut from its RunTables
   realization's label, the bed height (d), the detection (v_fine, its parameters, the
   leading slip's end, suppressed crossings) and the control times;
 - ``events.parquet``: the events table;
-- ``windows.parquet``, ``controls.parquet``: the rows of the per-sample tables that hold a
-  measured value (indexed by their row), the rest of those tables being NaN; their
-  ``time`` and ``sample`` columns are not kept (the windows are cut by row, at dt);
+- ``windows.parquet``, ``controls.parquet``: the rows of the per-sample tables where a
+  frame was measured (indexed by their row: the windows the verdict cuts), the other
+  rows being NaN when read back, wall series included; their ``time`` and ``sample``
+  columns are not kept (the windows are cut by row, at dt);
 - ``strided.parquet``: the strided rows (one every `stride` samples), or no file.
 
 `read_inputs` gives back the same RunTables (the dropped rows NaN again), so
@@ -27,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from stickslip.analysis import TABLE_WALL_COLUMNS
 from stickslip.errors import StickslipError
 from stickslip.events import SlipDetection, SlipEvents
 from stickslip.windows import RunTables, pooled_verdict
@@ -94,9 +96,11 @@ def _events(d: Path, meta: dict) -> SlipEvents:
 
 
 def _measured(table: pd.DataFrame) -> pd.DataFrame:
-    """The rows of a per-sample table holding any finite measure, indexed by row."""
+    """The rows of a per-sample table where the frame was measured (any finite measure
+    besides the wall series, which every row holds), indexed by row."""
     values = table.drop(columns=[c for c in ("time", "sample") if c in table.columns])
-    keep = np.isfinite(values.to_numpy(dtype=float)).any(axis=1)
+    frame = values.drop(columns=[c for c in TABLE_WALL_COLUMNS if c in values.columns])
+    keep = np.isfinite(frame.to_numpy(dtype=float)).any(axis=1)
     return values[keep].rename_axis("row")
 
 
