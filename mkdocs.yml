@@ -25,7 +25,7 @@ theme:
 
 # Links between pages, to their anchors and to images must resolve, and every page must
 # be in the nav. A link to a file outside docs/ (../src/...) would count as not found:
-# name such files as code (`src/stickslip/frame.py`) instead of linking them.
+# name such files as code (`src/stickslip/model/frame.py`) instead of linking them.
 validation:
   omitted_files: warn
   absolute_links: info

@@ -26,11 +26,11 @@ from pathlib import Path
 # benchmarks/distributed.py would shadow the `distributed` package: drop this folder
 sys.path = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).parent.resolve()]
 
-from stickslip.analysis import run_events  # noqa: E402
+from stickslip.analysis.runs import run_events  # noqa: E402
 from stickslip.calibrate import example_text, load_spec, run_study, trial_config  # noqa: E402
-from stickslip.config import Config  # noqa: E402
-from stickslip.distributed import dask_client  # noqa: E402
-from stickslip.run import simulate  # noqa: E402
+from stickslip.model.config import Config  # noqa: E402
+from stickslip.orchestrate.dask import dask_client  # noqa: E402
+from stickslip.simulate.run import simulate  # noqa: E402
 
 
 def timed(fn):

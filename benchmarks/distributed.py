@@ -21,10 +21,10 @@ sys.path = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).pa
 
 import numpy as np  # noqa: E402
 
-from stickslip.config import Config  # noqa: E402
-from stickslip.distributed import dask_client, measure_table_dask  # noqa: E402
 from stickslip.measures.pipeline import measure_table  # noqa: E402
-from stickslip.run import simulate  # noqa: E402
+from stickslip.model.config import Config  # noqa: E402
+from stickslip.orchestrate.dask import dask_client, measure_table_dask  # noqa: E402
+from stickslip.simulate.run import simulate  # noqa: E402
 from stickslip.store import open_run  # noqa: E402
 
 

@@ -24,9 +24,9 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from stickslip.config import Config
 from stickslip.dem.system import System
-from stickslip.frame import BOTTOM, SYSTEM, TOP
+from stickslip.model.config import Config
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP
 
 CACHE = Path(__file__).parent / ".cache"
 
@@ -56,8 +56,8 @@ def checkpointed_cell(path: Path) -> System:
     """The cell of a run checkpoint (RUN.h5.ckpt), with the run's config."""
     import tomllib
 
-    from stickslip.checkpoint import load_checkpoint
-    from stickslip.config import from_dict
+    from stickslip.model.config import from_dict
+    from stickslip.store.checkpoint import load_checkpoint
 
     arrays, meta = load_checkpoint(path)
     cfg = from_dict(tomllib.loads(meta["config"]), source=str(path)).replace(threads=0)

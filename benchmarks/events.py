@@ -20,10 +20,10 @@ import time
 import numpy as np
 import pandas as pd
 
-from stickslip.effects import Epochs
-from stickslip.events import detect_slips, epoch_average
+from stickslip.analysis.effects import Epochs
+from stickslip.analysis.events import detect_slips, epoch_average
+from stickslip.analysis.verdict import WindowSet, verdict_table
 from stickslip.measures.registry import COLUMNS
-from stickslip.verdict import WindowSet, verdict_table
 
 DT = 0.2  # tau_c between samples (the paper's sampling)
 

@@ -2,7 +2,8 @@
 
     python benchmarks/job.py [--preset demo] [--cores 1] [--set samples=100000 ...]
 
-Runs stickslip.job.run_job from scratch into a temporary folder and prints one JSON line:
+Runs stickslip.orchestrate.job.run_job from scratch into a temporary folder and prints one
+JSON line:
 the preset, its overrides, the cores the job may use (``--cores 1`` pins it to one core,
 as "one core of this machine" in the issue targets; the engine then runs one thread and
 nothing runs aside), the wall time of each stage, the total wall and CPU time (this
@@ -19,8 +20,8 @@ import resource
 import tempfile
 import time
 
-from stickslip.config import apply_overrides, load_preset
-from stickslip.job import run_job
+from stickslip.model.config import apply_overrides, load_preset
+from stickslip.orchestrate.job import run_job
 
 
 def cpu_seconds() -> float:

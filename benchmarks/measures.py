@@ -21,7 +21,6 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 from stickslip.measures import (
     broken_contacts,
     cauchy_stress,
@@ -38,6 +37,7 @@ from stickslip.measures import (
     total_persistence,
     wasserstein,
 )
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 
 N, WIDTH, COLS, SPACING_Y, JITTER = 2500, 50.0, 50, 0.79, 0.08
 DRIFT = 1e-3  # relative change of a lasting contact force per sample

@@ -3,7 +3,7 @@
     python benchmarks/production.py [--samples 4000] [--threads 1] [--repeats 3]
 
 Runs the production phase of the paper cell (sheared state from benchmarks/engine.py's
-cache) through the real protocol code (stickslip.run.Simulation), sampling every 10
+cache) through the real protocol code (stickslip.simulate.run.Simulation), sampling every 10
 steps and storing every frame (then every 10th) with its contacts, and the same number
 of steps of the bare engine with no sampling. A fourth case is the paper preset's
 production on one core: every 100th frame stored and the forecast's measure rows
@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from engine import sheared_paper_cell
-from stickslip.run import PHASES, Progress, Simulation
+from stickslip.simulate.run import PHASES, Progress, Simulation
 
 
 def production(samples: int, threads: int, frame_every: int, measure_every: int = 0) -> dict:

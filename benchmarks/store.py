@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 from stickslip.store import COMPRESSIONS, RunWriter, open_run
 
 N, N_WALL, M = 2500, 100, 6000

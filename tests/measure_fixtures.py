@@ -5,7 +5,7 @@ from __future__ import annotations
 import networkx as nx
 import numpy as np
 
-from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 
 
 def make_cell(radii, kind, *, box_width=10.0, mu=0.7, mu_wall=2.0, k_n=100.0, masses=None):

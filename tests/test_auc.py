@@ -5,8 +5,8 @@ import pandas as pd
 import pytest
 from sklearn.metrics import roc_auc_score
 
-from stickslip.auc import roc_auc
-from stickslip.forecast import _bootstrap
+from stickslip.analysis.auc import roc_auc
+from stickslip.forecast.driver import _bootstrap
 
 
 def test_hand_computed_auc_with_a_tie():

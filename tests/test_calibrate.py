@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip("distributed", reason='needs Dask: pip install "stickslip[dask]"')
 optuna = pytest.importorskip("optuna")
 
-from stickslip import config  # noqa: E402
+from stickslip.analysis.events import detect_slips  # noqa: E402
 from stickslip.calibrate import (  # noqa: E402
     D_MAX,
     STATISTICS,
@@ -42,8 +42,8 @@ from stickslip.calibrate.study import (  # noqa: E402
     trials_table,
 )
 from stickslip.cli import main  # noqa: E402
-from stickslip.distributed import dask_client  # noqa: E402
-from stickslip.events import detect_slips  # noqa: E402
+from stickslip.model import config  # noqa: E402
+from stickslip.orchestrate.dask import dask_client  # noqa: E402
 
 TINY = dict(n_particles=60, box_width=8.0, top_wall_particles=7, relax_ratio=1e-2,
             relax_max_steps=20000, checkpoint_every=50)  # fmt: skip
@@ -508,7 +508,7 @@ def test_importance_fanova_and_spearman(tmp_path):
 
 
 def test_confirm_pools_the_best_trials_over_more_seeds(reference, client, capsys):
-    from stickslip.analysis import run_events
+    from stickslip.analysis.runs import run_events
     from stickslip.calibrate import confirm_trials
     from stickslip.calibrate.spec import counted_time
 
@@ -554,8 +554,8 @@ def test_confirm_pools_the_best_trials_over_more_seeds(reference, client, capsys
 
 
 def test_a_trial_run_records_its_relaxation(tmp_path, capsys):
-    from stickslip.distributed import run_trial_seed
-    from stickslip.events import SlipDetection
+    from stickslip.analysis.events import SlipDetection
+    from stickslip.calibrate.trial import run_trial_seed
 
     cfg = config.Config(**(TINY | {"relax_ratio": 1e-12, "relax_max_steps": 300}),
                         prepare_steps=100, discard_steps=0, samples=50, threads=1)  # fmt: skip

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stickslip.checkpoint import META_KEY, CheckpointError, load_checkpoint, save_checkpoint
+from stickslip.store.checkpoint import META_KEY, CheckpointError, load_checkpoint, save_checkpoint
 
 
 def state(seed: int) -> tuple[dict[str, np.ndarray], dict]:

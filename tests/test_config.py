@@ -7,7 +7,9 @@ import tomllib
 
 import pytest
 
-from stickslip.config import (
+from stickslip.dem.step import WALL_MASS
+from stickslip.dem.system import System
+from stickslip.model.config import (
     GROUPS,
     Config,
     from_dict,
@@ -16,9 +18,7 @@ from stickslip.config import (
     stable_dt,
     top_wall_mass,
 )
-from stickslip.dem.step import WALL_MASS
-from stickslip.dem.system import System
-from stickslip.errors import ConfigError
+from stickslip.model.errors import ConfigError
 
 # every field away from its default (a field the TOML dropped would come back as the
 # default), floats with all 17 digits in use, each of the other string choices

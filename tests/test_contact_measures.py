@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from measure_fixtures import make_cell, make_frame
-from stickslip.frame import BOTTOM, SYSTEM, TOP
 from stickslip.measures import broken_contacts, coordination, friction_measures
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP
 
 KIND = [SYSTEM] * 4 + [BOTTOM, TOP]
 POS = np.zeros((6, 2))

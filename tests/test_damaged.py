@@ -26,8 +26,8 @@ import pandas as pd
 import pytest
 
 from stickslip.cli import main
-from stickslip.config import Config
-from stickslip.run import simulate
+from stickslip.model.config import Config
+from stickslip.simulate.run import simulate
 from stickslip.store import DamagedRunError, RunFileError, open_run
 
 TESTS = Path(__file__).resolve().parent

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from stickslip.config import Config
 from stickslip.dem.damping import (
     clipped_collision,
     clipped_damping_ratio,
@@ -15,7 +14,8 @@ from stickslip.dem.damping import (
     unclipped_damping_ratio,
 )
 from stickslip.dem.system import System
-from stickslip.frame import BOTTOM, SYSTEM
+from stickslip.model.config import Config
+from stickslip.model.frame import BOTTOM, SYSTEM
 
 
 def ode_collision(zeta: float) -> tuple[float, float]:

@@ -1,4 +1,4 @@
-"""Dask measures and sweeps (stickslip.distributed)."""
+"""Dask measures and sweeps (stickslip.orchestrate.dask)."""
 
 import subprocess
 import sys
@@ -9,21 +9,19 @@ import pytest
 
 pytest.importorskip("distributed", reason='needs Dask: pip install "stickslip[dask]"')
 
-from stickslip.config import Config  # noqa: E402
-from stickslip.distributed import (  # noqa: E402
+from stickslip.analysis.events import SlipDetection, detect_slips  # noqa: E402
+from stickslip.measures.pipeline import measure_table  # noqa: E402
+from stickslip.model.config import Config  # noqa: E402
+from stickslip.model.errors import StickslipError  # noqa: E402
+from stickslip.orchestrate.dask import (  # noqa: E402
     dask_client,
     frame_chunks,
     gather_tasks,
-    load_sweep,
     measure_table_dask,
-    plot_regime_map,
-    regime,
-    sweep,
 )
-from stickslip.errors import StickslipError  # noqa: E402
-from stickslip.events import SlipDetection, detect_slips  # noqa: E402
-from stickslip.measures.pipeline import measure_table  # noqa: E402
-from stickslip.run import checkpoint_path, simulate  # noqa: E402
+from stickslip.orchestrate.sweep import load_sweep, regime, sweep  # noqa: E402
+from stickslip.present.plots import plot_regime_map  # noqa: E402
+from stickslip.simulate.run import checkpoint_path, simulate  # noqa: E402
 from stickslip.store import open_run  # noqa: E402
 
 TINY = dict(n_particles=60, box_width=8.0, top_wall_particles=7, relax_ratio=1e-2,
@@ -263,7 +261,7 @@ def test_unreachable_scheduler_is_one_line():
 
 LEFT_RUNNING = """
 import time
-from stickslip.distributed import dask_client
+from stickslip.orchestrate.dask import dask_client
 
 def bar_then_sleep(seconds):
     from tqdm import tqdm

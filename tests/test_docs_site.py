@@ -18,25 +18,28 @@ CONFIG = ROOT / "mkdocs.yml"
 
 # Modules the API reference must document, and a name each page must show.
 API_MODULES = (
-    "stickslip.events", "stickslip.verdict", "stickslip.effects", "stickslip.cycles",
-    "stickslip.windows", "stickslip.verdict_text", "stickslip.measures.pipeline",
+    "stickslip.analysis.events", "stickslip.analysis.verdict", "stickslip.analysis.effects",
+    "stickslip.analysis.cycles", "stickslip.analysis.windows", "stickslip.present.verdict_text",
+    "stickslip.measures.pipeline",
     "stickslip.measures.registry", "stickslip.measures.networks",
     "stickslip.measures.topology", "stickslip.measures.percolation",
     "stickslip.measures.contacts", "stickslip.measures.kinematics",
-    "stickslip.measures.stress", "stickslip.store.reader", "stickslip.config",
-    "stickslip.run", "stickslip.forecast", "stickslip.dem.system", "stickslip.spring_block",
+    "stickslip.measures.stress", "stickslip.store.reader", "stickslip.model.config",
+    "stickslip.simulate.run", "stickslip.forecast.driver", "stickslip.dem.system",
+    "stickslip.analysis.spring_block",
 )  # fmt: skip
 DOCUMENTED = {
-    "events": ("stickslip.events.detect_slips", "stickslip.events.epoch_average"),
-    "verdict": ("stickslip.verdict.verdict_table", "stickslip.effects.window_effects",
-                "stickslip.verdict_text.markdown_table"),
+    "events": ("stickslip.analysis.events.detect_slips", "stickslip.analysis.events.epoch_average"),
+    "verdict": ("stickslip.analysis.verdict.verdict_table",
+                "stickslip.analysis.effects.window_effects",
+                "stickslip.present.verdict_text.markdown_table"),
     "measures": ("stickslip.measures.pipeline.measure_table",
                  "stickslip.measures.topology.wasserstein"),
     "store": ("stickslip.store.reader.open_run",),
-    "config-run": ("stickslip.config.load", "stickslip.run.simulate"),
+    "config-run": ("stickslip.model.config.load", "stickslip.simulate.run.simulate"),
     "engine": ("stickslip.dem.system.System",),
-    "forecast": ("stickslip.forecast.forecast_run",),
-    "spring-block": ("stickslip.spring_block.spring_slip",),
+    "forecast": ("stickslip.forecast.driver.forecast_run",),
+    "spring-block": ("stickslip.analysis.spring_block.spring_slip",),
 }  # fmt: skip
 
 

@@ -7,14 +7,14 @@ import numba
 import numpy as np
 import pytest
 
-from stickslip.config import Config, collision_time, relax_drag
 from stickslip.dem.damping import gamma_coefficients
 from stickslip.dem.neighbors import MAX_HALF_NEIGHBORS
 from stickslip.dem.packing import random_placement
 from stickslip.dem.system import System
 from stickslip.dem.threads import usable_cores
-from stickslip.errors import ConfigError, InstabilityError, StickslipError
-from stickslip.frame import BOTTOM, SYSTEM, TOP
+from stickslip.model.config import Config, collision_time, relax_drag
+from stickslip.model.errors import ConfigError, InstabilityError, StickslipError
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP
 
 LX = 20.0
 WALL = 16  # top-wall disks for a box LX wide: a spacing of 1.25 d
@@ -265,7 +265,7 @@ def test_neighbour_lists_do_not_change_the_trajectory():
 def skin_runs(tmp_path, first, then):
     """The datasets of a tiny run stopped under skin `first` and resumed under `then`
     (or, then None, run whole under `first`): name -> array."""
-    from stickslip.run import checkpoint_path, simulate
+    from stickslip.simulate.run import checkpoint_path, simulate
     from test_run import _interrupted, all_datasets, tiny
 
     path = tmp_path / f"skin-{first}-{then}.h5"
@@ -292,7 +292,7 @@ def test_the_skin_is_a_run_option(tmp_path):
     recorded in production serve the other."""
     import pandas as pd
 
-    from stickslip.forecast import strided_measures
+    from stickslip.forecast.driver import strided_measures
 
     narrow, a = skin_runs(tmp_path, 0.05, None)
     wide, b = skin_runs(tmp_path, 0.3, None)

@@ -1,4 +1,5 @@
-"""Ensembles of realizations (stickslip.ensemble), pooling and the verdict (stickslip.verdict)."""
+"""Ensembles of realizations (stickslip.orchestrate.ensemble), pooling and the verdict
+(stickslip.analysis.verdict)."""
 
 import io
 import json
@@ -13,14 +14,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from stickslip.analysis import measure_windows, run_events, run_stats, with_derived
+from stickslip.analysis.events import epoch_average, pool_epochs
+from stickslip.analysis.runs import measure_windows, run_events, run_stats, with_derived
+from stickslip.analysis.verdict import AFTER_CLAIMS, CLAIMS, COLUMNS, VERDICTS
 from stickslip.cli import main
-from stickslip.config import apply_overrides, load_preset
-from stickslip.ensemble import checkpoint_meta, realization_dir
-from stickslip.events import epoch_average, pool_epochs
-from stickslip.run import checkpoint_path, simulate
+from stickslip.model.config import apply_overrides, load_preset
+from stickslip.orchestrate.ensemble import checkpoint_meta, realization_dir
+from stickslip.simulate.run import checkpoint_path, simulate
 from stickslip.store import open_run
-from stickslip.verdict import AFTER_CLAIMS, CLAIMS, COLUMNS, VERDICTS
 
 DT = 0.2
 
@@ -101,7 +102,7 @@ def test_unreachable_scheduler(tmp_path, capsys):
 
 
 def test_another_config_is_refused(tmp_path, capsys):
-    from stickslip.ensemble import check_ensemble_config
+    from stickslip.orchestrate.ensemble import check_ensemble_config
 
     out = tmp_path / "e"
     out.mkdir()
@@ -150,7 +151,7 @@ def test_ensemble_layout_and_report(ensemble, capsys):
 
 
 def test_pooled_forecast_reads_back(ensemble):
-    from stickslip.forecast_results import ForecastResult
+    from stickslip.forecast.results import ForecastResult
 
     data = json.loads((ensemble / "report" / "forecast" / "forecast.json").read_text())
     result = ForecastResult.from_json(data)
@@ -182,13 +183,17 @@ def test_pooled_events_are_the_single_runs(ensemble, tmp_path):
 
 
 def test_kept_verdict_inputs_pool_to_the_ensembles_verdict(ensemble, tmp_path):
-    """Each realization's verdict inputs kept as small tables (stickslip.verdict_inputs)
+    """Each realization's verdict inputs kept as small tables (stickslip.analysis.verdict_inputs)
     give back its RunTables, and pooled they give the ensemble's verdict.csv byte for
     byte; a folder of something else is refused with its name."""
-    from stickslip.analysis import bed_height
-    from stickslip.ensemble import realization_config, realization_tables, run_realization
-    from stickslip.errors import StickslipError
-    from stickslip.verdict_inputs import pooled_verdict_of, read_inputs, write_inputs
+    from stickslip.analysis.runs import bed_height
+    from stickslip.analysis.verdict_inputs import pooled_verdict_of, read_inputs, write_inputs
+    from stickslip.model.errors import StickslipError
+    from stickslip.orchestrate.ensemble import (
+        realization_config,
+        realization_tables,
+        run_realization,
+    )
 
     cfg = apply_overrides(load_preset("demo"), SLIPPY)
     kept = []

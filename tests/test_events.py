@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from stickslip.events import (
+from stickslip.analysis.events import (
     EVENT_COLUMNS,
     SlipDetection,
     detect_slips,

@@ -7,9 +7,8 @@ import pandas as pd
 import pytest
 
 from measure_fixtures import lattice_cell
-from stickslip.config import Config
-from stickslip.events import detect_slips
-from stickslip.forecast import (
+from stickslip.analysis.events import detect_slips
+from stickslip.forecast.driver import (
     FEATURE_SETS,
     MIN_TEST_SLIPS,
     SETS,
@@ -27,12 +26,13 @@ from stickslip.forecast import (
     stick_labels,
     time_split,
 )
-from stickslip.frame import Wall
 from stickslip.measures.pipeline import COLUMNS, measure_table
 from stickslip.measures.strided import rows_path
-from stickslip.plots import forecast_figures
-from stickslip.report import forecast_html
-from stickslip.run import simulate
+from stickslip.model.config import Config
+from stickslip.model.frame import Wall
+from stickslip.present.plots import forecast_figures
+from stickslip.present.report import forecast_html
+from stickslip.simulate.run import simulate
 from stickslip.store import RunWriter, open_run
 
 SLIP = 4.0  # tau_c, duration of every synthetic slip
@@ -345,7 +345,7 @@ def test_too_few_test_slips_gives_no_number():
 
 
 def test_importance_uses_every_test_row_up_to_its_cap_then_a_fixed_subset():
-    from stickslip.forecast import IMPORTANCE_ROWS, importance_rows
+    from stickslip.forecast.driver import IMPORTANCE_ROWS, importance_rows
 
     small = np.arange(5, 500)
     y_small = (small % 7 == 0).astype(int)

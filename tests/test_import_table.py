@@ -14,14 +14,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from stickslip.analysis import run_events
-from stickslip.config import Config
+from stickslip.analysis.runs import run_events
 from stickslip.dem import replays
-from stickslip.errors import StickslipError
-from stickslip.frame import BOTTOM, SYSTEM, TOP
 from stickslip.io.tables import TableFormatError, TableImportWarning, import_table
 from stickslip.measures.pipeline import measure_table
-from stickslip.run import simulate
+from stickslip.model.config import Config
+from stickslip.model.errors import StickslipError
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP
+from stickslip.simulate.run import simulate
 from stickslip.store import WALL_COLUMNS, WALL_FIELDS, open_run
 
 LX, R, N_FRAMES = 4.0, 0.5, 10

@@ -8,13 +8,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from stickslip.analysis import run_events
-from stickslip.config import Config
+from stickslip.analysis.runs import run_events
 from stickslip.dem import replays
 from stickslip.io import LammpsFormatError, export_gsd, export_lammps, import_lammps
 from stickslip.io.lammps import read_dump
 from stickslip.measures.pipeline import measure_table
-from stickslip.run import simulate
+from stickslip.model.config import Config
+from stickslip.simulate.run import simulate
 from stickslip.store import WALL_COLUMNS, open_run
 
 TINY = dict(n_particles=60, box_width=8.0, top_wall_particles=7, relax_ratio=1e-2,

@@ -6,21 +6,21 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from stickslip.analysis import measure_windows
+from stickslip.analysis.events import SlipDetection, detect_slips
+from stickslip.analysis.runs import measure_windows, run_stats, with_derived
+from stickslip.analysis.windows import window_samples
 from stickslip.cli import main
-from stickslip.config import load_preset
-from stickslip.errors import StickslipError
-from stickslip.events import SlipDetection, detect_slips
-from stickslip.run import checkpoint_path, simulate
-from stickslip.stages import (
+from stickslip.model.config import load_preset
+from stickslip.model.errors import StickslipError
+from stickslip.orchestrate.stages import (
     cached_table,
     forecast_is_fresh,
     read_json,
     simulate_stage,
     window_measures,
 )
+from stickslip.simulate.run import checkpoint_path, simulate
 from stickslip.store import open_run
-from stickslip.windows import window_samples
 from test_run import tiny
 
 TINY = ["--set", "n_particles=60", "--set", "box_width=8.0", "--set", "top_wall_particles=7",
@@ -183,6 +183,24 @@ def test_window_measures_are_reused_until_the_run_changes(tmp_path):
     assert _identity(cache) != written
     pd.testing.assert_frame_equal(again, measure_windows(run, events.onsets, window))
     assert not again["wall_x"].equals(table["wall_x"])
+
+
+def test_the_window_is_20_tau_c_at_any_sample_spacing(tmp_path):
+    """At 0.1 tau_c a sample (half the presets' spacing) the window measured before each
+    onset and the one the statistics average are both 20 tau_c: 200 samples."""
+    cfg = tiny(samples=600, sample_every=5, frame_every=1)
+    assert cfg.dt * cfg.sample_every == pytest.approx(0.1)
+    run = simulate(cfg, tmp_path / "run.h5", progress=False)
+    onsets = [250, 520]
+    events = _events(run, onsets)
+    table = window_measures(run, tmp_path / "measures.parquet", events, progress=False)
+    measured = np.flatnonzero(np.isfinite(table["Z"].to_numpy()))
+    expected = np.concatenate([np.arange(o - 200, o + 1) for o in onsets])  # onset included
+    np.testing.assert_array_equal(measured, expected)
+    with open_run(run) as r:
+        stats = run_stats(with_derived(table), events, r.wall["time"])
+    assert stats.delta_t.size == 201
+    assert stats.delta_t[0] == pytest.approx(-20.0) and stats.delta_t[-1] == 0.0
 
 
 def test_cached_table_recomputes_only_what_is_stale_damaged_or_invalid(tmp_path):

@@ -64,7 +64,7 @@ def test_an_edited_kernel_module_gets_a_directory_of_its_own(package):
 
 def test_an_edit_outside_the_kernels_keeps_the_directory(package):
     before = keyed_directory()
-    other = package.root / "frame.py"
+    other = package.root / "model" / "frame.py"
     assert other not in kernel_cache.kernel_sources()
     other.write_text(other.read_text() + "\n# no kernel here\n")
     del os.environ["NUMBA_CACHE_DIR"]
@@ -94,3 +94,23 @@ def test_only_the_newest_directories_are_kept(package, tmp_path):
     current = keyed_directory()
     kept = {p.name for p in root.iterdir()}
     assert kept == {current.name} | {f"old{k}" for k in range(kernel_cache.KEEP)}
+
+
+@pytest.mark.parametrize(("source", "compiles"), [
+    ("from numba import njit\n\n@njit(cache=True)\ndef f(x):\n    return x\n", True),
+    ("import numba\n\n@numba.njit\ndef f(x):\n    return x\n", True),
+    ("from numba.extending import intrinsic\n\n@intrinsic\ndef f(t, x):\n    pass\n", True),
+    ("from numba import njit  # imported, nothing compiled\n\ndef f(x):\n    return x\n", False),
+    ('"""A docstring that says njit."""\n\ndef njit_like(x):\n    return x\n', False),
+])  # fmt: skip
+def test_a_kernel_module_is_one_that_defines_a_compiled_function(source, compiles):
+    """One rule for the kernel cache's key and the engine's fingerprint."""
+    assert kernel_cache.compiles_with_numba(source) is compiles
+
+
+def test_the_cache_key_and_the_fingerprint_see_the_same_engine_kernels():
+    from stickslip.dem import SPLITTING_MODULES, semantic_sources
+
+    engine = {p.name for p in kernel_cache.kernel_sources() if p.parent.name == "dem"}
+    semantic = {f.name for f in semantic_sources()} - {"damping.py"}
+    assert engine - set(SPLITTING_MODULES) == semantic and "step.py" in semantic

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from stickslip.backends import lammps as backend
-from stickslip.config import Config, load
 from stickslip.dem.system import System
-from stickslip.errors import StickslipError
-from stickslip.forecast import strided_measures
-from stickslip.frame import TOP
+from stickslip.forecast.driver import strided_measures
 from stickslip.info import describe
-from stickslip.run import simulate
+from stickslip.model.config import Config, load, load_preset
+from stickslip.model.errors import StickslipError
+from stickslip.model.frame import TOP
+from stickslip.simulate.run import engine_class, simulate
 from stickslip.store import open_run
 
 needs_lammps = pytest.mark.skipif(
@@ -92,7 +92,7 @@ def test_a_drag_or_no_friction_set_on_a_made_system_is_refused(bed):
 def test_both_engines_satisfy_the_engine_protocol(bed):
     """The run protocol calls either without asking which: ours also checkpoints and
     records in place, LAMMPS does neither, and each says so through its flags."""
-    from stickslip.engine import CheckpointingEngine, Engine, RecordingEngine
+    from stickslip.model.engine import CheckpointingEngine, Engine, RecordingEngine
 
     ours, theirs = both_engines(*bed)
     try:
@@ -102,6 +102,14 @@ def test_both_engines_satisfy_the_engine_protocol(bed):
         assert not isinstance(theirs, CheckpointingEngine)
         assert ours.is_root and theirs.is_root  # one process: each is its own root
         assert ours.version != theirs.version and theirs.version.startswith("lammps ")
+        # the protocol picks the class by --engine and asks it what config it runs
+        assert engine_class("stickslip") is type(ours) and engine_class("lammps") is type(theirs)
+        cfg = load_preset("demo")
+        assert ours.config_for(cfg) is cfg
+        assert (theirs.config_for(cfg).frame_every, theirs.config_for(cfg).integrator) == (
+            1, "verlet")  # fmt: skip
+        with pytest.raises(StickslipError, match="unknown engine 'nope' .*stickslip, lammps"):
+            engine_class("nope")
     finally:
         theirs.close()
 
@@ -155,7 +163,7 @@ def test_sampling_changes_the_trajectory_at_round_off_only(bed):
 
 @needs_lammps
 def test_demo_run_file_reads_like_ours(tmp_path):
-    from stickslip.analysis import measure_windows, run_events
+    from stickslip.analysis.runs import measure_windows, run_events
     from stickslip.measures.pipeline import measure_table
 
     short = dict(prepare_steps=3000, discard_steps=500, samples=400)  # relax as the preset

@@ -7,11 +7,11 @@ import h5py
 import numpy as np
 import pytest
 
-from stickslip.checkpoint import load_checkpoint
 from stickslip.cli import error_line, main, parser
-from stickslip.errors import DiskFullError
-from stickslip.run import checkpoint_path
+from stickslip.model.errors import DiskFullError
+from stickslip.simulate.run import checkpoint_path
 from stickslip.store import RunWriter
+from stickslip.store.checkpoint import load_checkpoint
 
 TINY = ["n_particles=60", "box_width=8.0", "top_wall_particles=7", "relax_ratio=1e-2",
         "relax_max_steps=20000", "prepare_steps=300", "discard_steps=100", "samples=120",

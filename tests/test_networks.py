@@ -2,7 +2,6 @@ import numpy as np
 import pytest
 
 from measure_fixtures import make_cell, make_frame
-from stickslip.frame import BOTTOM, SYSTEM, TOP
 from stickslip.measures._kernels import merge_forces
 from stickslip.measures.networks import (
     contact_geometry,
@@ -14,6 +13,7 @@ from stickslip.measures.networks import (
     match_keys,
     wall_touching,
 )
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP
 
 # 4 system particles, 4 = bottom wall, 5 = top wall
 KIND = [SYSTEM] * 4 + [BOTTOM, TOP]

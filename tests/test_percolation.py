@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from measure_fixtures import brute_force_percolation, make_cell, make_frame
-from stickslip.frame import BOTTOM, SYSTEM, TOP
 from stickslip.measures import dfn_percolation, percolation_thresholds
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP
 
 
 def test_ring_wrapping_periodic_box_percolates_left_right():

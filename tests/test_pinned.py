@@ -24,9 +24,9 @@ import numba
 import numpy as np
 import pytest
 
-from stickslip.config import Config
 from stickslip.measures.pipeline import measure_table
-from stickslip.run import simulate
+from stickslip.model.config import Config
+from stickslip.simulate.run import simulate
 from stickslip.store import open_run
 
 PINNED = Path(__file__).parent / "data" / "pinned.json"

@@ -18,7 +18,6 @@ from measure_fixtures import (
     make_frame,
     make_wall,
 )
-from stickslip.frame import BOTTOM, SYSTEM, TOP
 from stickslip.measures import (
     COLUMNS,
     PAIR_COLUMNS,
@@ -34,6 +33,7 @@ from stickslip.measures import (
     write_table,
 )
 from stickslip.measures.networks import MeasureError, wall_touching
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP
 
 EXPECTED_COLUMNS = (
     "time, wall_x, wall_y, wall_vx, wall_ax, spring_force, Z, Ft_Fn, RMN, TP0, TP1, W2B0, "
@@ -316,8 +316,8 @@ def test_warm_up_compiles_every_measure_kernel(warmed_kernels, kernel):
 def test_rows_measured_aside_raise_what_measuring_raises():
     """A row measured in the second process raises the error measuring it here raises
     (a negative normal force names the contact), and the next rows are still measured."""
-    from stickslip.aside import Aside
     from stickslip.measures.strided import measured, pair_row
+    from stickslip.simulate.aside import Aside
 
     cell, frames = lattice_frames(n_frames=2, seed=3)
     bad = dataclasses.replace(frames[1], contacts=dataclasses.replace(
@@ -326,9 +326,9 @@ def test_rows_measured_aside_raise_what_measuring_raises():
         measured(cell, bad)
     aside = Aside()
     try:
-        aside.submit("stickslip.measures.strided:start_aside", cell)
-        aside.submit("stickslip.measures.strided:row_aside", frames[0], bad)
-        aside.submit("stickslip.measures.strided:row_aside", frames[0], frames[1])
+        aside.submit("stickslip.simulate.rows:start_aside", cell)
+        aside.submit("stickslip.simulate.rows:row_aside", frames[0], bad)
+        aside.submit("stickslip.simulate.rows:row_aside", frames[0], frames[1])
         assert aside.result() is None
         with pytest.raises(MeasureError) as there:
             aside.result()

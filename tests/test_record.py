@@ -8,8 +8,8 @@ import pytest
 
 from stickslip.dem import step
 from stickslip.dem.system import System
-from stickslip.errors import InstabilityError
-from stickslip.run import record_samples, simulate
+from stickslip.model.errors import InstabilityError
+from stickslip.simulate.run import record_samples, simulate
 from stickslip.store import RunWriter, open_run
 from test_run import all_datasets, tiny
 

@@ -8,9 +8,9 @@ import numpy as np
 from matplotlib.mathtext import MathTextParser
 
 from measure_fixtures import lattice_frames
-from stickslip.frame import Frame, Wall
 from stickslip.measures import registry
 from stickslip.measures.pipeline import measure_table
+from stickslip.model.frame import Frame, Wall
 
 DOCS = Path(__file__).parents[1] / "docs" / "measures.md"
 

@@ -14,11 +14,11 @@ import pandas as pd
 import pytest
 from PIL import Image
 
+from stickslip.analysis.events import detect_slips
 from stickslip.cli import main
-from stickslip.events import detect_slips
-from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 from stickslip.measures.pipeline import COLUMNS, measure_table
-from stickslip.report import ANIMATION_SPAN, MAX_ANIMATION_FRAMES, report_main, write_report
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
+from stickslip.present.report import ANIMATION_SPAN, MAX_ANIMATION_FRAMES, report_main, write_report
 from stickslip.store import RunWriter, open_run
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -332,7 +332,7 @@ def test_too_few_events_still_renders(run_file, tmp_path, n_slips):
 
 
 def test_forecast_section_is_embedded_when_present(run_file, tmp_path):
-    from stickslip.forecast import ForecastResult, _too_few
+    from stickslip.forecast.driver import ForecastResult, _too_few
 
     path, table_path = run_file
     out = tmp_path / "rep"

@@ -13,15 +13,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from stickslip.checkpoint import load_checkpoint
 from stickslip.cli import main
-from stickslip.config import Config, apply_overrides, from_dict, load_preset
 from stickslip.dem.system import System
-from stickslip.errors import InstabilityError, StickslipError, StickslipWarning
-from stickslip.forecast import strided_measures
+from stickslip.forecast.driver import strided_measures
 from stickslip.measures.strided import rows_path
-from stickslip.run import checkpoint_path, simulate
+from stickslip.model.config import Config, apply_overrides, from_dict, load_preset
+from stickslip.model.errors import InstabilityError, StickslipError, StickslipWarning
+from stickslip.simulate.run import checkpoint_path, simulate
 from stickslip.store import RunFileError, open_run
+from stickslip.store.checkpoint import load_checkpoint
 
 TINY = dict(
     n_particles=60,
@@ -94,9 +94,9 @@ def all_datasets(path):
 KILLER = """
 import json
 import os, sys
-from stickslip.config import Config, apply_overrides, from_dict, load_preset
+from stickslip.model.config import Config, apply_overrides, from_dict, load_preset
 from stickslip.dem.system import System
-from stickslip.run import simulate
+from stickslip.simulate.run import simulate
 cfg = Config(**{cfg!r})
 calls = []
 def die(*args):
@@ -302,7 +302,7 @@ def test_malformed_toml_is_a_one_line_error(tmp_path, capsys):
 
 
 def test_replay_recomputes_stored_frames_bit_for_bit(tmp_path):
-    from stickslip.replay import replay
+    from stickslip.simulate.replay import replay
 
     path = simulate(tiny(), tmp_path / "run.h5", progress=False)
     with open_run(path) as run:
@@ -321,7 +321,7 @@ def test_replay_recomputes_stored_frames_bit_for_bit(tmp_path):
 
 
 def test_snapshots_between_checkpoints_change_only_the_snapshots(tmp_path):
-    from stickslip.replay import replay
+    from stickslip.simulate.replay import replay
 
     plain = simulate(tiny(frame_every=7), tmp_path / "plain.h5", progress=False)
     dense = simulate(tiny(frame_every=7, snapshot_every=8), tmp_path / "dense.h5",
@@ -339,7 +339,7 @@ def test_snapshots_between_checkpoints_change_only_the_snapshots(tmp_path):
 
 
 def test_window_measures_by_replay_equal_measures_of_stored_frames(tmp_path):
-    from stickslip.analysis import measure_windows
+    from stickslip.analysis.runs import measure_windows
     from stickslip.measures.pipeline import measure_table
 
     path = simulate(tiny(), tmp_path / "run.h5", progress=False)
@@ -360,15 +360,16 @@ def test_window_measures_by_replay_equal_measures_of_stored_frames(tmp_path):
 
 
 def test_a_call_aside_reports_its_progress_and_result(tmp_path):
-    from stickslip.analysis import measure_spans
-    from stickslip.aside import Aside
+    from stickslip.analysis.runs import measure_spans
+    from stickslip.simulate.aside import Aside
 
     path = simulate(tiny(), tmp_path / "run.h5", progress=False)
     spans = [(20, 31), (80, 91)]
     reported = []
     helper = Aside(on_progress=reported.append)
     try:
-        helper.submit("stickslip.analysis:measure_spans", str(path), spans, True, progress=True)
+        helper.submit("stickslip.analysis.runs:measure_spans", str(path), spans, True,
+                      progress=True)  # fmt: skip
         parts = helper.result()
     finally:
         helper.stop()
@@ -380,8 +381,8 @@ def test_a_call_aside_reports_its_progress_and_result(tmp_path):
 
 
 def test_replay_that_differs_from_the_run_fails_loudly(tmp_path):
-    from stickslip.errors import StickslipError
-    from stickslip.replay import Replayer
+    from stickslip.model.errors import StickslipError
+    from stickslip.simulate.replay import Replayer
 
     path = simulate(tiny(), tmp_path / "run.h5", progress=False)
     replayer = Replayer(path)
@@ -395,7 +396,8 @@ def test_replay_that_differs_from_the_run_fails_loudly(tmp_path):
 
 
 # the tiny frictionless bed still rattles above relax_ratio at relax_max_steps
-@pytest.mark.filterwarnings("ignore:.*the relaxation stopped:stickslip.errors.StickslipWarning")
+@pytest.mark.filterwarnings(
+    "ignore:.*the relaxation stopped:stickslip.model.errors.StickslipWarning")
 def test_frictionless_preparation_settles_without_friction_then_shears_with_it(tmp_path):
     """preparation = "frictionless": no tangential force while the bed relaxes, the
     configured friction once the spring pulls; the bed settles denser (a lower wall)."""
@@ -437,8 +439,8 @@ def test_sidecars_from_before_a_config_key_was_added_stay_valid(tmp_path):
     """A run's rows sidecar written before `preparation` and `relax_wall_speed` existed
     (its identity lacks the keys) is used by a run of preparation = "standard" without
     the wall's drag, not by one of "frictionless" or with the drag."""
-    from stickslip.config import RUN_OPTIONS
     from stickslip.measures.strided import identity
+    from stickslip.model.config import RUN_OPTIONS
 
     cfg = tiny().to_dict()  # older sidecars lack the run options too (snapshot_every)
     kept = {k: v for k, v in cfg.items()
@@ -485,7 +487,7 @@ def test_wall_drag_relaxes_a_high_pressure_bed_and_is_off_once_the_spring_pulls(
     without the drag (the run stops, naming the overlap); with relax_wall_speed it
     relaxes, and the drag acts while relaxing only; a run killed while relaxing resumes
     as if never killed (the protocol sets the drag again: it is not part of the state)."""
-    from stickslip.run import Simulation
+    from stickslip.simulate.run import Simulation
 
     cfg = tiny(pressure=0.1, relax_max_steps=40000)
     with pytest.raises(InstabilityError, match="max_overlap"):
@@ -520,9 +522,9 @@ def test_wall_drag_relaxes_a_high_pressure_bed_and_is_off_once_the_spring_pulls(
 
 RELAX_KILLER = """
 import os, sys
-from stickslip.config import Config
+from stickslip.model.config import Config
 from stickslip.dem.system import System
-from stickslip.run import simulate
+from stickslip.simulate.run import simulate
 cfg = Config(**{cfg!r})
 advance, calls = System.advance, []
 def advance_then_die(self, n):
@@ -565,7 +567,7 @@ def test_a_phase_bar_times_only_the_steps_after_its_first_chunk():
     import io
     import time
 
-    from stickslip.run import PhaseBar
+    from stickslip.simulate.run import PhaseBar
 
     out = io.StringIO()
     with PhaseBar(total=10_000, desc="production", unit="step", file=out, mininterval=0,
@@ -589,8 +591,8 @@ def test_a_phase_bar_times_only_the_steps_after_its_first_chunk():
 NOTHING_LEFT_TO_COMPILE = """
 import sys
 from numba.core.dispatcher import Dispatcher
-from stickslip.config import Config
-from stickslip.run import compile_kernels, simulate
+from stickslip.model.config import Config
+from stickslip.simulate.run import compile_kernels, simulate
 
 def compiled():
     return {{f"{{name}}.{{attr}}": len(obj.overloads) for name, module in list(sys.modules.items())

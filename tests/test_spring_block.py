@@ -1,6 +1,6 @@
-"""The spring-block estimate (stickslip.spring_block) against a block on a spring
+"""The spring-block estimate (stickslip.analysis.spring_block) against a block on a spring
 integrated with scipy: static/kinetic Coulomb friction regularised in v, driven at v_s,
-its slips found by stickslip.events.detect_slips."""
+its slips found by stickslip.analysis.events.detect_slips."""
 
 import math
 
@@ -9,8 +9,8 @@ import pandas as pd
 import pytest
 from scipy.integrate import solve_ivp
 
-from stickslip.events import EVENT_COLUMNS, SlipDetection, detect_slips
-from stickslip.spring_block import (
+from stickslip.analysis.events import EVENT_COLUMNS, SlipDetection, detect_slips
+from stickslip.analysis.spring_block import (
     ARREST_CUT,
     arrest_summary,
     classify_slips,

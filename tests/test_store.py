@@ -11,7 +11,7 @@ import h5py
 import numpy as np
 import pytest
 
-from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 from stickslip.store import (
     COMPRESSIONS,
     WALL_COLUMNS,

@@ -2,7 +2,6 @@ import numpy as np
 import pytest
 
 from measure_fixtures import make_cell, make_frame, make_wall
-from stickslip.frame import BOTTOM, SYSTEM, TOP
 from stickslip.measures import (
     cauchy_stress,
     cell_area,
@@ -11,6 +10,7 @@ from stickslip.measures import (
     potential_energy,
     speed_stats,
 )
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP
 
 # system 0, 1 (R = 0.5), 2 (R = 0.625); bottom wall 3, 4 at y = 0; top wall 5 at y = 4
 KIND = [SYSTEM, SYSTEM, SYSTEM, BOTTOM, BOTTOM, TOP]

@@ -12,8 +12,8 @@ from numba import njit, prange
 from stickslip.dem import step
 from stickslip.dem.system import System
 from stickslip.dem.team import ARRIVED, POISON, SYNC_SLOTS, barrier, rendezvous
-from stickslip.errors import InstabilityError
-from stickslip.run import simulate
+from stickslip.model.errors import InstabilityError
+from stickslip.simulate.run import simulate
 from test_engine import gas
 from test_run import tiny
 

@@ -1,12 +1,12 @@
-"""The verdict (stickslip.verdict) on synthetic events with known curves: effect sizes,
-symmetric tests, controls, cycle windows (stickslip.cycles, stickslip.windows)."""
+"""The verdict (stickslip.analysis.verdict) on synthetic events with known curves: effect sizes,
+symmetric tests, controls, cycle windows (stickslip.analysis.cycles, stickslip.analysis.windows)."""
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from stickslip.cycles import control_onsets, phase_epochs, spectral_peak, windows_before
-from stickslip.effects import (
+from stickslip.analysis.cycles import control_onsets, phase_epochs, spectral_peak, windows_before
+from stickslip.analysis.effects import (
     Epochs,
     bootstrap_weights,
     doubling,
@@ -14,8 +14,8 @@ from stickslip.effects import (
     hinge_grid,
     window_effects,
 )
-from stickslip.events import detect_slips
-from stickslip.verdict import (
+from stickslip.analysis.events import detect_slips
+from stickslip.analysis.verdict import (
     CLAIMS,
     MIN_EVENTS,
     WindowSet,
@@ -273,7 +273,7 @@ def test_an_oscillation_after_slips_agrees_and_none_disagrees():
     tau = (np.arange(40) + 0.5) * 2.0
     wave = lambda t: 5 + 0.2 * np.sin(2 * np.pi * t / 16)  # noqa: E731
     flat = lambda t: 5 + 0 * t  # noqa: E731
-    from stickslip.verdict import AFTER_CLAIMS
+    from stickslip.analysis.verdict import AFTER_CLAIMS
 
     def after(shape):
         ev = epochs(shape, noise=0.3, measure="TP1", tau=tau)
@@ -307,8 +307,8 @@ def test_a_falling_claim_is_judged_along_its_direction():
 
 
 def test_the_window_is_20_tau_c_at_any_sample_spacing():
-    from stickslip.analysis import event_stats
-    from stickslip.windows import WINDOW, window_samples
+    from stickslip.analysis.runs import event_stats
+    from stickslip.analysis.windows import WINDOW, window_samples
 
     for dt in (0.2, 0.1):
         n = 3000
@@ -319,7 +319,7 @@ def test_the_window_is_20_tau_c_at_any_sample_spacing():
 
 
 def test_phase_table_pools_the_cycles_of_every_run():
-    from stickslip.windows import phase_table
+    from stickslip.analysis.windows import phase_table
 
     tau = (np.arange(10) + 0.5) / 10
     a = Epochs(np.ones((3, 10, 1)), tau, ("W2B0",), np.zeros(3))

@@ -1,4 +1,4 @@
-"""Words from numbers (stickslip.verdict_text): the docs' verdict sections are the
+"""Words from numbers (stickslip.present.verdict_text): the docs' verdict sections are the
 rendering of the committed verdict tables, and numbers are rounded to their intervals."""
 
 from pathlib import Path
@@ -7,9 +7,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from stickslip.analysis.verdict import COLUMNS
 from stickslip.cli import main
-from stickslip.verdict import COLUMNS
-from stickslip.verdict_text import (
+from stickslip.present.verdict_text import (
     markdown_section,
     read_verdict,
     replace_section,

@@ -42,9 +42,9 @@ import matplotlib.pyplot as plt
 import pandas as pd
 from IPython.display import Image, display
 
-from stickslip.config import apply_overrides, load_preset
-from stickslip.job import run_job
-from stickslip.verdict_text import summary_lines
+from stickslip.model.config import apply_overrides, load_preset
+from stickslip.orchestrate.job import run_job
+from stickslip.present.verdict_text import summary_lines
 
 # %% [markdown]
 # ## The config

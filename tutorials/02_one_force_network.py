@@ -34,10 +34,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 from stickslip.measures.pipeline import frame_diagrams, frame_measures, pair_measures
 from stickslip.measures.registry import BY_NAME
 from stickslip.measures.topology import persistence, total_persistence, wasserstein
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 
 # %% [markdown]
 # ## The cell

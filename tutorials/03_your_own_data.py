@@ -23,8 +23,8 @@
 # between two walls over 24 frames, with two slips of the top wall, then
 #
 # 1. import them into a run file,
-# 2. compute the measure table, a row per frame (`stickslip.analysis.run_measures`),
-# 3. detect the slips in the wall's velocity (`stickslip.analysis.run_events`).
+# 2. compute the measure table, a row per frame (`stickslip.analysis.runs.run_measures`),
+# 3. detect the slips in the wall's velocity (`stickslip.analysis.runs.run_events`).
 #
 # The column names and options are in docs/interop.md, "Tables from other codes and
 # experiments". Everything is written into the folder `my_data/` of the working
@@ -37,8 +37,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis import run_events, run_measures
-from stickslip.events import SlipDetection
+from stickslip.analysis.events import SlipDetection
+from stickslip.analysis.runs import run_events, run_measures
 from stickslip.io.tables import import_table
 from stickslip.store import open_run
 

@@ -5,7 +5,7 @@
 
 Runs every realization of the ensemble (`stickslip run PRESET --realizations K`, the same
 seeds) that KEPT does not hold yet, in RUNS (default: a temporary folder), W at a time;
-as each finishes, its verdict inputs (stickslip.verdict_inputs: events, window and
+as each finishes, its verdict inputs (stickslip.analysis.verdict_inputs: events, window and
 control rows, strided rows; a few MB) are kept in KEPT/rNNN and its run folder is
 deleted. KEPT/ensemble.toml records the config: a later call with another config is
 refused. Then the verdict is pooled over every kept realization, in order, exactly as
@@ -23,16 +23,16 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
-from stickslip import config
-from stickslip.ensemble import (
+from stickslip.analysis.verdict_inputs import META, pooled_verdict_of, write_inputs
+from stickslip.model import config
+from stickslip.orchestrate.ensemble import (
     check_ensemble_config,
     realization_config,
     realization_dir,
     realization_tables,
     run_realization,
 )
-from stickslip.verdict_inputs import META, pooled_verdict_of, write_inputs
-from stickslip.verdict_text import summary_lines
+from stickslip.present.verdict_text import summary_lines
 
 
 def kept_dir(kept: Path, index: int) -> Path:
@@ -41,7 +41,7 @@ def kept_dir(kept: Path, index: int) -> Path:
 
 def run_and_keep(cfg, runs: str, kept: str, index: int) -> str:
     """Run realization `index` in runs, keep its verdict inputs in kept; its line."""
-    from stickslip.analysis import bed_height
+    from stickslip.analysis.runs import bed_height
 
     d = realization_dir(Path(runs), index)
     r = run_realization(realization_config(cfg, index), d, index, forecast=False)

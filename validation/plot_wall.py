@@ -9,8 +9,8 @@ import argparse
 
 import numpy as np
 
-from stickslip import plots
-from stickslip.events import detect_slips
+from stickslip.analysis.events import detect_slips
+from stickslip.present import plots
 from stickslip.store import open_run
 
 

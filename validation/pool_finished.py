@@ -6,7 +6,7 @@ DIR is an ensemble's folder (`stickslip run PRESET --realizations K -o DIR`). A
 realization counts as finished when its run file is complete and its window and control
 tables are cached; each is read back through its own task (every stage reused, nothing
 simulated), and the verdict is pooled over them exactly as the ensemble pools it
-(stickslip.ensemble.pooled_verdict). Prints the realizations used and the verdict's
+(stickslip.orchestrate.ensemble.pooled_verdict). Prints the realizations used and the verdict's
 sentences; writes the verdict table (default DIR/finished-verdict.csv).
 """
 
@@ -16,16 +16,16 @@ import argparse
 import tomllib
 from pathlib import Path
 
-from stickslip.config import from_dict
-from stickslip.ensemble import (
+from stickslip.model.config import from_dict
+from stickslip.orchestrate.ensemble import (
     CONFIG_FILE,
     pooled_events,
     pooled_verdict,
     realization_config,
     run_realization,
 )
-from stickslip.run import is_finished
-from stickslip.verdict_text import summary_lines
+from stickslip.present.verdict_text import summary_lines
+from stickslip.simulate.run import is_finished
 
 
 def finished(out: Path) -> list[int]:

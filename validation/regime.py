@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from stickslip.config import apply_overrides, load_preset
+from stickslip.analysis.events import detect_slips
 from stickslip.dem.system import System, contact_parameters
-from stickslip.events import detect_slips
+from stickslip.model.config import apply_overrides, load_preset
 
 OUT = Path(__file__).parent / "out"
 

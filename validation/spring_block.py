@@ -2,9 +2,9 @@
 
     python validation/spring_block.py RUN.h5 [RUN.h5 ...] [--rows N] [--v-rough V]
 
-For each run: its slips (stickslip.events.wall_slips on the stored wall series, the
+For each run: its slips (stickslip.analysis.events.wall_slips on the stored wall series, the
 paper's detection; --v-rough sets v*_f), each against the slip of a rigid wall of the
-run's top-wall mass on its spring k_s pulled at v_s (stickslip.spring_block; docs/
+run's top-wall mass on its spring k_s pulled at v_s (stickslip.analysis.spring_block; docs/
 calibration.md, "The spring-block estimate"): the spring-block's half period, the
 fraction of material-arrested slips (travel below ARREST_CUT of the spring's unloading
 distance 2 v_p sqrt(M / k_s)), the medians of measured over predicted duration and peak
@@ -21,10 +21,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from stickslip.config import from_dict
-from stickslip.events import SlipDetection, wall_slips
-from stickslip.frame import TOP
-from stickslip.spring_block import ARREST_CUT, arrest_summary, classify_slips
+from stickslip.analysis.events import SlipDetection, wall_slips
+from stickslip.analysis.spring_block import ARREST_CUT, arrest_summary, classify_slips
+from stickslip.model.config import from_dict
+from stickslip.model.frame import TOP
 from stickslip.store.reader import open_run
 
 SHOWN = ("onset_time", "duration", "duration_pred", "peak_vx", "peak_pred", "force_drop",

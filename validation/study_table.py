@@ -25,10 +25,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from stickslip.analysis import relaxation_steps
+from stickslip.analysis.runs import relaxation_steps
 from stickslip.calibrate import STATISTICS
 from stickslip.calibrate.study import run_path
-from stickslip.errors import StickslipError
+from stickslip.model.errors import StickslipError
 
 LABELS = {"box_width": "Lx (d)", "top_wall_spacing": "top-wall spacing (d)",
           "top_wall_mass": "top-wall mass (x)", "gamma_t_over_gamma_n": "gamma_t/gamma_n",

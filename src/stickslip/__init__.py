@@ -34,9 +34,13 @@ from stickslip.kernel_cache import use_keyed_cache  # noqa: E402
 
 use_keyed_cache()  # before any kernel module is imported
 
-from stickslip.config import Config  # noqa: E402
-from stickslip.config import load as load_config  # noqa: E402
+from stickslip._moved import install  # noqa: E402
+
+install()  # the import paths from before the layers still work, deprecated
+
 from stickslip.dem.system import System  # noqa: E402
+from stickslip.model.config import Config  # noqa: E402
+from stickslip.model.config import load as load_config  # noqa: E402
 from stickslip.store import open_run  # noqa: E402
 
 __all__ = ["Config", "System", "load_config", "open_run", "__version__"]

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from stickslip import __version__
-from stickslip.errors import DiskFullError, StickslipError, disk_full, one_line_warnings
+from stickslip.model.errors import DiskFullError, StickslipError, disk_full, one_line_warnings
 
 EPILOG = """examples:
   stickslip run                                 the main job on the demo cell
@@ -29,14 +29,14 @@ EPILOG = """examples:
 
 
 def _config(args):
-    from stickslip import config
+    from stickslip.model import config
 
     cfg = config.load(args.config)
     return config.apply_overrides(cfg, args.set or [])
 
 
 def cmd_simulate(args) -> int:
-    from stickslip.run import simulate
+    from stickslip.simulate.run import simulate
 
     cfg = _config(args)
     path = simulate(cfg, args.output, resume=args.resume, force=args.force,
@@ -47,7 +47,7 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from stickslip.job import headline, run_job
+    from stickslip.orchestrate.job import headline, run_job
 
     result = run_job(_config(args), args.output, force=args.force, progress=not args.quiet,
                      realizations=args.realizations, workers=args.workers,
@@ -57,7 +57,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from stickslip.job import report_run
+    from stickslip.orchestrate.job import report_run
 
     page = report_run(args.run, args.output, progress=not args.quiet,
                       animate=not args.no_animation)  # fmt: skip
@@ -73,12 +73,17 @@ def cmd_info(args) -> int:
 
 
 def cmd_measures(args) -> int:
-    from stickslip.analysis import run_measures
+    from stickslip.analysis.runs import run_measures
     from stickslip.measures.pipeline import write_table
 
     out = args.output or args.run.with_suffix(".measures.parquet")
-    table = run_measures(args.run, workers=args.workers, scheduler=args.scheduler,
-                         progress=not args.quiet)  # fmt: skip
+    if args.workers > 1 or args.scheduler:  # Dask tasks, the same table
+        from stickslip.orchestrate.dask import measure_table_dask
+
+        table = measure_table_dask(args.run, workers=args.workers, scheduler=args.scheduler,
+                                   progress=not args.quiet)  # fmt: skip
+    else:
+        table = run_measures(args.run, progress=not args.quiet)
     print(f"wrote {write_table(table, out)} ({len(table)} frames)")
     return 0
 
@@ -92,7 +97,7 @@ def cmd_salvage(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from stickslip.distributed import sweep
+    from stickslip.orchestrate.sweep import sweep
 
     summary = sweep(
         args.sweep,
@@ -173,8 +178,8 @@ def cmd_import_lammps(args) -> int:
 
 
 def cmd_forecast(args) -> int:
-    from stickslip.forecast import forecast_run
-    from stickslip.plots import forecast_figures
+    from stickslip.forecast.driver import forecast_run
+    from stickslip.present.plots import forecast_figures
 
     out = args.output or args.run.with_name(args.run.stem + "-forecast")
     forecast_run(args.run, out, horizons=tuple(args.horizons), stride=args.stride,
@@ -243,7 +248,7 @@ def cmd_import_table(args) -> int:
 
 
 def cmd_verdict(args) -> int:
-    from stickslip import verdict_text
+    from stickslip.present import verdict_text
 
     if not args.verdict.exists():
         raise StickslipError(f"{args.verdict}: no such file")

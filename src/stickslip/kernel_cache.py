@@ -10,6 +10,7 @@ set by the user is left as it is.
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import os
 import shutil
@@ -19,11 +20,29 @@ from pathlib import Path
 KEEP = 4  # cache directories kept besides the current one
 
 
+NUMBA_DECORATORS = frozenset({"njit", "jit", "intrinsic", "vectorize", "guvectorize"})
+
+
+def compiles_with_numba(source: str) -> bool:
+    """Whether a module's source defines a function numba compiles (one decorated with
+    njit, jit, intrinsic, vectorize or guvectorize, called or not): the one rule for a
+    kernel module, here and in the engine's fingerprint (stickslip.dem)."""
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.FunctionDef):
+            for decorator in node.decorator_list:
+                target = decorator.func if isinstance(decorator, ast.Call) else decorator
+                name = target.attr if isinstance(target, ast.Attribute) else getattr(
+                    target, "id", "")  # fmt: skip
+                if name in NUMBA_DECORATORS:
+                    return True
+    return False
+
+
 def kernel_sources() -> list[Path]:
-    """The package's modules that compile with numba, in a fixed order."""
+    """The package's kernel modules (compiles_with_numba), in a fixed order."""
     here = Path(__file__)
     modules = (p for p in here.parent.rglob("*.py") if p != here)
-    return sorted(p for p in modules if "njit" in p.read_text(encoding="utf-8"))
+    return sorted(p for p in modules if compiles_with_numba(p.read_text(encoding="utf-8")))
 
 
 def kernels_key() -> str:

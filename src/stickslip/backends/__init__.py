@@ -1,5 +1,6 @@
 """Other engines behind the interface of stickslip.dem.system.System, so that the run
-protocol (stickslip.run) drives them unchanged: `lammps` (LAMMPS through its Python module).
+protocol (stickslip.simulate.run) drives them unchanged: `lammps` (LAMMPS through its
+Python module).
 """
 
 LAMMPS_ENGINE = "lammps"  # the run file's engine version starts with it: "lammps <version>"

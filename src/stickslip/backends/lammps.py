@@ -3,7 +3,7 @@
     system = LammpsSystem.from_config(cfg)     # the cell of stickslip.dem.packing
     system.advance(1000); system.wall; system.frame(); system.energies()
 
-`LammpsSystem` offers what stickslip.run.Simulation needs of stickslip.dem.system.System,
+`LammpsSystem` offers what stickslip.simulate.run.Simulation needs of stickslip.dem.system.System,
 so the run protocol drives either engine. `pair_commands` and `LammpsSystem._box`,
 `_atoms` and `_drive` hold the whole LAMMPS input; docs/lammps.md maps every parameter
 and lists what differs from our engine (velocity Verlet, the top wall's effective mass,
@@ -29,12 +29,12 @@ from functools import cache
 import numpy as np
 
 from stickslip.backends import LAMMPS_ENGINE
-from stickslip.config import Config
 from stickslip.dem.contact import G0
 from stickslip.dem.damping import clipped_damping_ratio
 from stickslip.dem.system import contact_parameters, fresh_cell
-from stickslip.errors import InstabilityError, StickslipError
-from stickslip.frame import TOP, Cell, Contacts, Frame, Wall
+from stickslip.model.config import Config
+from stickslip.model.errors import InstabilityError, StickslipError
+from stickslip.model.frame import TOP, Cell, Contacts, Frame, Wall
 
 MPI_LIBRARY = "libmpi.so.12"  # what the PyPI lammps wheel links (MPICH ABI, `pip install mpich`)
 INSTALL_HINT = "pip install 'stickslip[lammps]'"
@@ -196,6 +196,12 @@ class LammpsSystem:
         self._drive(len(top))
         self._set_anchor(float(positions[top[0], 0]), 0.0)
         self._command("run 0 post no")
+
+    @classmethod
+    def config_for(cls, cfg: Config) -> Config:
+        """cfg with every sample a frame (LAMMPS writes no snapshot to replay the others
+        from) and velocity Verlet (its integrator; no Gear predictor-corrector)."""
+        return cfg.replace(frame_every=1, integrator="verlet")
 
     @classmethod
     def from_config(cls, cfg: Config) -> LammpsSystem:
@@ -422,7 +428,7 @@ class LammpsSystem:
         return rows
 
     def _contacts(self, rows: np.ndarray, positions: np.ndarray) -> Contacts:
-        """Rows keyed by atom ids as stickslip.frame contacts: i < j, sorted by (i, j),
+        """Rows keyed by atom ids as stickslip.model.frame contacts: i < j, sorted by (i, j),
         touching pairs only, fn and ft the force on i along n (from j to i) and t."""
         a, b = rows["id1"] - 1, rows["id2"] - 1
         return Contacts.from_pair_forces(self.cell, positions, a, b, rows["fn"] + rows["ft"])

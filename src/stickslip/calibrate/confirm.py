@@ -3,7 +3,7 @@ seed, or the cell's? (`stickslip calibrate SPEC -o DIR --confirm K --seeds 2 3 4
 
 Each of the K best complete trials runs again with every seed of the study's spec and
 every confirming seed, as Dask tasks through the same task as the study's runs
-(`stickslip.distributed.run_trial_seed`, into ``DIR/trials/``): a run that exists is
+(`stickslip.calibrate.trial.run_trial_seed`, into ``DIR/trials/``): a run that exists is
 read, not repeated, and a killed confirmation resumes its runs from their checkpoints.
 Every slip of every seed is pooled into the trial's statistics (`objective.statistics`);
 the spread of the per-seed statistics gives their standard errors (of the per-seed
@@ -20,11 +20,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from stickslip.analysis.events import nan_mean_sem
 from stickslip.calibrate.objective import objective, statistics
 from stickslip.calibrate.spec import STATISTICS, Spec, SpecError, trial_config
 from stickslip.calibrate.study import JOURNAL, open_study, run_path, run_row, study_lock
-from stickslip.distributed import dask_client, run_trial_seed
-from stickslip.events import nan_mean_sem
+from stickslip.calibrate.trial import run_trial_seed
+from stickslip.orchestrate.dask import dask_client
 
 
 def best_trials(study, count: int) -> list:

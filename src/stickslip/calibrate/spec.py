@@ -14,10 +14,10 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from stickslip.config import Config, from_dict, physics, read_study_file, stable_dt
-from stickslip.config import load as load_config
-from stickslip.errors import ConfigError, StickslipError
-from stickslip.events import SlipDetection
+from stickslip.analysis.events import SlipDetection
+from stickslip.model.config import Config, from_dict, physics, read_study_file, stable_dt
+from stickslip.model.config import load as load_config
+from stickslip.model.errors import ConfigError, StickslipError
 
 SPEC_KEYS = ("base", "name", "set", "params", "targets", "protocol", "search", "detection")
 PARAM_KEYS = ("kind", "bounds", "scale", "choices")

@@ -1,7 +1,7 @@
 """The calibration study: Optuna proposals (ask and tell), trials as Dask tasks, outputs.
 
 A trial is one run per seed of `trial_config(spec, proposal, seed)`, each a Dask task
-(`stickslip.distributed.run_trial_seed`) that goes through `run_point` (the sweep's
+(`stickslip.calibrate.trial.run_trial_seed`) that goes through `run_point` (the sweep's
 task: it resumes a run from its checkpoint and skips a finished one) into
 ``DIR/trials/``. The study is an Optuna JournalStorage in ``DIR/journal.log``: finished
 trials are never run again, and trials that were RUNNING when a study was killed are
@@ -25,9 +25,10 @@ import pandas as pd
 
 from stickslip.calibrate.objective import objective, statistics
 from stickslip.calibrate.spec import STATISTICS, Spec, SpecError, trial_config
-from stickslip.config import ADDED_KEYS, RUN_OPTIONS, Config, from_dict
-from stickslip.distributed import dask_client, run_trial_seed
-from stickslip.errors import ConfigError, StickslipError
+from stickslip.calibrate.trial import run_trial_seed
+from stickslip.model.config import ADDED_KEYS, RUN_OPTIONS, Config, from_dict
+from stickslip.model.errors import ConfigError, StickslipError
+from stickslip.orchestrate.dask import dask_client
 
 STUDY_NAME = "calibrate"
 JOURNAL = "journal.log"

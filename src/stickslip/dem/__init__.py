@@ -22,23 +22,28 @@ ENGINE_REVISION = 1
 # 148ce427e7bcd09b: while threads.py (which sizes them) counted as a kernel module;
 # 11b183e3b22b13d0: before the threads ran the step loop as a team (the same arithmetic);
 # 85fded43424a7482: before the team's shares and the serial passes were one loop each;
-# ee4f6214cd403325: before the top wall's drag (relax_wall_speed; none: the same arithmetic)
+# ee4f6214cd403325: before the top wall's drag (relax_wall_speed; none: the same arithmetic);
+# e11ea46930f3cd57: before packing.py imported the frame from stickslip.model (the same code)
 EQUIVALENT_BUILDS = frozenset({
     "3661077ace61f8f5", "c0a43e67f3360f82", "d7dbf827951f30f0", "200b8c9e2370244a",
     "d36942ca3a0d8cbc", "148ce427e7bcd09b", "11b183e3b22b13d0", "85fded43424a7482",
-    "ee4f6214cd403325",
+    "ee4f6214cd403325", "e11ea46930f3cd57",
 })  # fmt: skip
 SEMANTIC_MODULES = ("damping.py",)  # no kernel, but it sets the kernels' coefficients
+SPLITTING_MODULES = ("threads.py",)  # its one kernel splits a loop's work: never a result
 
 
 def semantic_sources() -> list:
-    """The engine modules whose code decides a trajectory: the kernel modules (those that
-    import names from numba) and SEMANTIC_MODULES, in name order. Orchestration such as
-    system.py is left out, and so is threads.py: its one kernel splits a loop's work,
-    which never changes a result, and it reaches numba through the module's name."""
+    """The engine modules whose code decides a trajectory: the kernel modules
+    (stickslip.kernel_cache.compiles_with_numba, the rule of the kernel cache too) but
+    SPLITTING_MODULES, and SEMANTIC_MODULES, in name order. Orchestration such as
+    system.py is left out."""
+    from stickslip.kernel_cache import compiles_with_numba
+
     files = sorted(resources.files(__name__).iterdir(), key=lambda f: f.name)
     return [f for f in files if f.name.endswith(".py") and f.name != "__init__.py"
-            and (f.name in SEMANTIC_MODULES or "numba import" in f.read_text())]  # fmt: skip
+            and f.name not in SPLITTING_MODULES
+            and (f.name in SEMANTIC_MODULES or compiles_with_numba(f.read_text()))]  # fmt: skip
 
 
 @cache

@@ -4,7 +4,7 @@ Geometry (units d): the bottom wall is a row of floor(Lx) small disks centred at
 touching (spacing Lx/floor(Lx) >= 1). System disks are placed by random sequential
 addition at an area fraction of 0.4 in the band above it; the top wall is a row of small
 disks spaced Lx/n_top apart, one diameter above the highest system disk. The pressure then
-compresses the bed (see stickslip.run).
+compresses the bed (see stickslip.simulate.run).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from stickslip.dem.space import min_image
-from stickslip.frame import BOTTOM, SYSTEM, TOP
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP
 
 PLACEMENT_FRACTION = 0.4
 

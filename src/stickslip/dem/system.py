@@ -11,7 +11,6 @@ import math
 
 import numpy as np
 
-from stickslip.config import Config, collision_time
 from stickslip.dem import engine_fingerprint, neighbors, record, step
 from stickslip.dem.contact import (
     MASS,
@@ -33,8 +32,9 @@ from stickslip.dem.damping import gamma_coefficients
 from stickslip.dem.packing import build_cell
 from stickslip.dem.space import min_image_array
 from stickslip.dem.threads import set_threads
-from stickslip.errors import InstabilityError, StickslipError
-from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
+from stickslip.model.config import Config, collision_time
+from stickslip.model.errors import InstabilityError, StickslipError
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 
 # arrays that make a complete restart state; fn, ft, touch and pos (the last force
 # evaluation) make frame() after a restore equal to frame() before the checkpoint
@@ -83,7 +83,7 @@ class System:
 
     positions (n, 2), radii (n,), kind (n,) ordered SYSTEM, BOTTOM, TOP; the top-wall disks
     share one y. masses default to (2R)^2 (mass proportional to area, small disk = 1).
-    Implements stickslip.engine.Engine: one process, bitwise checkpoints, compiled
+    Implements stickslip.model.engine.Engine: one process, bitwise checkpoints, compiled
     recording straight into the writer's buffers.
     """
 
@@ -127,6 +127,11 @@ class System:
     def from_config(cls, cfg: Config) -> System:
         """A fresh cell: random bidisperse placement from cfg.seed (see dem.packing)."""
         return cls(cfg, *fresh_cell(cfg))
+
+    @classmethod
+    def config_for(cls, cfg: Config) -> Config:
+        """cfg itself: this engine runs every config as it is."""
+        return cfg
 
     # ---- construction -------------------------------------------------------------------
     def _init_integrator(self, positions, velocities, omega):

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from stickslip.errors import StickslipError
-from stickslip.frame import Cell, Frame
+from stickslip.model.errors import StickslipError
+from stickslip.model.frame import Cell, Frame
 from stickslip.store import WALL_FIELDS, open_run
 
 PARTICLE_TYPES = ["system", "bottom", "top"]

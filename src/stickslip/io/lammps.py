@@ -29,10 +29,9 @@ import h5py
 import numpy as np
 import tomli_w
 
-from stickslip.config import Config
-from stickslip.dem.space import min_image_array
-from stickslip.errors import StickslipError, StickslipWarning
-from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
+from stickslip.model.config import Config
+from stickslip.model.errors import StickslipError, StickslipWarning
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall, min_image_x
 from stickslip.store import WALL_COLUMNS, RunWriter, open_run
 
 ATOM_COLUMNS = {
@@ -346,8 +345,7 @@ def _contacts(layout: _Layout, block: DumpBlock, positions, columns, clipped) ->
 
 def _normals(positions, i, j, width: float) -> tuple[np.ndarray, np.ndarray]:
     """Unit normals from j to i (minimum image in x) and the centre distances."""
-    d = positions[i] - positions[j]
-    d[:, 0] = min_image_array(np.ascontiguousarray(d[:, 0]), float(width))
+    d = min_image_x(positions[i] - positions[j], width)
     dist = np.hypot(d[:, 0], d[:, 1])
     with np.errstate(invalid="ignore", divide="ignore"):
         return d / dist[:, None], dist

@@ -37,10 +37,10 @@ import numpy as np
 import pandas as pd
 
 from stickslip import __version__
-from stickslip.checkpoint import atomic_replace
-from stickslip.errors import StickslipError, StickslipWarning
-from stickslip.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
+from stickslip.model.errors import StickslipError, StickslipWarning
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 from stickslip.store import WALL_FIELDS, RunFileError, RunWriter
+from stickslip.store.checkpoint import atomic_replace
 
 PARTICLE_COLUMNS = ("frame", "id", "x", "y", "radius")
 OPTIONAL_PARTICLE_COLUMNS = ("vx", "vy", "omega", "kind", "mass")

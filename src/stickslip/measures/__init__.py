@@ -6,9 +6,9 @@ Stable public API: `persistence`, `total_persistence`, `wasserstein` (persistent
 (`MEASURES`, `COLUMNS`: name, symbol, unit, group, meaning, the paper's claim).
 """
 
-from .contacts import broken_contacts, coordination, friction_measures
-from .kinematics import energies, kinetic_energy, potential_energy, speed_stats
-from .networks import (
+from stickslip.measures.contacts import broken_contacts, coordination, friction_measures
+from stickslip.measures.kinematics import energies, kinetic_energy, potential_energy, speed_stats
+from stickslip.measures.networks import (
     MeasureError,
     SystemContacts,
     check_frame,
@@ -17,8 +17,8 @@ from .networks import (
     force_network,
     system_contacts,
 )
-from .percolation import percolation_thresholds
-from .pipeline import (
+from stickslip.measures.percolation import percolation_thresholds
+from stickslip.measures.pipeline import (
     MeasureAccumulator,
     dfn_percolation,
     frame_diagrams,
@@ -27,9 +27,9 @@ from .pipeline import (
     pair_measures,
     write_table,
 )
-from .registry import COLUMNS, MEASURES, PAIR_COLUMNS, Measure
-from .stress import cauchy_stress, cell_area
-from .topology import persistence, total_persistence, wasserstein
+from stickslip.measures.registry import COLUMNS, MEASURES, PAIR_COLUMNS, Measure
+from stickslip.measures.stress import cauchy_stress, cell_area
+from stickslip.measures.topology import persistence, total_persistence, wasserstein
 
 __all__ = [
     "COLUMNS",

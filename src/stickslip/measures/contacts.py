@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..frame import Cell, Frame
-from .networks import SystemContacts, match_keys, resolve
+from stickslip.measures.networks import SystemContacts, match_keys, resolve
+from stickslip.model.frame import Cell, Frame
 
 MOBILE_EPS = 1e-3  # a contact is mobile iff |ft|/fn > mu - MOBILE_EPS
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..frame import Cell, Frame
-from .networks import SystemContacts, resolve
+from stickslip.measures.networks import SystemContacts, resolve
+from stickslip.model.frame import Cell, Frame
 
 
 def speed_stats(cell: Cell, frame: Frame) -> tuple[float, float]:

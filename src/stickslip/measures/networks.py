@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import StickslipError
-from ..frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame
-from ._kernels import geometry, member, merge_forces
+from stickslip.measures._kernels import geometry, member, merge_forces
+from stickslip.model.errors import StickslipError
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame
 
 
 class MeasureError(StickslipError, ValueError):

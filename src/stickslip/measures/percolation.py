@@ -16,8 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from stickslip.dem.space import min_image_array
-
-from ._kernels import percolation_kernel
+from stickslip.measures._kernels import percolation_kernel
 
 
 def _vertex_flags(n: int, idx) -> np.ndarray:

@@ -17,10 +17,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..frame import Cell, Frame
-from .contacts import broken_contacts, coordination, friction_measures
-from .kinematics import energies, speed_stats
-from .networks import (
+from stickslip.measures.contacts import broken_contacts, coordination, friction_measures
+from stickslip.measures.kinematics import energies, speed_stats
+from stickslip.measures.networks import (
     MeasureError,
     SystemContacts,
     differential_force_network,
@@ -28,10 +27,11 @@ from .networks import (
     resolve,
     system_contacts,
 )
-from .percolation import percolation_thresholds
-from .registry import COLUMNS
-from .stress import cauchy_stress
-from .topology import persistence, total_persistence, wasserstein
+from stickslip.measures.percolation import percolation_thresholds
+from stickslip.measures.registry import COLUMNS
+from stickslip.measures.stress import cauchy_stress
+from stickslip.measures.topology import persistence, total_persistence, wasserstein
+from stickslip.model.frame import Cell, Frame
 
 Diagrams = tuple[np.ndarray, np.ndarray]
 
@@ -209,7 +209,7 @@ def write_table(df: pd.DataFrame, path) -> Path:
 def warm_up() -> None:
     """Compile (or load from numba's cache) every measure kernel on a tiny frame pair, so
     that a progress bar started afterwards times measuring, not compiling."""
-    from ..frame import BOTTOM, SYSTEM, TOP, Contacts, Wall
+    from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Contacts, Wall
 
     kind = np.array([SYSTEM] * 4 + [BOTTOM, TOP], dtype=np.int8)
     radii = np.full(6, 0.5)

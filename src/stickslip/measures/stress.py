@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..frame import BOTTOM, Cell, Frame
-from .networks import SystemContacts, resolve
+from stickslip.measures.networks import SystemContacts, resolve
+from stickslip.model.frame import BOTTOM, Cell, Frame
 
 
 def cell_area(cell: Cell, frame: Frame) -> float:

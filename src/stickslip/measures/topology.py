@@ -17,7 +17,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._topology_kernels import persistence_kernel, w2_squared_1d_kernel, w2_squared_kernel
+from stickslip.measures._topology_kernels import (
+    persistence_kernel,
+    w2_squared_1d_kernel,
+    w2_squared_kernel,
+)
 
 _NEAREST = 8  # first candidate partners of each point (L-inf); any value gives the same result
 _MAX_ROUNDS = 1000

@@ -18,9 +18,9 @@ docs/file-format.md. In short::
 How the writer buffers and flushes, and what a reader sees while it writes: `writer`.
 """
 
-from .reader import Run, WallSeries, open_run
-from .repair import salvage
-from .schema import (
+from stickslip.store.reader import Run, WallSeries, open_run
+from stickslip.store.repair import salvage
+from stickslip.store.schema import (
     COMPRESSIONS,
     CONTACT_DTYPES,
     FORMAT,
@@ -35,7 +35,7 @@ from .schema import (
     RunFileError,
     UnreadableRunError,
 )
-from .writer import RunWriter
+from stickslip.store.writer import RunWriter
 
 __all__ = [
     "COMPRESSIONS",

@@ -12,13 +12,12 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from stickslip.frame import Cell, Contacts, Frame, Wall
-from stickslip.h5check import (
+from stickslip.model.frame import Cell, Contacts, Frame, Wall
+from stickslip.store.h5check import (
     Superblock,
     header_reads_finish,
 )
-
-from .schema import (
+from stickslip.store.schema import (
     _CELL,
     _ENDLESS,
     _HDF5_ERRORS,

@@ -10,14 +10,13 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from stickslip.checkpoint import atomic_replace
-from stickslip.h5check import (
+from stickslip.store.checkpoint import atomic_replace
+from stickslip.store.h5check import (
     header_reads_finish,
     open_file,
 )
-
-from .reader import open_run
-from .schema import (
+from stickslip.store.reader import open_run
+from stickslip.store.schema import (
     _ENDLESS,
     _SERIES,
     _WRITE_CACHE,

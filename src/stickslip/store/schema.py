@@ -18,9 +18,9 @@ import h5py
 import numpy as np
 
 from stickslip import __version__
-from stickslip.errors import StickslipError
-from stickslip.frame import Cell
-from stickslip.h5check import (
+from stickslip.model.errors import StickslipError
+from stickslip.model.frame import Cell
+from stickslip.store.h5check import (
     HDF5FileError,
     Superblock,
     bounded_retries,

@@ -20,10 +20,9 @@ import h5py
 import numpy as np
 
 from stickslip.dem import record
-from stickslip.frame import Cell, Frame, Wall
-
-from .repair import _open_for_append, _restore_tail, _truncate, chunk_tail
-from .schema import (
+from stickslip.model.frame import Cell, Frame, Wall
+from stickslip.store.repair import _open_for_append, _restore_tail, _truncate, chunk_tail
+from stickslip.store.schema import (
     _WRITE_CACHE,
     COMPRESSIONS,
     CONTACT_DTYPES,

@@ -1,4 +1,4 @@
-"""The verdict's windows, cut from a run's measure tables (stickslip.verdict.WindowSet).
+"""The verdict's windows, cut from a run's measure tables (stickslip.analysis.verdict.WindowSet).
 
 - ``fixed``: the paper's 20 tau_c before each onset, events whose window is clear of the
   previous slip; ``all``: the same window over every event, as the paper averaged.
@@ -8,7 +8,7 @@
 - ``after``: from each slip's end on, AFTER_PART of the median stick (at most
   AFTER_MAX), from the strided rows: where TP1's aftershock waves would show.
 
-Each comes with control times (stickslip.cycles.control_onsets): stick times not
+Each comes with control times (stickslip.analysis.cycles.control_onsets): stick times not
 followed by a slip within the window, as many as there are events, seeded by the run's
 seed. Times in tau_c; docs/events.md, section 3.
 """
@@ -20,16 +20,16 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from stickslip.cycles import control_onsets, phase_epochs, windows_after, windows_before
-from stickslip.effects import Epochs
-from stickslip.events import SlipEvents, epoch_average
-from stickslip.verdict import WindowSet, verdict_table
+from stickslip.analysis.cycles import control_onsets, phase_epochs, windows_after, windows_before
+from stickslip.analysis.effects import Epochs
+from stickslip.analysis.events import SlipEvents, epoch_average
+from stickslip.analysis.verdict import WindowSet, verdict_table
 
 WINDOW = 20.0  # tau_c before each onset (Sec. 4.2: Delta t = -20 .. 0)
 CYCLE_PART = 0.15  # the paper's window: 20 tau_c of its 3e5 x 0.2 / 465 = 129 tau_c cycle
 AFTER_PART = 0.5  # of the median stick: the 'after' window
 AFTER_MAX = 200.0  # tau_c
-MIN_BINS = 11  # samples a hinge or a periodogram needs (stickslip.effects.HINGE_MARGIN)
+MIN_BINS = 11  # samples a hinge or a periodogram needs (stickslip.analysis.effects.HINGE_MARGIN)
 
 
 def window_samples(dt: float, length: float = WINDOW) -> int:
@@ -228,7 +228,7 @@ def phase_table(parts: list[dict[str, tuple]]) -> pd.DataFrame:
     """The cycle-phase curves pooled over the runs' cycles: index phase (0 -> 1, the bins'
     centres), columns <measure>_mean, <measure>_sem (over cycles) and n (cycles); empty
     when no run has strided rows."""
-    from stickslip.events import nan_mean_sem
+    from stickslip.analysis.events import nan_mean_sem
 
     got = [p["phase"][0] for p in parts if p.get("phase", (None,))[0] is not None]
     if not got:

@@ -14,11 +14,11 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 
-from stickslip.config import from_dict
 from stickslip.dem import engine_fingerprint, replays
 from stickslip.dem.system import System
-from stickslip.errors import StickslipError
-from stickslip.frame import Frame
+from stickslip.model.config import from_dict
+from stickslip.model.errors import StickslipError
+from stickslip.model.frame import Frame
 from stickslip.store import open_run
 
 

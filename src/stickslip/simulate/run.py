@@ -13,7 +13,7 @@ Phases, in order (each recorded in the run file with its first and last step):
 A restart checkpoint (RUN.h5.ckpt: the complete engine state plus the protocol counters)
 is written atomically every checkpoint_every * sample_every steps and at every phase
 end; in production the same state is also stored in the run file as a snapshot, from
-which `stickslip.replay` recomputes any frame that was not stored. `resume` continues
+which `stickslip.simulate.replay` recomputes any frame that was not stored. `resume` continues
 from the checkpoint; the finished file then holds exactly the samples of an
 uninterrupted run (the engine is deterministic and advance(a + b) == advance(a);
 advance(b) bit for bit).
@@ -33,6 +33,7 @@ ends the run with a `DiskFullError` that says how many samples the file keeps.
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import tempfile
 import time
 import tomllib
@@ -43,20 +44,22 @@ from pathlib import Path
 from tqdm import tqdm
 
 from stickslip.backends import made_by_lammps
-from stickslip.checkpoint import load_checkpoint, save_checkpoint
-from stickslip.config import Config, from_dict, relax_drag, same_physics
 from stickslip.dem import record
 from stickslip.dem.system import System
 from stickslip.dem.threads import engine_threads, usable_cores
-from stickslip.engine import Engine
-from stickslip.errors import DiskFullError, StickslipError, StickslipWarning, disk_full
-from stickslip.frame import Frame
 from stickslip.measures.pipeline import warm_up
-from stickslip.measures.strided import RowRecorder, identity
+from stickslip.measures.strided import identity
+from stickslip.model.config import Config, from_dict, relax_drag, same_physics
+from stickslip.model.engine import Engine
+from stickslip.model.errors import DiskFullError, StickslipError, StickslipWarning, disk_full
+from stickslip.model.frame import Frame
+from stickslip.simulate.rows import RowRecorder
 from stickslip.store import RunFileError, RunWriter, UnreadableRunError, open_run
+from stickslip.store.checkpoint import load_checkpoint, save_checkpoint
 
 PHASES = ("relax", "prepare", "discard", "production")
-ENGINES = ("stickslip", "lammps")
+ENGINES = {"stickslip": "stickslip.dem.system:System",
+           "lammps": "stickslip.backends.lammps:LammpsSystem"}  # --engine: its class
 RELAX_CHECK = 100  # steps between E_k/E_p checks while relaxing
 RECORD_CHUNK = 256  # production samples per compiled call (and progress update) at most
 MEASURE_EVERY = 10  # samples between the forecast's measure rows made during production
@@ -107,11 +110,8 @@ class Simulation:
         measure_every: int = MEASURE_EVERY,
         measure_aside: bool = False,
     ):
-        if engine not in ENGINES:
-            raise StickslipError(f"unknown engine {engine!r} (choose from {', '.join(ENGINES)})")
-        if engine == "lammps":
-            cfg = cfg.replace(frame_every=1, integrator="verlet")
-        self.cfg = cfg
+        self.engine_class = engine_class(engine)
+        self.cfg = self.engine_class.config_for(cfg)
         self.engine = engine
         self.path = Path(path)
         self.observers = observers
@@ -119,7 +119,7 @@ class Simulation:
         self.system: Engine | None = None
         self.writer: RunWriter | None = None
         self.at = Progress()
-        self.measure_every = int(measure_every) if engine == "stickslip" else 0
+        self.measure_every = int(measure_every) if self.engine_class.records_in_place else 0
         self.rows: RowRecorder | None = None
         self.measure_aside = bool(measure_aside)
         self.kept = Progress()  # where the last checkpoint stands (what a resume keeps)
@@ -138,7 +138,7 @@ class Simulation:
             )
         ckpt.unlink(missing_ok=True)
         self._compile()
-        self.system = _new_system(self.cfg, self.engine)
+        self.system = self.engine_class.from_config(self.cfg)
         failure = None
         if self.system.is_root:
             try:
@@ -172,9 +172,10 @@ class Simulation:
 
     def resume(self) -> None:
         """Continue from the checkpoint; a run with no checkpoint yet starts again."""
-        if self.engine == "lammps":
-            raise StickslipError(f"{self.path}: --engine lammps cannot resume a run (it "
-                                 "writes no checkpoint); start it again with --force")  # fmt: skip
+        if not self.engine_class.can_checkpoint:
+            raise StickslipError(f"{self.path}: --engine {self.engine} cannot resume a run "
+                                 "(it writes no checkpoint); start it again with "
+                                 "--force")  # fmt: skip
         if _made_by_lammps(self.path):
             raise StickslipError(f"{self.path}: a run made with --engine lammps cannot be "
                                  "resumed; start it again with --force")  # fmt: skip
@@ -194,7 +195,7 @@ class Simulation:
                 "the same config, or start again with --force"
             )
         self._compile()
-        self.system = System.from_config(self.cfg)
+        self.system = self.engine_class.from_config(self.cfg)
         self.system.restore(arrays, source=str(ckpt))
         if self.cfg.skin > saved.skin:  # its pair list misses pairs the wider skin needs
             self.system.rebuild()
@@ -213,7 +214,7 @@ class Simulation:
         """With bars shown: compile the engine's kernels (and the measures production
         computes here) before the bars start timing (see compile_kernels). Without, the
         first steps compile them, as they would anyway: nothing then waits on a bar."""
-        if self._compiled or not self.show_progress or self.engine != "stickslip":
+        if self._compiled or not self.show_progress or self.engine_class is not System:
             return
         compile_kernels(self.cfg, measures=bool(self.measure_every and not self.measure_aside))
         self._compiled = True
@@ -491,12 +492,12 @@ def record_samples(system, writer: RunWriter, n_samples: int, sample_every: int)
     writer.done_recording()
 
 
-def _new_system(cfg: Config, engine: str) -> Engine:
-    if engine == "lammps":
-        from stickslip.backends.lammps import LammpsSystem
-
-        return LammpsSystem.from_config(cfg)
-    return System.from_config(cfg)
+def engine_class(name: str) -> type[Engine]:
+    """The engine class of `--engine name` (ENGINES; its module imported on first use)."""
+    if name not in ENGINES:
+        raise StickslipError(f"unknown engine {name!r} (choose from {', '.join(ENGINES)})")
+    module, attr = ENGINES[name].split(":")
+    return getattr(importlib.import_module(module), attr)
 
 
 class _NullWriter:

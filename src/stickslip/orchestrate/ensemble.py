@@ -32,14 +32,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis import run_events
-from stickslip.checkpoint import META_KEY, atomic_replace
-from stickslip.config import Config, from_dict, same_physics
-from stickslip.distributed import dask_client, gather_tasks
-from stickslip.errors import StickslipError, one_line_warnings
-from stickslip.events import EpochStats, SlipEvents, pool_epochs
-from stickslip.run import PHASES, checkpoint_path
-from stickslip.stages import (
+from stickslip.analysis.events import EpochStats, SlipEvents, pool_epochs
+from stickslip.analysis.runs import run_events
+from stickslip.model.config import Config, from_dict, same_physics
+from stickslip.model.errors import StickslipError, one_line_warnings
+from stickslip.orchestrate.dask import dask_client, gather_tasks
+from stickslip.orchestrate.stages import (
     FORECAST_STRIDE,
     cached_forecast,
     check_counts,
@@ -50,9 +48,11 @@ from stickslip.stages import (
     simulate_stage,
     window_measures,
 )
+from stickslip.simulate.run import PHASES, checkpoint_path
+from stickslip.store.checkpoint import META_KEY, atomic_replace
 
 if TYPE_CHECKING:
-    from stickslip.forecast_results import ForecastResult
+    from stickslip.forecast.results import ForecastResult
 
 CONFIG_FILE = "ensemble.toml"
 STAGE_FILE = "stage"
@@ -118,8 +118,8 @@ def run_realization(cfg: Config, directory, index: int, forecast: bool = True) -
     """Every per-realization stage, in a Dask task (or anywhere): simulate into
     directory/run.h5, detect the slips, measure the windows before the onsets and (with
     `forecast`) the strided forecast table; each stage reuses its valid cache."""
-    from stickslip.analysis import run_stats, with_derived
-    from stickslip.report import run_wall
+    from stickslip.analysis.runs import run_stats, with_derived
+    from stickslip.present.report import run_wall
     from stickslip.store import open_run
 
     d = Path(directory)
@@ -298,7 +298,7 @@ def pool(out: Path, cfgs: list[Config], outcomes: list, *, progress: bool = True
          forecast: bool = True) -> EnsembleResult:  # fmt: skip
     """The pooled tables and report of the realizations' outcomes (failed ones listed,
     not pooled)."""
-    from stickslip.report import write_ensemble_report
+    from stickslip.present.report import write_ensemble_report
 
     ok = [r for r in outcomes if isinstance(r, Realization)]
     rows = [r.row() if isinstance(r, Realization) else _failed_row(k, cfgs[k], r)
@@ -324,10 +324,10 @@ def pool(out: Path, cfgs: list[Config], outcomes: list, *, progress: bool = True
 
 def pooled_verdict(realizations: list[Realization]):
     """(verdict, phase): the verdict over every realization's events and the pooled
-    cycle-phase curves (stickslip.windows.pooled_verdict), each realization's tables read
+    cycle-phase curves (stickslip.analysis.windows.pooled_verdict), each realization's tables read
     from its cache in turn (bounded memory), the bootstrap over realizations as clusters."""
-    from stickslip.analysis import bed_height
-    from stickslip.windows import pooled_verdict as pooled
+    from stickslip.analysis.runs import bed_height
+    from stickslip.analysis.windows import pooled_verdict as pooled
 
     tables = (realization_tables(r) for r in realizations)
     heights = [bed_height(r.run) for r in realizations]
@@ -335,8 +335,8 @@ def pooled_verdict(realizations: list[Realization]):
 
 
 def realization_tables(r: Realization):
-    """The RunTables of a finished realization (stickslip.windows), from its caches."""
-    from stickslip.analysis import run_tables, strided_rows
+    """The RunTables of a finished realization (stickslip.analysis.windows), from its caches."""
+    from stickslip.analysis.runs import run_tables, strided_rows
 
     run, d = Path(r.run), Path(r.run).parent
     controls = control_table(run, d / "controls.parquet", r.events, progress=False)
@@ -369,7 +369,7 @@ def _forecast(realizations: list[Realization], out: Path, progress: bool) -> For
 
 def headline(result: EnsembleResult) -> str:
     """A few lines with the numbers a physicist looks at first."""
-    from stickslip.forecast import headline_lines
+    from stickslip.forecast.driver import headline_lines
 
     table = result.realizations
     failed = table[table["status"] == "failed"]
@@ -382,7 +382,7 @@ def headline(result: EnsembleResult) -> str:
              f"slips: {n} pooled in {duration:.0f} tau_c"
              + (f" (one per {duration / n:.0f} tau_c)" if n else "")
              + f", {result.stats.n_used} used for the averages"]  # fmt: skip
-    from stickslip.verdict_text import counts_line
+    from stickslip.present.verdict_text import counts_line
 
     fixed = result.verdict[result.verdict["window"] == "fixed"]
     lines.append(f"verdict (fixed window): {counts_line(fixed)}")

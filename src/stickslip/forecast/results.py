@@ -1,4 +1,4 @@
-"""The results of a forecast (stickslip.forecast): frozen dataclasses, each with
+"""The results of a forecast (stickslip.forecast.driver): frozen dataclasses, each with
 `to_json()` (its object in forecast.json; the layout is in docs/forecast.md) and
 `from_json(obj)`, which reads it back."""
 

@@ -4,7 +4,7 @@ their superposed-epoch statistics (means over events, the ranking of the measure
 A run stores its wall series at every sample but (for long runs) few frames. The
 superposed-epoch analysis of the paper needs every measure at every sample of the
 `window` samples before each slip onset; `measure_windows` recomputes exactly those
-frames from the run's snapshots (see stickslip.replay) and measures them, so the cost
+frames from the run's snapshots (see stickslip.simulate.replay) and measures them, so the cost
 grows with the number of slips, not with the length of the run. A run that stored every
 sample's frame and cannot be replayed (made by another engine, such as a LAMMPS run, or
 imported) is measured from its stored frames.
@@ -16,19 +16,19 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from stickslip.errors import StickslipError
-from stickslip.events import (
+from stickslip.analysis.events import (
     SlipDetection,
     SlipEvents,
     epoch_average,
     rise_summary,
     wall_slips,
 )
+from stickslip.analysis.windows import RunTables, control_times, pooled_verdict, window_samples
 from stickslip.measures import registry
 from stickslip.measures.pipeline import COLUMNS, MeasureAccumulator, measure_table, warm_up
-from stickslip.replay import frame_source
+from stickslip.model.errors import StickslipError
+from stickslip.simulate.replay import frame_source
 from stickslip.store import open_run
-from stickslip.windows import RunTables, control_times, pooled_verdict, window_samples
 
 MIN_MEAN_EVENTS = 2  # events for means with standard errors (a verdict: verdict.MIN_EVENTS)
 TABLE_WALL_COLUMNS = {"time": "time", "wall_x": "x", "wall_y": "y", "wall_vx": "vx",
@@ -79,15 +79,10 @@ def windows(onsets, window: int, n_samples: int) -> list[tuple[int, int]]:
     return [(a, b) for a, b in merged]
 
 
-def run_measures(path, *, workers: int = 1, scheduler: str | None = None,
-                 progress: bool = False) -> pd.DataFrame:  # fmt: skip
-    """The measure table of a run's stored frames (a row per frame): serially, or as Dask
-    tasks on `workers` local processes or an existing `scheduler`, with the same result.
-    (For the windows before slips of a long run, see `measure_windows`.)"""
-    if workers > 1 or scheduler:
-        from stickslip.distributed import measure_table_dask
-
-        return measure_table_dask(path, workers=workers, scheduler=scheduler, progress=progress)
+def run_measures(path, *, progress: bool = False) -> pd.DataFrame:
+    """The measure table of a run's stored frames (a row per frame; the same table as Dask
+    tasks: stickslip.orchestrate.dask.measure_table_dask). For the windows before slips
+    of a long run, see `measure_windows`."""
     with open_run(path) as run:
         return measure_table(run.cell, run.frames(), progress=progress, source=path)
 
@@ -104,10 +99,10 @@ def measure_windows(path, onsets, window: int = 100, *, progress: bool = False,
                disable=not progress, mininterval=1.0)  # fmt: skip
     helper = None
     if theirs:
-        from stickslip.aside import Aside
+        from stickslip.simulate.aside import Aside
 
         helper = Aside(on_progress=bar.update)
-        helper.submit("stickslip.analysis:measure_spans", str(path), theirs, triangles,
+        helper.submit("stickslip.analysis.runs:measure_spans", str(path), theirs, triangles,
                       progress=True)  # fmt: skip
     try:
         if progress and spans:
@@ -220,7 +215,7 @@ def run_seed(path) -> int:
 def bed_height(path) -> float:
     """The bed's height (d): the top wall's particles above the bottom wall's, their
     mean y in the run's first stored frame (NaN without one)."""
-    from stickslip.frame import BOTTOM, TOP
+    from stickslip.model.frame import BOTTOM, TOP
 
     with open_run(path) as run:
         if run.n_frames == 0:
@@ -256,8 +251,8 @@ def strided_rows(path, stride: int, cache=None) -> pd.DataFrame | None:
     import tomllib
     from pathlib import Path
 
-    from stickslip.config import from_dict
     from stickslip.measures.strided import recorded_rows
+    from stickslip.model.config import from_dict
 
     if cache is not None and Path(cache).exists():
         try:
@@ -275,7 +270,7 @@ def strided_rows(path, stride: int, cache=None) -> pd.DataFrame | None:
 
 def run_tables(path, events: SlipEvents, table: pd.DataFrame, controls=None, strided=None,
                stride: int = 10, realization: int | None = None) -> RunTables:  # fmt: skip
-    """What the verdict's windows of one run are cut from (stickslip.windows.RunTables).
+    """What the verdict's windows of one run are cut from (stickslip.analysis.windows.RunTables).
     controls: (control times, their measure table) or None; strided: rows or None."""
     at, ctrl = controls if controls is not None else (np.zeros(0, np.int64), None)
     n, dt = run_spacing(path)
@@ -315,7 +310,7 @@ def ranking(stats) -> pd.DataFrame:
 
 def run_verdict(path, events: SlipEvents, table: pd.DataFrame, controls=None,
                 strided=None, stride: int = 10) -> tuple[pd.DataFrame, pd.DataFrame]:  # fmt: skip
-    """(verdict, phase) of one run: the verdict table (stickslip.verdict) on every window
+    """(verdict, phase) of one run: the verdict table (stickslip.analysis.verdict) on every window
     it supports and the cycle-phase curves (windows.phase_table); controls and strided
     as `run_tables`."""
     tables = run_tables(path, events, table, controls, strided, stride)

@@ -21,13 +21,11 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from stickslip.analysis import run_events, windows
-from stickslip.auc import BATCH as AUC_BATCH
-from stickslip.auc import roc_auc
-from stickslip.checkpoint import atomic_replace
-from stickslip.config import from_dict
-from stickslip.events import SlipEvents
-from stickslip.forecast_results import (
+from stickslip.analysis.auc import BATCH as AUC_BATCH
+from stickslip.analysis.auc import roc_auc
+from stickslip.analysis.events import SlipEvents
+from stickslip.analysis.runs import run_events, windows
+from stickslip.forecast.results import (
     NO_POSITIVES,
     Counts,
     ForecastResult,
@@ -40,8 +38,10 @@ from stickslip.forecast_results import (
     TtfScore,
 )
 from stickslip.measures import registry, strided
-from stickslip.replay import frame_source
+from stickslip.model.config import from_dict
+from stickslip.simulate.replay import frame_source
 from stickslip.store import open_run
+from stickslip.store.checkpoint import atomic_replace
 
 # ----------------------------------------------------------------------------- measuring
 
@@ -841,7 +841,7 @@ def forecast_runs(run_paths, out_dir, *, stride: int = 10, horizons=(1, 2, 5),
     tables: the realizations' `strided_measures(run_path, stride)` tables, if already
     measured (else measured here, or read from what the run measured in production);
     draw: draw(result, out_dir) -> {figure: file name} draws its figures before
-    forecast.json is written (stickslip.plots.forecast_figures), None: no figures.
+    forecast.json is written (stickslip.present.plots.forecast_figures), None: no figures.
     """
     paths = [Path(p) for p in run_paths]
     if not paths:

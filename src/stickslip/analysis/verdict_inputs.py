@@ -1,7 +1,7 @@
 """A run's verdict inputs as a few small tables: kept, shared and pooled without its run file.
 
 The verdict of a run (or of an ensemble's realization) is cut from its RunTables
-(stickslip.windows) and its bed height. `write_inputs` keeps them in a folder:
+(stickslip.analysis.windows) and its bed height. `write_inputs` keeps them in a folder:
 
 - ``inputs.json``: format, sample spacing dt (tau_c), seed, stride, n_samples, the
   realization's label, the bed height (d), the detection (v_fine, its parameters, the
@@ -28,10 +28,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis import TABLE_WALL_COLUMNS
-from stickslip.errors import StickslipError
-from stickslip.events import SlipDetection, SlipEvents
-from stickslip.windows import RunTables, pooled_verdict
+from stickslip.analysis.events import SlipDetection, SlipEvents
+from stickslip.analysis.runs import TABLE_WALL_COLUMNS
+from stickslip.analysis.windows import RunTables, pooled_verdict
+from stickslip.model.errors import StickslipError
 
 FORMAT = "stickslip-verdict-inputs/1"
 META = "inputs.json"
@@ -114,7 +114,7 @@ def _expanded(rows: pd.DataFrame, n: int) -> pd.DataFrame:
 
 def pooled_verdict_of(directories) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(verdict, phase table) pooled over kept folders, in the order given (as an
-    ensemble pools its realizations: stickslip.windows.pooled_verdict)."""
+    ensemble pools its realizations: stickslip.analysis.windows.pooled_verdict)."""
     dirs = [Path(d) for d in directories]
     metas = [_meta(d) for d in dirs]
     events = [_events(d, m) for d, m in zip(dirs, metas, strict=True)]

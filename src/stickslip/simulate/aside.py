@@ -1,4 +1,4 @@
-"""Work in a second process, beside this one: `python -m stickslip.aside`.
+"""Work in a second process, beside this one: `python -m stickslip.simulate.aside`.
 
 The parent sends calls (a module-level function by name, and its arguments); the child
 answers each with the function's result, in order. A plain child process with pipes, not
@@ -20,7 +20,7 @@ import sys
 import time
 from typing import BinaryIO
 
-from stickslip.errors import StickslipError
+from stickslip.model.errors import StickslipError
 
 _LENGTH = struct.Struct("<Q")
 PROGRESS_INTERVAL = 0.5  # seconds between progress messages of a call

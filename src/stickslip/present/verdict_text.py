@@ -1,5 +1,5 @@
 """Words from numbers: the verdict's summary sentences and Markdown tables, generated from
-a verdict table (stickslip.verdict.COLUMNS, as in verdict.csv), so that no hand-typed
+a verdict table (stickslip.analysis.verdict.COLUMNS, as in verdict.csv), so that no hand-typed
 number or claim can disagree with it.
 
     stickslip verdict VERDICT.csv                       # print the Markdown
@@ -17,7 +17,7 @@ import re
 import numpy as np
 import pandas as pd
 
-from stickslip.verdict import VERDICTS
+from stickslip.analysis.verdict import VERDICTS
 
 WINDOW_TITLES = {
     "fixed": "the paper's 20 tau_c before each onset, events clear of the previous slip",

@@ -25,7 +25,7 @@ from stickslip.dem.damping import (
     gamma_coefficients,
 )
 from stickslip.dem.damping import stable_dt as _mode_stable_dt
-from stickslip.errors import ConfigError
+from stickslip.model.errors import ConfigError
 
 PRESETS = ("paper", "demo")
 PREPARATIONS = ("standard", "frictionless")  # how the bed settles (docs/physics.md)

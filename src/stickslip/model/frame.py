@@ -24,6 +24,18 @@ import numpy as np
 SYSTEM, BOTTOM, TOP = 0, 1, 2
 
 
+
+
+def min_image_x(d, box_width: float) -> np.ndarray:
+    """Displacements d (n, 2; |dx| < 1.5 box_width) with x folded into [-Lx/2, Lx/2], the
+    minimum image: a new array. The arithmetic of the engine's dem.space.min_image (the
+    same bits), in numpy, for code outside the kernels."""
+    d = np.array(d, dtype=np.float64)
+    dx, lx = d[:, 0], float(box_width)
+    d[:, 0] = np.where(dx > 0.5 * lx, dx - lx, np.where(dx < -0.5 * lx, dx + lx, dx))
+    return d
+
+
 @dataclass(frozen=True)
 class Cell:
     """What does not change during a run: particle sizes, masses, kinds and the box."""
@@ -60,13 +72,10 @@ class Contacts:
         of times) in the frame's convention, from the force (x, y) on a: i < j, sorted by
         (i, j), each pair once, pairs of two wall particles dropped; fn and ft are the
         force on i along n (from j to i, minimum image in x) and t. fn is not clipped."""
-        from stickslip.dem.space import min_image_array
-
         a, b = np.asarray(a, np.int64), np.asarray(b, np.int64)
         i, j = np.minimum(a, b), np.maximum(a, b)
         force = np.asarray(force_on_a, float) * np.where(a == i, 1.0, -1.0)[:, None]
-        d = positions[i] - positions[j]
-        d[:, 0] = min_image_array(np.ascontiguousarray(d[:, 0]), float(cell.box_width))
+        d = min_image_x(positions[i] - positions[j], cell.box_width)
         r2 = np.einsum("ij,ij->i", d, d)
         keep = (r2 < (cell.radii[i] + cell.radii[j]) ** 2) & (cell.kind[i] == SYSTEM) & (i != j)
         _, first = np.unique(i[keep] * len(cell.radii) + j[keep], return_index=True)

@@ -4,9 +4,9 @@
 
 Works in DIR (default ./stickslip-demo): DIR/run.h5 (the trajectory), DIR/events.csv,
 DIR/measures.parquet (every measure in the window before each slip, by exact replay),
-DIR/report/forecast/ (slip forecasts from the precursors, stickslip.forecast) and
+DIR/report/forecast/ (slip forecasts from the precursors, stickslip.forecast.driver) and
 DIR/report/index.html. Running it again resumes a killed simulation and reuses every
-finished stage. With K > 1 realizations it runs an ensemble (stickslip.ensemble).
+finished stage. With K > 1 realizations it runs an ensemble (stickslip.orchestrate.ensemble).
 """
 
 from __future__ import annotations
@@ -20,7 +20,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from stickslip.analysis import (
+from stickslip.analysis.events import SlipEvents
+from stickslip.analysis.runs import (
     control_measures,
     measure_windows,
     run_events,
@@ -29,11 +30,9 @@ from stickslip.analysis import (
     strided_rows,
     window_samples,
 )
-from stickslip.config import Config
 from stickslip.dem.threads import usable_cores
-from stickslip.events import SlipEvents
-from stickslip.run import spare_core
-from stickslip.stages import (
+from stickslip.model.config import Config
+from stickslip.orchestrate.stages import (
     FORECAST_STRIDE,
     cached_forecast,
     check_counts,
@@ -42,9 +41,10 @@ from stickslip.stages import (
     simulate_stage,
     window_measures,
 )
+from stickslip.simulate.run import spare_core
 
 if TYPE_CHECKING:
-    from stickslip.forecast_results import ForecastResult
+    from stickslip.forecast.results import ForecastResult
 
 @dataclass(frozen=True)
 class JobResult:
@@ -72,11 +72,11 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
 
     realizations > 1: an ensemble of independent realizations on Dask (workers: local
     processes, default one per core; or an existing scheduler's address), see
-    stickslip.ensemble.run_ensemble, which returns an EnsembleResult instead.
+    stickslip.orchestrate.ensemble.run_ensemble, which returns an EnsembleResult instead.
     """
     check_counts(realizations, workers)
     if realizations > 1:
-        from stickslip.ensemble import run_ensemble
+        from stickslip.orchestrate.ensemble import run_ensemble
 
         return run_ensemble(cfg, out_dir, realizations, workers=workers, scheduler=scheduler,
                             force=force, progress=progress, forecast=forecast)  # fmt: skip
@@ -99,18 +99,18 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
         verdict, phase = run_verdict(run_path, events, table, controls,
                                      strided_rows(run_path, FORECAST_STRIDE), FORECAST_STRIDE)
     forecast_dir = out / "report" / "forecast"
-    from stickslip.report import write_report
+    from stickslip.present.report import write_report
 
     def report(before_page=None):
         return write_report(run_path, out / "report", table=table, events=events,
                             verdict=verdict, phase=phase, before_page=before_page)  # fmt: skip
 
     if forecast and spare:  # the forecast in a second process while the figures are drawn
-        from stickslip.aside import call_aside
+        from stickslip.simulate.aside import call_aside
 
         with _timed(seconds, "forecast beside the report"):
-            with call_aside("stickslip.stages:cached_forecast", [run_path], forecast_dir,
-                            False) as fc:  # fmt: skip
+            with call_aside("stickslip.orchestrate.stages:cached_forecast", [run_path],
+                            forecast_dir, False) as fc:  # fmt: skip
                 page = report(before_page=fc)
             result = fc()
     else:
@@ -124,10 +124,10 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
 def headline(result) -> str:
     """A few lines with the numbers a physicist looks at first."""
     if not isinstance(result, JobResult):
-        from stickslip.ensemble import headline as ensemble_headline
+        from stickslip.orchestrate.ensemble import headline as ensemble_headline
 
         return ensemble_headline(result)
-    from stickslip.forecast import headline_lines
+    from stickslip.forecast.driver import headline_lines
 
     t = result.events.table
     lines = [f"report: {result.report}"]
@@ -163,7 +163,7 @@ def report_run(run_path, out_dir=None, *, progress: bool = True, animate: bool =
     controls = control_measures(run_path, events, progress=progress, aside=aside)
     verdict, phase = run_verdict(run_path, events, table, controls,
                                  strided_rows(run_path, FORECAST_STRIDE), FORECAST_STRIDE)
-    from stickslip.report import write_report
+    from stickslip.present.report import write_report
 
     return write_report(run_path, out, table=table, events=events, verdict=verdict,
                         phase=phase, animate=animate)  # fmt: skip

@@ -1,7 +1,7 @@
 """Does the run reproduce the paper? One verdict per measure the paper discusses and per
 kind of window, from effect sizes with bootstrap intervals, tested in both directions.
 
-Pure functions over per-event windows (stickslip.effects.Epochs); no I/O. The paper
+Pure functions over per-event windows (stickslip.analysis.effects.Epochs); no I/O. The paper
 (Sec. 4.2, the Appendix, the abstract) makes three kinds of claims about the mean before
 a slip:
 
@@ -28,8 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from stickslip.cycles import spectra, spectral_peak
-from stickslip.effects import (
+from stickslip.analysis.cycles import spectra, spectral_peak
+from stickslip.analysis.effects import (
     HINGE_MARGIN,
     N_BOOT,
     Epochs,

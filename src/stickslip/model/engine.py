@@ -1,6 +1,6 @@
 """What the run protocol needs of an engine: `stickslip.dem.system.System` and
 `stickslip.backends.lammps.LammpsSystem` both implement `Engine`, and
-`stickslip.run.Simulation` calls it without asking which one it has; the flags
+`stickslip.simulate.run.Simulation` calls it without asking which one it has; the flags
 `can_checkpoint` and `records_in_place` say whether it also is a `CheckpointingEngine`
 (ours) and a `RecordingEngine` (ours).
 
@@ -15,7 +15,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from stickslip.frame import Cell, Frame, Wall
+from stickslip.model.frame import Cell, Frame, Wall
 
 
 @runtime_checkable
@@ -25,6 +25,14 @@ class Engine(Protocol):
     cell: Cell
     drive_speed: float  # the spring end's speed, d / tau_c (0 while relaxing)
     wall_drag: float  # drag on the top wall's y velocity, m / tau_c (relax_wall_speed)
+
+    @classmethod
+    def from_config(cls, cfg) -> Engine:
+        """A fresh cell of cfg (a Config), packed as stickslip.dem.packing does."""
+
+    @classmethod
+    def config_for(cls, cfg):
+        """The config this engine runs in place of cfg (what it cannot do, changed)."""
 
     @property
     def version(self) -> str:

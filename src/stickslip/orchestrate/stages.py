@@ -16,23 +16,23 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis import (
+from stickslip.analysis.events import SlipEvents
+from stickslip.analysis.runs import (
     control_measures,
     measure_windows,
     run_control_times,
     run_spacing,
 )
-from stickslip.checkpoint import atomic_replace
-from stickslip.config import Config, from_dict, same_physics
-from stickslip.errors import StickslipError
-from stickslip.events import SlipEvents
+from stickslip.analysis.windows import window_samples
 from stickslip.measures.pipeline import COLUMNS
-from stickslip.run import MEASURE_EVERY, checkpoint_path, is_finished, simulate
+from stickslip.model.config import Config, from_dict, same_physics
+from stickslip.model.errors import StickslipError
+from stickslip.simulate.run import MEASURE_EVERY, checkpoint_path, is_finished, simulate
 from stickslip.store import open_run
-from stickslip.windows import window_samples
+from stickslip.store.checkpoint import atomic_replace
 
 if TYPE_CHECKING:
-    from stickslip.forecast_results import ForecastResult
+    from stickslip.forecast.results import ForecastResult
 
 FORECAST_STRIDE = MEASURE_EVERY  # samples between the forecast's rows, made in production
 
@@ -133,9 +133,9 @@ def _has(table: pd.DataFrame, columns) -> bool:
 
 def forecast_measures(run_path: Path, path: Path, stride: int = FORECAST_STRIDE,
                       progress: bool = False) -> pd.DataFrame:  # fmt: skip
-    """The forecast's strided measure table of a run (stickslip.forecast.strided_measures),
+    """The forecast's strided measure table of a run (stickslip.forecast.driver.strided_measures),
     cached like `window_measures`."""
-    from stickslip.forecast import strided_measures
+    from stickslip.forecast.driver import strided_measures
 
     def compute():
         return strided_measures(run_path, stride, progress=progress)
@@ -165,7 +165,7 @@ def _forecast_inputs(runs: list[Path]) -> dict:
 def _fresh_forecast(runs: list[Path], out: Path) -> ForecastResult | None:
     """The forecast in `out` if it is newer than every run, made from these runs and
     readable."""
-    from stickslip.forecast_results import ForecastResult
+    from stickslip.forecast.results import ForecastResult
 
     newest = max((Path(p) for p in runs), key=lambda p: p.stat().st_mtime)
     done = read_json(out / "forecast.json", newest)
@@ -184,12 +184,12 @@ def forecast_is_fresh(runs: list[Path], out: Path) -> bool:
 
 def cached_forecast(runs: list[Path], out: Path, progress: bool,
                     tables=None) -> ForecastResult:  # fmt: skip
-    """`stickslip.forecast.forecast_runs` over the run files `runs` into `out`, reused when
+    """`stickslip.forecast.driver.forecast_runs` over the run files `runs` into `out`, reused when
     out/forecast.json is newer than every run and was made from the same runs at the same
     stride (recorded in out/inputs.json). `tables`: a callable giving the runs' strided
     measure tables, if they are already measured."""
-    from stickslip.forecast import forecast_runs
-    from stickslip.plots import forecast_figures
+    from stickslip.forecast.driver import forecast_runs
+    from stickslip.present.plots import forecast_figures
 
     done = _fresh_forecast(runs, out)
     if done is not None:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stickslip.errors import StickslipError
+from stickslip.model.errors import StickslipError
 
 META_KEY = "__meta__"
 _TMP_SUFFIX = ".tmp"

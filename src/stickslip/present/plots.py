@@ -25,12 +25,13 @@ from matplotlib.cm import ScalarMappable  # noqa: E402
 from matplotlib.collections import EllipseCollection, LineCollection  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 
-from .dem.space import min_image_array  # noqa: E402
-from .frame import SYSTEM, Cell, Frame  # noqa: E402
-from .measures import registry  # noqa: E402
+from stickslip.measures import registry  # noqa: E402
+from stickslip.model.frame import SYSTEM, Cell, Frame, min_image_x  # noqa: E402
 
 if TYPE_CHECKING:
-    from .forecast import ForecastResult, SplitResult
+    import pandas as pd
+
+    from stickslip.forecast.results import ForecastResult, SplitResult
 
 TAU = r"$\tau_c$"
 _F = r"m d/$\tau_c^2$"
@@ -185,11 +186,6 @@ def plot_epoch_grid(stats, measures, *, ncols=2, derivative=False, axes=None) ->
 # ----------------------------------------------------------------------------- networks
 
 
-def _min_image(d: np.ndarray, box: float) -> np.ndarray:
-    d = d.copy()
-    d[:, 0] = min_image_array(np.ascontiguousarray(d[:, 0]), float(box))
-    return d
-
 
 def periodic_segments(positions, edges, box: float) -> tuple[np.ndarray, np.ndarray]:
     """Line segments of edges in a box periodic in x: (S, 2, 2) and the edge of each.
@@ -199,7 +195,7 @@ def periodic_segments(positions, edges, box: float) -> tuple[np.ndarray, np.ndar
     """
     edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     p_i, p_j = positions[edges[:, 0]], positions[edges[:, 1]]
-    d = _min_image(p_j - p_i, box)
+    d = min_image_x(p_j - p_i, box)
     end_x = p_i[:, 0] + d[:, 0]
     cross = np.flatnonzero((end_x < 0) | (end_x >= box))
     seg = np.stack([p_i, p_i + d], axis=1)
@@ -257,7 +253,7 @@ def draw_network(ax, cell: Cell, positions, edges, weights, norm, cmap=FN_CMAP) 
 
 def network_pair(cell: Cell, frame: Frame, next_frame: Frame):
     """(FN edges, FN weights, DFN edges, DFN weights) of a frame and the one after it."""
-    from .measures.networks import differential_force_network, force_network
+    from stickslip.measures.networks import differential_force_network, force_network
 
     fn_edges, fn_w = force_network(cell, frame)
     dfn_edges, dfn_w = differential_force_network(cell, frame, next_frame)
@@ -320,11 +316,11 @@ def forecast_figures(result: ForecastResult, out: Path, names: dict[str, str] | 
     """The forecast's ROC curves per scored horizon of its primary split and its sustained
     lead-time histograms as PNG files in `out` (`names`: "roc" and "lead_times" to file
     names, default FORECAST_FIGURES); returns `names`, or {} for a result without scores.
-    `baselines`: the sets drawn dashed (default stickslip.forecast.BASELINES)."""
+    `baselines`: the sets drawn dashed (default stickslip.forecast.driver.BASELINES)."""
     if names is None:
         names = FORECAST_FIGURES
     if baselines is None:
-        from stickslip.forecast import BASELINES as baselines
+        from stickslip.forecast.driver import BASELINES as baselines
     split = result.primary
     hs = [h for h, r in split.horizons.items() if r.roc is not None]
     if not hs:
@@ -426,3 +422,31 @@ def save(fig_or_ax, stem, *, formats=("png", "pdf"), pdf_dir=None, dpi=110) -> l
         written.append(target)
     plt.close(fig)
     return written
+
+
+# ----------------------------------------------------------------------------- sweeps
+
+
+def plot_regime_map(summary: pd.DataFrame, keys: list[str], path) -> Path:
+    """A grid of the sweep's points (``keys[0]`` across, ``keys[1]`` up), each cell
+    coloured by regime and labelled with its slip count; saved as PNG."""
+    xs, ys = (list(dict.fromkeys(summary[k])) for k in keys)
+    colours = {"stick-slip": "tab:red", "steady sliding": "tab:blue", "creep/stick": "0.75"}
+    fig, ax = plt.subplots(figsize=(1.2 * len(xs) + 2.5, 1.0 * len(ys) + 1.8))
+    for row in summary.itertuples(index=False):
+        values = row._asdict()
+        x, y = xs.index(values[keys[0]]), ys.index(values[keys[1]])
+        ax.add_patch(plt.Rectangle((x - 0.45, y - 0.45), 0.9, 0.9,
+                                   color=colours[values["regime"]]))  # fmt: skip
+        ax.text(x, y, f"{values['slips']}", ha="center", va="center")
+    ax.set(xlim=(-0.5, len(xs) - 0.5), ylim=(-0.5, len(ys) - 0.5), xlabel=keys[0],
+           ylabel=keys[1], xticks=range(len(xs)), yticks=range(len(ys)))  # fmt: skip
+    ax.set_xticklabels([f"{v:g}" if isinstance(v, float) else str(v) for v in xs])
+    ax.set_yticklabels([f"{v:g}" if isinstance(v, float) else str(v) for v in ys])
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in colours.values()]
+    ax.legend(handles, list(colours), loc="upper left", bbox_to_anchor=(1.02, 1), frameon=False)
+    ax.set_title("regime (number: slips)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)

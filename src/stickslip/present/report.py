@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import plots
-from .analysis import (
+from stickslip.analysis.events import SlipEvents, epoch_derivative, wall_slips
+from stickslip.analysis.runs import (
     MIN_MEAN_EVENTS,
     ranking,
     run_stats,
@@ -25,15 +25,21 @@ from .analysis import (
     table_rows,
     with_derived,
 )
-from .events import SlipEvents, epoch_derivative, wall_slips
-from .forecast import BASELINES, MIN_TEST_SLIPS, SETS, with_interval
-from .forecast_results import ForecastResult, SetScore, SplitResult
-from .measures import registry
-from .measures.pipeline import frame_diagrams
-from .replay import frame_source
-from .store import open_run
-from .verdict_text import WINDOW_TITLES, counts_line, row_numbers, summary_lines, with_se
-from .windows import WINDOW
+from stickslip.analysis.windows import WINDOW
+from stickslip.forecast.driver import BASELINES, MIN_TEST_SLIPS, SETS, with_interval
+from stickslip.forecast.results import ForecastResult, SetScore, SplitResult
+from stickslip.measures import registry
+from stickslip.measures.pipeline import frame_diagrams
+from stickslip.present import plots
+from stickslip.present.verdict_text import (
+    WINDOW_TITLES,
+    counts_line,
+    row_numbers,
+    summary_lines,
+    with_se,
+)
+from stickslip.simulate.replay import frame_source
+from stickslip.store import open_run
 
 EVENT_SPAN = (-20.0, 5.0)  # Delta t range of the single-event figure (Fig. 5)
 ANIMATION_SPAN = (-8.0, 3.0)  # Delta t range of the animation
@@ -68,7 +74,7 @@ def report_main(run_path, out_dir=None, table_path=None) -> Path:
     if table_path is not None and Path(table_path).exists():
         table = read_table(table_path)
     if table is None:
-        from .analysis import run_measures
+        from stickslip.analysis.runs import run_measures
 
         table = run_measures(run_path)
     with open_run(run_path) as run:
@@ -96,7 +102,7 @@ def write_report(run_path, out_dir, *, table=None, events=None, verdict=None, ph
     """
     out = _folder(out_dir)
     if table is None:
-        from .analysis import run_measures
+        from stickslip.analysis.runs import run_measures
 
         table = run_measures(run_path)
     with open_run(run_path) as run:
@@ -124,7 +130,7 @@ def write_ensemble_report(out_dir, realizations: pd.DataFrame, events: pd.DataFr
                           animate=True) -> Path:  # fmt: skip
     """Write the report folder of an ensemble of realizations; returns its index.html.
 
-    realizations: one row per realization (stickslip.ensemble.REALIZATION_COLUMNS);
+    realizations: one row per realization (stickslip.orchestrate.ensemble.REALIZATION_COLUMNS);
     events: every onset with its `realization`; stats: the pooled EpochStats
     (events.pool_epochs); verdict: the pooled verdict table; featured: (index, run_path,
     measure table, SlipEvents) of the

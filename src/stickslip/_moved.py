@@ -1,0 +1,93 @@
+"""The import paths of the modules that moved into the layered packages in 0.2
+(docs/architecture.md): each still imports, with a DeprecationWarning, as a module whose
+names are those of the module at its new place. They go in the release after."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import types
+import warnings
+from importlib.abc import Loader, MetaPathFinder
+from importlib.util import spec_from_loader
+
+MOVED = {
+    "stickslip.aside": "stickslip.simulate.aside",
+    "stickslip.auc": "stickslip.analysis.auc",
+    "stickslip.checkpoint": "stickslip.store.checkpoint",
+    "stickslip.config": "stickslip.model.config",
+    "stickslip.distributed": "stickslip.orchestrate.dask",  # and SPLIT's
+    "stickslip.engine": "stickslip.model.engine",
+    "stickslip.ensemble": "stickslip.orchestrate.ensemble",
+    "stickslip.errors": "stickslip.model.errors",
+    "stickslip.events": "stickslip.analysis.events",
+    "stickslip.forecast_results": "stickslip.forecast.results",
+    "stickslip.frame": "stickslip.model.frame",
+    "stickslip.h5check": "stickslip.store.h5check",
+    "stickslip.job": "stickslip.orchestrate.job",
+    "stickslip.plots": "stickslip.present.plots",
+    "stickslip.replay": "stickslip.simulate.replay",
+    "stickslip.report": "stickslip.present.report",
+    "stickslip.run": "stickslip.simulate.run",
+    "stickslip.verdict": "stickslip.analysis.verdict",
+}
+# Old modules whose names are now in several: the first of MOVED, then these.
+SPLIT = {"stickslip.distributed": ("stickslip.orchestrate.sweep", "stickslip.calibrate.trial",
+                                   "stickslip.present.plots"),
+         "stickslip.job": ("stickslip.orchestrate.stages",)}  # fmt: skip
+# Two old modules are packages now: their old names resolve through the package.
+PACKAGED = {"stickslip.analysis": "stickslip.analysis.runs",
+            "stickslip.forecast": "stickslip.forecast.driver"}  # fmt: skip
+
+
+def warn(old: str, new: str) -> None:
+    warnings.warn(f"{old} moved to {new}; the old name goes in the next release",
+                  DeprecationWarning, stacklevel=3)  # fmt: skip
+
+
+def forwarder(package: str):
+    """A package's module __getattr__ that serves the names of the module it replaced."""
+    new = PACKAGED[package]
+
+    def __getattr__(name: str):
+        if name.startswith("__"):
+            raise AttributeError(name)
+        module = importlib.import_module(new)
+        try:
+            value = getattr(module, name)
+        except AttributeError:
+            raise AttributeError(f"module {package!r} has no attribute {name!r}") from None
+        warn(f"{package}.{name}", f"{new}.{name}")
+        return value
+
+    return __getattr__
+
+
+class _Moved(MetaPathFinder, Loader):
+    """Finds an old module name and loads a module forwarding to the new one."""
+
+    def find_spec(self, name, path=None, target=None):
+        return spec_from_loader(name, self) if name in MOVED else None
+
+    def create_module(self, spec):
+        return types.ModuleType(spec.name, f"Deprecated: moved to {MOVED[spec.name]}.")
+
+    def exec_module(self, module) -> None:
+        old = module.__name__
+        places = [importlib.import_module(m) for m in (MOVED[old], *SPLIT.get(old, ()))]
+
+        def __getattr__(name: str):
+            for place in places:
+                if hasattr(place, name):
+                    return getattr(place, name)
+            raise AttributeError(f"module {old!r} has no attribute {name!r}")
+
+        module.__getattr__ = __getattr__
+        module.__dir__ = lambda: sorted({n for p in places for n in dir(p)})
+        warn(old, MOVED[old])
+
+
+def install() -> None:
+    """Serve the old names (once per process), after every ordinary finder."""
+    if not any(isinstance(f, _Moved) for f in sys.meta_path):
+        sys.meta_path.append(_Moved())

@@ -1,0 +1,36 @@
+"""One run of a calibration trial, as a Dask task (stickslip.calibrate.study, confirm)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from stickslip.analysis.events import SlipDetection
+from stickslip.analysis.runs import relaxation_steps, run_events
+from stickslip.calibrate.objective import run_record
+from stickslip.calibrate.spec import counted_time
+from stickslip.model.config import Config
+from stickslip.model.errors import StickslipError
+from stickslip.orchestrate.sweep import exclusive, run_point
+
+
+def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
+    """One run of a calibration trial (a Dask task of stickslip.calibrate.study):
+    simulate via run_point (resumed from its checkpoint, skipped if complete) and return
+    its slip record (calibrate.objective.run_record) with seed, regime, run status,
+    relax_steps (those of its relaxation: relax_max_steps if it was cut there;
+    analysis.relaxation_steps) and wall_s (s). A StickslipError or ValueError, e.g. an
+    unstable run, is returned as ``error`` (one line) instead of raised."""
+    start = time.perf_counter()
+    try:
+        with exclusive(Path(path)):
+            summary = run_point(cfg, path, detection)
+        record = run_record(run_events(path, detection), counted_time(cfg))
+        record |= {"regime": summary["regime"], "run_status": summary["status"], "error": "",
+                   "relax_steps": relaxation_steps(path)}  # fmt: skip
+    except (StickslipError, ValueError) as exc:
+        record = {"error": f"{type(exc).__name__}: {exc}".replace("\n", " ")}
+    return record | {"seed": cfg.seed, "run": Path(path).name,
+                     "wall_s": time.perf_counter() - start}  # fmt: skip
+
+

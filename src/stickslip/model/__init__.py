@@ -1,0 +1,1 @@
+"""The model: the cell and its frames, the config, errors, the engine protocol."""

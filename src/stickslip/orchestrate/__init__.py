@@ -1,0 +1,1 @@
+"""Jobs and ensembles: the stages, their caches, Dask execution."""

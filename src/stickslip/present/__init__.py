@@ -1,0 +1,1 @@
+"""What a person reads: figures, the report page, the verdict's sentences."""

@@ -1,0 +1,1 @@
+"""Running the protocol: the run loop, exact replay, the second process."""
