@@ -316,7 +316,8 @@ def test_warm_up_compiles_every_measure_kernel(warmed_kernels, kernel):
 def test_rows_measured_aside_raise_what_measuring_raises():
     """A row measured in the second process raises the error measuring it here raises
     (a negative normal force names the contact), and the next rows are still measured."""
-    from stickslip.measures.strided import measured, pair_row
+    from stickslip.measures.pipeline import measured
+    from stickslip.measures.strided import pair_row
     from stickslip.simulate.aside import Aside
 
     cell, frames = lattice_frames(n_frames=2, seed=3)

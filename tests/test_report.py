@@ -15,10 +15,12 @@ import pytest
 from PIL import Image
 
 from stickslip.analysis.events import detect_slips
+from stickslip.analysis.run_analysis import ANIMATION_SPAN, MAX_ANIMATION_FRAMES, analyze_run
 from stickslip.cli import main
 from stickslip.measures.pipeline import COLUMNS, measure_table
 from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
-from stickslip.present.report import ANIMATION_SPAN, MAX_ANIMATION_FRAMES, report_main, write_report
+from stickslip.orchestrate.job import report_run
+from stickslip.present.report import write_report
 from stickslip.store import RunWriter, open_run
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -132,7 +134,7 @@ def run_file(tmp_path_factory):
 @pytest.fixture(scope="module")
 def report(run_file):
     path, table_path = run_file
-    return report_main(path, table_path=table_path)
+    return report_run(path, table=table_path, progress=False)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -321,7 +323,7 @@ def test_too_few_events_still_renders(run_file, tmp_path, n_slips):
     events = detect_slips(t, vx, x=table["wall_x"], y=table["wall_y"],
                           spring_force=table["spring_force"])  # fmt: skip
     assert len(events) == n_slips
-    page = write_report(path, tmp_path / "few", table=table, events=events, animate=False)
+    page = write_report(analyze_run(path, table, events, animate=False), tmp_path / "few")
     text = page.read_text(encoding="utf-8")
     assert "Too few slip events" in text
     for target in links(page):
@@ -339,7 +341,7 @@ def test_forecast_section_is_embedded_when_present(run_file, tmp_path):
     (out / "forecast").mkdir(parents=True)
     result = ForecastResult(_too_few((1.0, 2.0), 3, 6), n_events=3, figures={})
     (out / "forecast" / "forecast.json").write_text(json.dumps(result.to_json()))
-    page = report_main(path, out, table_path=table_path)
+    page = report_run(path, out, table=table_path, progress=False)
     text = page.read_text()
     assert '<section id="forecast">' in text and "Forecasting slips" in text
     assert result.message in text

@@ -5,8 +5,9 @@
 
 Runs every realization of the ensemble (`stickslip run PRESET --realizations K`, the same
 seeds) that KEPT does not hold yet, in RUNS (default: a temporary folder), W at a time;
-as each finishes, its verdict inputs (stickslip.analysis.verdict_inputs: events, window and
-control rows, strided rows; a few MB) are kept in KEPT/rNNN and its run folder is
+as each finishes, its verdict inputs (stickslip.analysis.verdict_inputs: events, window
+and control rows, strided rows; about 9 MB for a `paper` realization, so kept beside the
+repository's files, not in git: .gitignore) are kept in KEPT/rNNN and its run folder is
 deleted. KEPT/ensemble.toml records the config: a later call with another config is
 refused. Then the verdict is pooled over every kept realization, in order, exactly as
 the ensemble pools it, into KEPT/verdict.csv (with KEPT/phase.csv), and its sentences are

@@ -1,7 +1,7 @@
 """The calibration study: Optuna proposals (ask and tell), trials as Dask tasks, outputs.
 
 A trial is one run per seed of `trial_config(spec, proposal, seed)`, each a Dask task
-(`stickslip.calibrate.trial.run_trial_seed`) that goes through `run_point` (the sweep's
+(`stickslip.calibrate.trial.run_trial_seed`) that goes through `simulate_point` (the sweep's
 task: it resumes a run from its checkpoint and skips a finished one) into
 ``DIR/trials/``. The study is an Optuna JournalStorage in ``DIR/journal.log``: finished
 trials are never run again, and trials that were RUNNING when a study was killed are

@@ -11,12 +11,12 @@ from stickslip.calibrate.objective import run_record
 from stickslip.calibrate.spec import counted_time
 from stickslip.model.config import Config
 from stickslip.model.errors import StickslipError
-from stickslip.orchestrate.sweep import exclusive, run_point
+from stickslip.orchestrate.sweep import exclusive, run_summary, simulate_point
 
 
 def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
     """One run of a calibration trial (a Dask task of stickslip.calibrate.study):
-    simulate via run_point (resumed from its checkpoint, skipped if complete) and return
+    simulate via simulate_point (resumed from its checkpoint, skipped if complete) and return
     its slip record (calibrate.objective.run_record) with seed, regime, run status,
     relax_steps (those of its relaxation: relax_max_steps if it was cut there;
     analysis.relaxation_steps) and wall_s (s). A StickslipError or ValueError, e.g. an
@@ -24,9 +24,11 @@ def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
     start = time.perf_counter()
     try:
         with exclusive(Path(path)):
-            summary = run_point(cfg, path, detection)
-        record = run_record(run_events(path, detection), counted_time(cfg))
-        record |= {"regime": summary["regime"], "run_status": summary["status"], "error": "",
+            status = simulate_point(cfg, path)
+        events = run_events(path, detection)  # detected once, for the record and the regime
+        record = run_record(events, counted_time(cfg))
+        record |= {"regime": run_summary(path, detection, events)["regime"],
+                   "run_status": status, "error": "",
                    "relax_steps": relaxation_steps(path)}  # fmt: skip
     except (StickslipError, ValueError) as exc:
         record = {"error": f"{type(exc).__name__}: {exc}".replace("\n", " ")}

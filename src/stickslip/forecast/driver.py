@@ -38,6 +38,7 @@ from stickslip.forecast.results import (
     TtfScore,
 )
 from stickslip.measures import registry, strided
+from stickslip.measures.pipeline import measured
 from stickslip.model.config import from_dict
 from stickslip.simulate.replay import frame_source
 from stickslip.store import open_run
@@ -82,7 +83,7 @@ def _span_rows(cell, frames, first: int, wanted: set):
     """(sample, row) for each wanted sample whose next frame is in `frames`."""
     prev = None
     for sample, frame in enumerate(frames, start=first):
-        cur = strided.measured(cell, frame)
+        cur = measured(cell, frame)
         if prev is not None and sample - 1 in wanted:
             yield sample - 1, strided.pair_row(cell, prev, cur)
         prev = cur

@@ -144,30 +144,49 @@ class MeasureAccumulator:
                                f"{exc}") from exc  # fmt: skip
 
     def _add(self, frame: Frame) -> None:
-        cell = self.cell
-        sc = system_contacts(cell, frame)
-        diagrams = frame_diagrams(cell, frame, sc=sc, triangles=self.triangles)
-        row = frame_measures(cell, frame, sc=sc, diagrams=diagrams)
+        now = measured(self.cell, frame, triangles=self.triangles)
+        row = frame_row(self.cell, now)
         if self._prev is not None:
-            prev_frame, prev_sc, prev_diagrams, prev_row = self._prev
-            pair = pair_measures(
-                cell, prev_frame, frame, sc_a=prev_sc, sc_b=sc,
-                diagrams_a=prev_diagrams, diagrams_b=diagrams,
-            )  # fmt: skip
-            prev_row.update(pair)
-            self._rows.append(_as_row(prev_row))
-        self._prev = (frame, sc, diagrams, row)
+            before, before_row = self._prev
+            self._rows.append(as_row(with_pair(self.cell, before_row, before, now)))
+        self._prev = (now, row)
 
     def table(self) -> pd.DataFrame:
         """A DataFrame with `COLUMNS`, one row per frame added (the last without a pair)."""
         rows = list(self._rows)
         if self._prev is not None:
-            rows.append(_as_row(self._prev[3]))
+            rows.append(as_row(self._prev[1]))
         data = np.array(rows, dtype=np.float64).reshape(len(rows), len(COLUMNS))
         return pd.DataFrame(data, columns=list(COLUMNS))
 
 
-def _as_row(values: dict[str, float]) -> np.ndarray:
+# ----------------------------------------------------------------------------- the row builder
+# A row of the measure table, the one way every table, the strided rows included, makes
+# it: measured(frame), its frame_row, with_pair against the next frame's measured, as_row.
+
+
+def measured(cell: Cell, frame: Frame, *, triangles: bool = True) -> tuple:
+    """What a frame's row and its pair measures need: (frame, contacts, diagrams)."""
+    sc = system_contacts(cell, frame)
+    return frame, sc, frame_diagrams(cell, frame, sc=sc, triangles=triangles)
+
+
+def frame_row(cell: Cell, m: tuple) -> dict[str, float]:
+    """The frame measures of a `measured` frame, by column name."""
+    frame, sc, diagrams = m
+    return frame_measures(cell, frame, sc=sc, diagrams=diagrams)
+
+
+def with_pair(cell: Cell, row: dict[str, float], a: tuple, b: tuple) -> dict[str, float]:
+    """`row` (frame a's) completed by the pair measures of frame a against frame b, both
+    `measured`."""
+    (fa, sa, da), (fb, sb, db) = a, b
+    row.update(pair_measures(cell, fa, fb, sc_a=sa, sc_b=sb, diagrams_a=da, diagrams_b=db))
+    return row
+
+
+def as_row(values: dict[str, float]) -> np.ndarray:
+    """The COLUMNS row of measures by name (NaN for a missing one)."""
     return np.array([values.get(c, np.nan) for c in COLUMNS], dtype=np.float64)
 
 

@@ -22,15 +22,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from stickslip.measures.networks import system_contacts
-from stickslip.measures.pipeline import (
-    COLUMNS,
-    frame_diagrams,
-    frame_measures,
-    pair_measures,
-)
+from stickslip.measures.pipeline import COLUMNS, as_row, frame_row, with_pair
 from stickslip.model.config import ADDED_KEYS, RUN_OPTIONS
-from stickslip.model.frame import Cell, Frame
+from stickslip.model.frame import Cell
 
 
 def rows_path(run_path) -> Path:
@@ -52,18 +46,9 @@ def expected_samples(stride: int, n_samples: int) -> np.ndarray:
 # ----------------------------------------------------------------------------- measuring
 
 
-def measured(cell: Cell, frame: Frame):
-    """What a frame's row and its pair measures need: (frame, contacts, diagrams)."""
-    sc = system_contacts(cell, frame)
-    return frame, sc, frame_diagrams(cell, frame, sc=sc)
-
-
 def pair_row(cell: Cell, a, b) -> np.ndarray:
-    """The COLUMNS row of frame a, pair measures against frame b (both from `measured`)."""
-    (fa, sa, da), (fb, sb, db) = a, b
-    row = frame_measures(cell, fa, sc=sa, diagrams=da)
-    row.update(pair_measures(cell, fa, fb, sc_a=sa, sc_b=sb, diagrams_a=da, diagrams_b=db))
-    return np.array([row.get(c, np.nan) for c in COLUMNS], dtype=np.float64)
+    """The COLUMNS row of frame a, pair measures against frame b (both pipeline.measured)."""
+    return as_row(with_pair(cell, frame_row(cell, a), a, b))
 
 
 def as_table(samples, values) -> pd.DataFrame:

@@ -42,7 +42,6 @@ from stickslip.orchestrate.stages import (
     cached_forecast,
     check_counts,
     control_table,
-    forecast_is_fresh,
     forecast_measures,
     run_duration,
     simulate_stage,
@@ -119,7 +118,6 @@ def run_realization(cfg: Config, directory, index: int, forecast: bool = True) -
     directory/run.h5, detect the slips, measure the windows before the onsets and (with
     `forecast`) the strided forecast table; each stage reuses its valid cache."""
     from stickslip.analysis.runs import run_stats, with_derived
-    from stickslip.present.report import run_wall
     from stickslip.store import open_run
 
     d = Path(directory)
@@ -134,7 +132,7 @@ def run_realization(cfg: Config, directory, index: int, forecast: bool = True) -
     table = window_measures(run_path, d / "measures.parquet", events, progress=False)
     control_table(run_path, d / "controls.parquet", events, progress=False)
     with open_run(run_path) as run:
-        stats = run_stats(with_derived(table), events, run_wall(run)["time"])
+        stats = run_stats(with_derived(table), events, np.asarray(run.wall["time"]))
     del table
     strided = None
     if forecast:
@@ -298,7 +296,8 @@ def pool(out: Path, cfgs: list[Config], outcomes: list, *, progress: bool = True
          forecast: bool = True) -> EnsembleResult:  # fmt: skip
     """The pooled tables and report of the realizations' outcomes (failed ones listed,
     not pooled)."""
-    from stickslip.present.report import write_ensemble_report
+    from stickslip.analysis.run_analysis import analyze_ensemble
+    from stickslip.present.report import write_report
 
     ok = [r for r in outcomes if isinstance(r, Realization)]
     rows = [r.row() if isinstance(r, Realization) else _failed_row(k, cfgs[k], r)
@@ -313,12 +312,10 @@ def pool(out: Path, cfgs: list[Config], outcomes: list, *, progress: bool = True
         "measures.parquet")), first.events)  # fmt: skip
     verdict, phase = pooled_verdict(ok)
     forecast_dir = out / "report" / "forecast"
-    if forecast and not _forecast_is_fresh(ok, forecast_dir):  # the verdict first
-        write_ensemble_report(out / "report", table, events, stats, verdict, phase=phase,
-                              featured=featured)  # fmt: skip
     result = _forecast(ok, forecast_dir, progress) if forecast else None
-    page = write_ensemble_report(out / "report", table, events, stats, verdict, phase=phase,
-                                 featured=featured)  # fmt: skip
+    analysis = analyze_ensemble(table, events, stats, verdict, phase=phase, featured=featured,
+                                forecast=result)  # fmt: skip
+    page = write_report(analysis, out / "report")
     return EnsembleResult(page, table, events, stats, verdict, result)
 
 
@@ -353,11 +350,6 @@ def pooled_events(realizations: list[Realization]) -> pd.DataFrame:
     table = pd.concat(parts, ignore_index=True)
     front = ["realization", "event"]
     return table[front + [c for c in table.columns if c not in front]]
-
-
-def _forecast_is_fresh(realizations: list[Realization], out: Path) -> bool:
-    """Whether `_forecast` would reuse its cache (the pooled report then waits for it)."""
-    return forecast_is_fresh([Path(r.run) for r in realizations], out)
 
 
 def _forecast(realizations: list[Realization], out: Path, progress: bool) -> ForecastResult:

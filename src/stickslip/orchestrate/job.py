@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+import pandas as pd
 
 from stickslip.analysis.events import SlipEvents
 from stickslip.analysis.runs import (
@@ -37,6 +38,7 @@ from stickslip.orchestrate.stages import (
     cached_forecast,
     check_counts,
     control_table,
+    read_forecast,
     run_duration,
     simulate_stage,
     window_measures,
@@ -99,11 +101,8 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
         verdict, phase = run_verdict(run_path, events, table, controls,
                                      strided_rows(run_path, FORECAST_STRIDE), FORECAST_STRIDE)
     forecast_dir = out / "report" / "forecast"
+    from stickslip.analysis.run_analysis import analyze_run
     from stickslip.present.report import write_report
-
-    def report(before_page=None):
-        return write_report(run_path, out / "report", table=table, events=events,
-                            verdict=verdict, phase=phase, before_page=before_page)  # fmt: skip
 
     if forecast and spare:  # the forecast in a second process while the figures are drawn
         from stickslip.simulate.aside import call_aside
@@ -111,13 +110,16 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
         with _timed(seconds, "forecast beside the report"):
             with call_aside("stickslip.orchestrate.stages:cached_forecast", [run_path],
                             forecast_dir, False) as fc:  # fmt: skip
-                page = report(before_page=fc)
+                analysis = analyze_run(run_path, table, events, verdict=verdict, phase=phase)
+                page = write_report(analysis, out / "report", forecast=fc)
             result = fc()
     else:
         with _timed(seconds, "forecast"):
             result = cached_forecast([run_path], forecast_dir, progress) if forecast else None
         with _timed(seconds, "report"):
-            page = report()
+            analysis = analyze_run(run_path, table, events, verdict=verdict, phase=phase,
+                                   forecast=result)  # fmt: skip
+            page = write_report(analysis, out / "report")
     return JobResult(page, events, run_duration(run_path), result, seconds)
 
 
@@ -151,19 +153,36 @@ def _duration(seconds: float) -> str:
     return f"{minutes} min {rest:02d} s" if minutes else f"{rest} s"
 
 
-def report_run(run_path, out_dir=None, *, progress: bool = True, animate: bool = True) -> Path:
-    """Detect slips, measure before each by replay, and write the report of a run file
-    (with the animation of a slip unless not `animate`)."""
+def report_run(run_path, out_dir=None, *, table=None, progress: bool = True,
+               animate: bool = True) -> Path:  # fmt: skip
+    """Write the report of a run file (default folder: RUN-report/ beside it), with the
+    animation of a slip unless not `animate`: the slips from its wall series, every
+    measure in the window before each (and before the control times) by replay; or, given
+    `table` (a measure table, or its Parquet or CSV file), that table and no controls.
+    The forecast is shown if `stickslip forecast RUN -o <report>/forecast` made one."""
+    from stickslip.analysis.run_analysis import analyze_run
+    from stickslip.present.report import write_report
+
     run_path = Path(run_path)
     out = Path(out_dir) if out_dir else run_path.with_name(run_path.stem + "-report")
     events = run_events(run_path)
-    window = window_samples(run_spacing(run_path)[1])
-    aside = usable_cores() > 1
-    table = measure_windows(run_path, events.onsets, window, progress=progress, aside=aside)
-    controls = control_measures(run_path, events, progress=progress, aside=aside)
-    verdict, phase = run_verdict(run_path, events, table, controls,
-                                 strided_rows(run_path, FORECAST_STRIDE), FORECAST_STRIDE)
-    from stickslip.present.report import write_report
+    verdict = phase = None
+    if table is None:
+        window = window_samples(run_spacing(run_path)[1])
+        aside = usable_cores() > 1
+        table = measure_windows(run_path, events.onsets, window, progress=progress,
+                                aside=aside)  # fmt: skip
+        controls = control_measures(run_path, events, progress=progress, aside=aside)
+        verdict, phase = run_verdict(run_path, events, table, controls,
+                                     strided_rows(run_path, FORECAST_STRIDE), FORECAST_STRIDE)
+    elif not isinstance(table, pd.DataFrame):
+        table = read_table(table)
+    analysis = analyze_run(run_path, table, events, verdict=verdict, phase=phase,
+                           forecast=read_forecast(out / "forecast"), animate=animate)
+    return write_report(analysis, out)
 
-    return write_report(run_path, out, table=table, events=events, verdict=verdict,
-                        phase=phase, animate=animate)  # fmt: skip
+
+def read_table(path) -> pd.DataFrame:
+    """A measure table written as Parquet (.parquet) or CSV (anything else)."""
+    path = Path(path)
+    return pd.read_parquet(path) if path.suffix.lower() == ".parquet" else pd.read_csv(path)

@@ -205,3 +205,11 @@ def cached_forecast(runs: list[Path], out: Path, progress: bool,
     return result
 
 
+def read_forecast(out: Path) -> ForecastResult | None:
+    """The forecast in out/forecast.json if there is a readable one, else None."""
+    from stickslip.forecast.results import ForecastResult
+
+    try:
+        return ForecastResult.from_json(json.loads((out / "forecast.json").read_text()))
+    except (OSError, ValueError):
+        return None

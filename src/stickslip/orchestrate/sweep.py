@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis.events import SlipDetection, wall_slips
+from stickslip.analysis.events import SlipDetection, SlipEvents, wall_slips
 from stickslip.model.config import Config, from_dict, read_study_file
 from stickslip.model.config import load as load_config
 from stickslip.model.errors import StickslipError, one_line_warnings
@@ -39,12 +39,14 @@ def regime(vx: np.ndarray, peaks: np.ndarray, v_rough: float) -> str:
     return "creep/stick"
 
 
-def run_summary(run_path, detection: SlipDetection | None = None) -> dict:
-    """Slip count, mean interval, mean force drop, moving fraction and regime of a run."""
+def run_summary(run_path, detection: SlipDetection | None = None,
+                events: SlipEvents | None = None) -> dict:  # fmt: skip
+    """Slip count, mean interval, mean force drop, moving fraction and regime of a run
+    (its slips detected here, unless `events`, detected with `detection`, are given)."""
     params = detection or SlipDetection()
     with open_run(run_path) as run:
         vx = np.asarray(run.wall["vx"])
-        events = wall_slips(run.wall, params)
+        events = wall_slips(run.wall, params) if events is None else events
     table = events.table
     return {
         "slips": len(events),
@@ -56,18 +58,22 @@ def run_summary(run_path, detection: SlipDetection | None = None) -> dict:
 
 
 def run_point(cfg: Config, path, detection: SlipDetection | None = None) -> dict:
-    """Simulate one sweep point into ``path`` (resume from its checkpoint, skip if the
-    run is complete) and summarise it. Its summary needs the wall series only, so no
-    forecast rows are measured during production (a fifth of its time at N = 2500)."""
+    """Simulate one sweep point into ``path`` (simulate_point) and summarise it."""
+    status = simulate_point(cfg, path)
+    return {"run": Path(path).name, "status": status} | run_summary(path, detection)
+
+
+def simulate_point(cfg: Config, path) -> str:
+    """Simulate cfg into ``path``: resumed from its checkpoint, skipped if the run is
+    complete ('ran', 'resumed' or 'skipped'). A summary needs the wall series only, so
+    no forecast rows are measured during production (a fifth of its time at N = 2500)."""
     path = Path(path)
     if path.exists() and is_finished(path):
-        status = "skipped"
-    else:
-        resume = checkpoint_path(path).exists() or path.exists()
-        with one_line_warnings():  # a worker passes its output on: one line a warning
-            simulate(cfg, path, resume=resume, progress=False, measure_every=0)
-        status = "resumed" if resume else "ran"
-    return {"run": path.name, "status": status} | run_summary(path, detection)
+        return "skipped"
+    resume = checkpoint_path(path).exists() or path.exists()
+    with one_line_warnings():  # a worker passes its output on: one line a warning
+        simulate(cfg, path, resume=resume, progress=False, measure_every=0)
+    return "resumed" if resume else "ran"
 
 
 @contextlib.contextmanager

@@ -1,35 +1,34 @@
-"""The report of a run: figures, CSV tables and a static index.html (docs/report.md).
+"""The report of a run or an ensemble: figures, CSV tables and a static index.html
+(docs/report.md).
 
-`write_report` draws every figure of the paper that the run supports, writes the events
-table, the event-averaged table and the ranking of the measures by their change before
-slips, and a self-contained page that shows them. `report_main` is what
-``stickslip report RUN.h5 [-o DIR]`` calls.
+`write_report` renders a RunAnalysis it is handed (stickslip.analysis.run_analysis):
+every figure of the paper that the results support, the events table, the
+event-averaged table, the verdict and the ranking of the measures by their change before
+slips, and a self-contained page that shows them. It computes nothing and reads nothing
+back from disk.
 """
 
 from __future__ import annotations
 
 import html
-import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis.events import SlipEvents, epoch_derivative, wall_slips
-from stickslip.analysis.runs import (
-    MIN_MEAN_EVENTS,
-    ranking,
-    run_stats,
-    run_verdict,
-    table_rows,
-    with_derived,
+from stickslip.analysis.events import SlipEvents
+from stickslip.analysis.run_analysis import (
+    ANIMATION_SPAN,
+    Featured,
+    RunAnalysis,
+    network_rows,
 )
+from stickslip.analysis.runs import MIN_MEAN_EVENTS
 from stickslip.analysis.windows import WINDOW
 from stickslip.forecast.driver import BASELINES, MIN_TEST_SLIPS, SETS, with_interval
 from stickslip.forecast.results import ForecastResult, SetScore, SplitResult
 from stickslip.measures import registry
-from stickslip.measures.pipeline import frame_diagrams
 from stickslip.present import plots
 from stickslip.present.verdict_text import (
     WINDOW_TITLES,
@@ -38,12 +37,8 @@ from stickslip.present.verdict_text import (
     summary_lines,
     with_se,
 )
-from stickslip.simulate.replay import frame_source
-from stickslip.store import open_run
 
 EVENT_SPAN = (-20.0, 5.0)  # Delta t range of the single-event figure (Fig. 5)
-ANIMATION_SPAN = (-8.0, 3.0)  # Delta t range of the animation
-MAX_ANIMATION_FRAMES = 40
 
 
 @dataclass(frozen=True)
@@ -61,149 +56,67 @@ class Figure:
         return f"{self.stem}.{self.ext}"
 
 
-# ----------------------------------------------------------------------------- entry points
+# ----------------------------------------------------------------------------- the report
 
 
-def report_main(run_path, out_dir=None, table_path=None) -> Path:
-    """Load (``table_path``, Parquet or CSV) or compute the measure table, detect slips
-    from the run's wall series and write the report; returns the index.html path.
-    Default ``out_dir``: ``<run stem>-report/`` beside the run file."""
-    run_path = Path(run_path)
-    out_dir = Path(out_dir) if out_dir else run_path.with_name(f"{run_path.stem}-report")
-    table = None
-    if table_path is not None and Path(table_path).exists():
-        table = read_table(table_path)
-    if table is None:
-        from stickslip.analysis.runs import run_measures
-
-        table = run_measures(run_path)
-    with open_run(run_path) as run:
-        events = wall_slips(run.wall)
-    return write_report(run_path, out_dir, table=table, events=events)
-
-
-def read_table(path) -> pd.DataFrame:
-    """A measure table written as Parquet (.parquet) or CSV (anything else)."""
-    path = Path(path)
-    return pd.read_parquet(path) if path.suffix.lower() == ".parquet" else pd.read_csv(path)
-
-
-def write_report(run_path, out_dir, *, table=None, events=None, verdict=None, phase=None,
-                 animate=True, before_page=None) -> Path:  # fmt: skip
-    """Write the report folder of a run and return its index.html.
-
-    table: the run's measure table (one row per frame; computed if None); events: slips
-    detected in the run's wall series (detected if None); verdict: its verdict table
-    (analysis.run_verdict; without control times if None); phase: its cycle-phase curves
-    (phase.csv; none if None); before_page: called before the
-    page is written (it shows the forecast in out_dir/forecast, if there: e.g. wait for
-    it). Contents: PNG figures, their PDFs in pdf/, slip.gif (``animate``), events.csv,
-    epoch.csv, rise.csv, verdict.csv, index.html.
-    """
-    out = _folder(out_dir)
-    if table is None:
-        from stickslip.analysis.runs import run_measures
-
-        table = run_measures(run_path)
-    with open_run(run_path) as run:
-        wall = run_wall(run)
-        events = wall_slips(wall) if events is None else events
-        table = with_derived(table)
-        stats = run_stats(table, events, wall["time"])
-        before, after = illustrations(out, run_path, run, wall, table, events, stats, animate)
-        summary = run_summary(run, wall, events, stats)
-    events.to_csv(out / "events.csv")
-    if verdict is None:
-        verdict, phase = run_verdict(run_path, events, table)
-    figures, rise = statistics_outputs(out, stats, verdict, phase)
-    if before_page is not None:
-        before_page()
-    title = html.escape(str(summary.pop("Run file")))
-    page = out / "index.html"
-    page.write_text(render_page(title, summary, before + figures + after, rise, stats,
-                                forecast_section(out), verdict), encoding="utf-8")  # fmt: skip
-    return page
-
-
-def write_ensemble_report(out_dir, realizations: pd.DataFrame, events: pd.DataFrame, stats,
-                          verdict: pd.DataFrame, *, phase=None, featured=None,
-                          animate=True) -> Path:  # fmt: skip
-    """Write the report folder of an ensemble of realizations; returns its index.html.
-
-    realizations: one row per realization (stickslip.orchestrate.ensemble.REALIZATION_COLUMNS);
-    events: every onset with its `realization`; stats: the pooled EpochStats
-    (events.pool_epochs); verdict: the pooled verdict table; featured: (index, run_path,
-    measure table, SlipEvents) of the
-    realization whose slip is shown in detail (Figs. 2-5, the animation), or None.
-    Contents as `write_report`, plus realizations.csv.
-    """
-    out = _folder(out_dir)
-    before, after, note = [], [], ""
-    if featured is not None:
-        index, run_path, table, run_events = featured
-        with open_run(run_path) as run:
-            wall = run_wall(run)
-            table = with_derived(table)
-            own = run_stats(table, run_events, wall["time"])
-            before, after = illustrations(out, run_path, run, wall, table, run_events, own,
-                                          animate)  # fmt: skip
-        note = f"Figs. 2-5 and the animation show realization r{index:03d}."
-    events.to_csv(out / "events.csv", index=False)
-    realizations.to_csv(out / "realizations.csv", index=False)
-    figures, rise = statistics_outputs(out, stats, verdict, phase)
-    summary = ensemble_summary(realizations, events, stats)
-    title = f"ensemble of {len(realizations)} realizations"
-    page = out / "index.html"
-    text = render_page(title, summary, before + figures + after, rise, stats,
-                       forecast_section(out), verdict, realizations_section(realizations, note))
-    page.write_text(text, encoding="utf-8")
-    return page
-
-
-def _folder(out_dir) -> Path:
+def write_report(analysis: RunAnalysis, out_dir, *, forecast=None) -> Path:
+    """Write the report folder of a run's or an ensemble's RunAnalysis; returns its
+    index.html. forecast: the ForecastResult to show (its figures in out_dir/forecast),
+    or a callable giving it, called once the figures are drawn (a forecast computed
+    meanwhile); default analysis.forecast. Contents: PNG figures, their PDFs in pdf/,
+    slip.gif (when the analysis animates its slip), events.csv, epoch.csv, rise.csv,
+    verdict.csv, phase.csv (given), realizations.csv (an ensemble), index.html."""
     out = Path(out_dir)
     (out / "pdf").mkdir(parents=True, exist_ok=True)
-    return out
+    before, after = illustrations(out, analysis.featured)
+    analysis.events.to_csv(out / "events.csv", index=False)
+    if analysis.realizations is not None:
+        analysis.realizations.to_csv(out / "realizations.csv", index=False)
+    figures = statistics_outputs(out, analysis)
+    if callable(forecast):
+        forecast = forecast()
+    shown = analysis.forecast if forecast is None else forecast
+    extra = ""
+    if analysis.realizations is None:
+        summary = run_summary(analysis)
+    else:
+        summary = ensemble_summary(analysis)
+        note = ("" if analysis.featured is None else f"Figs. 2-5 and the animation show "
+                f"realization r{analysis.featured.realization:03d}.")  # fmt: skip
+        extra = realizations_section(analysis.realizations, note)
+    page = out / "index.html"
+    page.write_text(render_page(html.escape(analysis.title), summary, before + figures + after,
+                                analysis.ranking, analysis.stats, forecast_section(shown),
+                                analysis.verdict, extra), encoding="utf-8")  # fmt: skip
+    return page
 
 
-def run_wall(run) -> dict[str, np.ndarray]:
-    """The wall series the report uses, as arrays."""
-    return {k: np.asarray(run.wall[k]) for k in ("time", "x", "y", "vx", "spring_force")}
+def illustrations(out: Path, featured: Featured | None):
+    """(wall figures, frame figures) of the slip shown in detail: Figs. 2, 3, 5 and Fig. 4
+    with its diagrams and the animation."""
+    if featured is None:
+        return [], []
+    before = wall_figures(out, featured.wall, featured.events, featured.row, featured.table)
+    return before, frame_figures(out, featured)
 
 
-def illustrations(out: Path, run_path, run, wall, table, events, stats, animate):
-    """(wall figures, frame figures) of one run: Figs. 2, 3, 5 and Fig. 4 with its
-    diagrams and the animation of the slip shown in detail."""
-    onsets, _ = table_rows(events, wall["time"], table["time"].to_numpy())
-    featured = featured_event(onsets, stats, len(table))
-    before = wall_figures(out, wall, events, featured, table)
-    after = []
-    if featured is not None and len(table) in (run.n_frames, run.n_samples):
-        frames = sample_frames(run_path, run, by_sample=len(table) == run.n_samples)
-        after = frame_figures(out, run.cell, frames, table, featured, animate)
-    return before, after
-
-
-def statistics_outputs(out: Path, stats, verdict: pd.DataFrame, phase=None):
-    """Figs. 6-9 and the appendix (with at least MIN_MEAN_EVENTS events) and the ranking;
-    writes epoch.csv, rise.csv, verdict.csv and (given) phase.csv. Returns (figures,
-    rise)."""
-    if phase is not None and len(phase):
-        phase.to_csv(out / "phase.csv")
-    figures = statistics_figures(out, stats) if stats.n_used >= MIN_MEAN_EVENTS else []
-    rise = ranking(stats)
+def statistics_outputs(out: Path, analysis: RunAnalysis) -> list:
+    """Figs. 6-9 and the appendix (with at least MIN_MEAN_EVENTS events); writes
+    epoch.csv, rise.csv, verdict.csv and (given) phase.csv."""
+    stats = analysis.stats
+    if analysis.phase is not None and len(analysis.phase):
+        analysis.phase.to_csv(out / "phase.csv")
+    figures = statistics_figures(out, analysis) if stats.n_used >= MIN_MEAN_EVENTS else []
     stats.to_csv(out / "epoch.csv")
-    rise.to_csv(out / "rise.csv")
-    verdict.to_csv(out / "verdict.csv", index=False)
-    return figures, rise
+    analysis.ranking.to_csv(out / "rise.csv")
+    analysis.verdict.to_csv(out / "verdict.csv", index=False)
+    return figures
 
 
-def forecast_section(out: Path) -> str:
-    """The forecast's section if `stickslip forecast RUN -o <report>/forecast` was run."""
-    path = out / "forecast" / "forecast.json"
-    if not path.exists():
+def forecast_section(result: ForecastResult | None) -> str:
+    """The forecast's section (its figures in the report's forecast/ folder), if any."""
+    if result is None:
         return ""
-    result = ForecastResult.from_json(json.loads(path.read_text()))
     figures = {k: f"forecast/{v}" for k, v in (result.figures or {}).items()}
     return forecast_html(replace(result, figures=figures))
 
@@ -211,32 +124,23 @@ def forecast_section(out: Path) -> str:
 # ----------------------------------------------------------------------------- statistics
 
 
-def featured_event(onsets, stats, n_rows: int) -> int | None:
-    """Row of the onset shown in detail: the first event used in the statistics whose
-    slip is covered by the table, else the first event, else None."""
-    used = [int(o) for o in stats.onsets if o + 5 < n_rows]
-    if used:
-        return used[0]
-    return int(onsets[0]) if len(onsets) else None
-
-
-def run_summary(run, wall, events: SlipEvents, stats) -> dict:
-    """The headline numbers of the page."""
-    cell, cfg, t = run.cell, run.config, wall["time"]
-    tab = events.table
+def run_summary(analysis: RunAnalysis) -> dict:
+    """The headline numbers of a run's page."""
+    facts, stats = analysis.facts, analysis.stats
+    tab = analysis.events
+    v_fine = analysis.featured.events.v_fine if analysis.featured is not None else None
     return {
-        "Run file": Path(run.path).name,
-        "System disks N": cell.n_system,
-        "Box width Lx": f"{cell.box_width:g} d",
-        "Pressure p": _num(cfg.get("pressure"), "m/τ<sub>c</sub>²"),
-        "Spring speed v_s": _num(cfg.get("v_s"), "d/τ<sub>c</sub>"),
-        "Duration": _num(t[-1] - t[0] if len(t) else 0.0, "τ<sub>c</sub>")
-        + f" ({len(t)} samples, {run.n_frames} frames)",
-        "Slip events": f"{len(events)} ({stats.n_used} used for the averages{_excluded(stats)})",
+        "System disks N": facts["n_system"],
+        "Box width Lx": f"{facts['box_width']:g} d",
+        "Pressure p": _num(facts["pressure"], "m/τ<sub>c</sub>²"),
+        "Spring speed v_s": _num(facts["v_s"], "d/τ<sub>c</sub>"),
+        "Duration": _num(facts["duration"], "τ<sub>c</sub>")
+        + f" ({facts['n_samples']} samples, {facts['n_frames']} frames)",
+        "Slip events": f"{len(tab)} ({stats.n_used} used for the averages{_excluded(stats)})",
         "Mean interval": _num(tab["interval"].mean(), "τ<sub>c</sub>"),
         "Mean spring-force drop": _num(tab["force_drop"].mean(), "m d/τ<sub>c</sub>²"),
         "Mean slip duration": _num(tab["duration"].mean(), "τ<sub>c</sub>"),
-        "Fine threshold v_f": _num(events.v_fine, "d/τ<sub>c</sub>"),
+        "Fine threshold v_f": _num(v_fine, "d/τ<sub>c</sub>"),
     }
 
 
@@ -354,9 +258,9 @@ STAT_FIGURES = (
 )  # fmt: skip
 
 
-def statistics_figures(out: Path, stats) -> list[Figure]:
+def statistics_figures(out: Path, analysis: RunAnalysis) -> list[Figure]:
     """Figs. 6-9 and the appendix figures: means over events with standard errors."""
-    deriv = epoch_derivative(stats)
+    stats, deriv = analysis.stats, analysis.derivatives
     note = f" Means over {stats.n_used} slip events; error bars: standard errors."
     figs = []
     for stem, number, ncols, derivative, caption in STAT_FIGURES:
@@ -372,31 +276,19 @@ def statistics_figures(out: Path, stats) -> list[Figure]:
     return figs
 
 
-def sample_frames(run_path, run, *, by_sample: bool):
-    """frames(a, b): the frames of table rows a..b-1. Rows are stored frames, or (for a
-    table with a row per sample) samples, recomputed exactly by replay when the run did
-    not store every sample's frame."""
-    if not by_sample:
-        return lambda a, b: [run.frame(k) for k in range(a, b)]
-    frames = frame_source(run_path)
-    return lambda a, b: list(frames(a, b))
-
-
-def frame_figures(
-    out: Path, cell, frames, table: pd.DataFrame, row: int, animate: bool
-) -> list[Figure]:
+def frame_figures(out: Path, featured: Featured) -> list[Figure]:
     """Fig. 4 (FN and DFN at t0 - 4 and t0), their persistence diagrams, the animation."""
-    times = table["time"].to_numpy()
-    t0 = float(times[row])
-    early = int(np.clip(np.searchsorted(times, t0 - 4.0 - 1e-9), 0, row))
-    if row + 1 >= len(table):
+    if not featured.networks:
         return []
-    pairs = [tuple(frames(k, k + 2)) for k in (early, row)]
-    titles = [_at(times[k] - t0) for k in (early, row)]
-    _save(out, plots.plot_force_networks(cell, pairs, titles), "fig04_networks")
+    times = featured.table["time"].to_numpy()
+    t0 = float(times[featured.row])
+    rows = network_rows(times, featured.row)
+    titles = [_at(times[k] - t0) for k in rows]
+    _save(out, plots.plot_force_networks(featured.cell, list(featured.networks), titles),
+          "fig04_networks")  # fmt: skip
     _, axes = plots.plt.subplots(1, 2, figsize=(7.0, 3.5), layout="constrained")
-    for ax, (frame, _), title in zip(axes, pairs, titles, strict=True):
-        plots.plot_persistence(*frame_diagrams(cell, frame), ax=ax, title=title)
+    for ax, diagrams, title in zip(axes, featured.diagrams, titles, strict=True):
+        plots.plot_persistence(*diagrams, ax=ax, title=title)
     _save(out, axes, "fig04_persistence")
     figs = [
         Figure(
@@ -413,8 +305,8 @@ def frame_figures(
             "Sec. 3.3",
         ),
     ]
-    if animate:
-        figs.append(animation(out, cell, frames, times, row))
+    if featured.animation:
+        figs.append(animation(out, featured.cell, list(featured.animation), t0))
     return figs
 
 
@@ -425,14 +317,8 @@ def _at(offset: float) -> str:
     return f"$t = t_0 {'-' if offset < 0 else '+'} {abs(offset):.3g}$"
 
 
-def animation(out: Path, cell, frames, times, row: int) -> Figure:
+def animation(out: Path, cell, pairs, t0: float) -> Figure:
     """slip.gif: FN and DFN from Delta t = -8 to +3 around the featured onset."""
-    t0 = times[row]
-    lo = int(np.searchsorted(times, t0 + ANIMATION_SPAN[0] - 1e-9))
-    hi = int(min(np.searchsorted(times, t0 + ANIMATION_SPAN[1] + 1e-9), len(times) - 1))
-    stride = max(1, -(-(hi - lo) // MAX_ANIMATION_FRAMES))
-    span = frames(lo, hi + 1)
-    pairs = [(span[k - lo], span[k - lo + 1]) for k in range(lo, hi, stride)]  # DFN: next
     plots.animate_slip(cell, pairs, out / "slip.gif", t0=t0)
     return Figure(
         "slip",
@@ -539,8 +425,9 @@ def _verdict_table(sub: pd.DataFrame) -> str:
     return f"<table class='verdict'>{head}{''.join(rows)}</table>"
 
 
-def ensemble_summary(realizations: pd.DataFrame, events: pd.DataFrame, stats) -> dict:
+def ensemble_summary(analysis: RunAnalysis) -> dict:
     """The headline numbers of an ensemble's page."""
+    realizations, events, stats = analysis.realizations, analysis.events, analysis.stats
     ok = realizations[realizations["status"] != "failed"]
     seeds = realizations["seed"]
     return {

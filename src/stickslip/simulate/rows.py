@@ -12,15 +12,8 @@ import io
 
 import numpy as np
 
-from stickslip.measures.pipeline import COLUMNS, warm_up
-from stickslip.measures.strided import (
-    expected_samples,
-    load_rows,
-    measured,
-    pair_row,
-    rows_path,
-    wanted,
-)
+from stickslip.measures.pipeline import COLUMNS, measured, warm_up
+from stickslip.measures.strided import expected_samples, load_rows, pair_row, rows_path, wanted
 from stickslip.model.frame import Cell, Frame
 from stickslip.simulate.aside import Aside
 from stickslip.store.checkpoint import atomic_replace

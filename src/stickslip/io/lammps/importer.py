@@ -1,20 +1,4 @@
-"""LAMMPS text dumps to and from the stickslip run file (mapping: docs/interop.md).
-
-Two dumps describe a trajectory, with the same timesteps:
-
-- atoms: ``dump custom`` with (by default) the columns ``id type x y vx vy omegaz radius``
-  and optionally ``mass`` (else m = (2 r)^2: area-proportional, small disk d = 1 has m = 1);
-- contacts: ``dump local`` with, per pair, both atom ids and the force on the FIRST atom
-  split into a normal part (``compute pair/local fx fy``) and a tangential part (the
-  p-columns of the granular pair styles), by default ``c_ids[1] c_ids[2] c_pl[1] c_pl[2]
-  c_pl[3] c_pl[4]``.
-
-Atom types in ``wall_types = (bottom, top)`` are the wall rows, every other type is a
-system particle. Particles are stored system, bottom, top, each by increasing id.
-Contacts are keyed by atom ids (LAMMPS reorders local rows between steps), so the row
-order is irrelevant; fn and ft are recomputed in stickslip's convention (i < j, n from j
-to i, force on i = fn n + ft t, t = (-n_y, n_x)).
-"""
+"""LAMMPS dumps into a stickslip run file (stickslip.io.lammps, docs/interop.md)."""
 
 from __future__ import annotations
 
@@ -29,177 +13,20 @@ import h5py
 import numpy as np
 import tomli_w
 
+from stickslip.io.lammps.dump import (
+    ATOM_COLUMNS,
+    CONTACT_COLUMNS,
+    DumpBlock,
+    LammpsFormatError,
+    LammpsImportWarning,
+    format_error,
+    normals,
+    parse_rows,
+    read_dump,
+)
 from stickslip.model.config import Config
-from stickslip.model.errors import StickslipError, StickslipWarning
-from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall, min_image_x
-from stickslip.store import WALL_COLUMNS, RunWriter, open_run
-
-ATOM_COLUMNS = {
-    "id": "id", "type": "type", "x": "x", "y": "y", "vx": "vx", "vy": "vy",
-    "omega": "omegaz", "radius": "radius", "mass": "mass",
-}  # fmt: skip
-OPTIONAL_ATOM_COLUMNS = ("mass",)
-CONTACT_COLUMNS = {
-    "id1": "c_ids[1]", "id2": "c_ids[2]",  # compute property/local patom1 patom2
-    "fx": "c_pl[1]", "fy": "c_pl[2]",  # compute pair/local fx fy: normal force on id1
-    "tx": "c_pl[3]", "ty": "c_pl[4]",  # compute pair/local p1 p2: tangential force on id1
-}  # fmt: skip
-EXPORT_TYPES = {SYSTEM: 1, BOTTOM: 2, TOP: 3}
-_FMT = "%.17g"  # shortest text that reads back to the same float64
-
-
-class LammpsFormatError(StickslipError, ValueError):
-    """A LAMMPS dump that cannot be read: the message names the file and the line."""
-
-
-class LammpsImportWarning(StickslipWarning):
-    """What the import changed or doubts: clipped normal forces, masses not of disks."""
-
-
-def _error(path, line: int, message: str) -> LammpsFormatError:
-    return LammpsFormatError(f"{path}:{line}: {message}")
-
-
-# ----------------------------------------------------------------------------- reading
-
-
-@dataclass
-class DumpBlock:
-    """One timestep of a dump: its data table and where each part sits in the file."""
-
-    path: Path
-    step: int
-    step_line: int
-    time: float | None
-    count_line: int
-    x_bounds: tuple[float, float]
-    names: list[str]
-    header_line: int
-    data: np.ndarray  # (rows, len(names)) float64
-
-    def column(self, name: str, field: str, option: str) -> np.ndarray:
-        """The column called ``name`` (error naming the header line if absent)."""
-        if name not in self.names:
-            raise _error(
-                self.path, self.header_line,
-                f"missing column {name!r} ({field}); the dump has {' '.join(self.names)} "
-                f"(map another name with {option}={{{field!r}: ...}})",
-            )  # fmt: skip
-        return self.data[:, self.names.index(name)]
-
-    def row_line(self, row: int) -> int:
-        return self.header_line + 1 + row
-
-
-class _Lines:
-    """Numbered lines of an open text file."""
-
-    def __init__(self, fh, path: Path):
-        self.fh, self.path, self.n = fh, path, 0
-
-    def get(self) -> str | None:
-        text = self.fh.readline()
-        if text:
-            self.n += 1
-        return text or None
-
-    def need(self, what: str) -> str:
-        text = self.get()
-        if text is None:
-            raise _error(self.path, self.n + 1, f"file ends early (expected {what})")
-        return text
-
-    def number(self, kind, what: str):
-        text = self.need(what)
-        try:
-            return kind(text.split()[0])
-        except (ValueError, IndexError):
-            raise _error(self.path, self.n, f"expected {what}, got {text.strip()!r}") from None
-
-
-def read_dump(path, item: str) -> Iterator[DumpBlock]:
-    """Blocks of a LAMMPS text dump; ``item`` is ``ATOMS`` (dump custom) or ``ENTRIES``
-    (dump local)."""
-    path = Path(path)
-    try:
-        fh = open(path)
-    except OSError as exc:
-        raise LammpsFormatError(f"{path}: cannot read ({exc.strerror})") from None
-    with fh:
-        lines = _Lines(fh, path)
-        while (block := _read_block(lines, item)) is not None:
-            yield block
-
-
-def _read_block(lines: _Lines, item: str) -> DumpBlock | None:
-    head: dict = {"time": None, "x_bounds": (math.nan, math.nan)}
-    while (text := lines.get()) is not None:
-        if not text.strip():
-            continue
-        if not text.startswith("ITEM:"):
-            raise _error(lines.path, lines.n, f"expected an 'ITEM:' line, got {text.strip()!r}")
-        name = text[5:].strip()
-        if name.split()[0] == item:
-            return _read_table(lines, head, name.split()[1:])
-        _read_item(lines, name, item, head)
-    if "step" in head:
-        raise _error(lines.path, lines.n + 1, f"file ends early (expected ITEM: {item})")
-    return None
-
-
-def _read_item(lines: _Lines, name: str, item: str, head: dict) -> None:
-    if name == "TIMESTEP":
-        head["step"] = lines.number(int, "a timestep")
-        head["step_line"] = lines.n
-    elif name == "TIME":
-        head["time"] = lines.number(float, "a time")
-    elif name.startswith("NUMBER OF"):
-        head["count"] = lines.number(int, "a count")
-        head["count_line"] = lines.n
-    elif name.startswith("BOX BOUNDS"):
-        bounds = [lines.need("box bounds").split() for _ in range(3)]
-        try:
-            head["x_bounds"] = (float(bounds[0][0]), float(bounds[0][1]))
-        except (ValueError, IndexError):
-            raise _error(lines.path, lines.n - 2, "unreadable x box bounds") from None
-    elif name.split()[0] in ("ATOMS", "ENTRIES"):
-        other = "dump custom (ITEM: ATOMS)" if item == "ATOMS" else "dump local (ITEM: ENTRIES)"
-        raise _error(lines.path, lines.n, f"ITEM: {name.split()[0]}: expected a {other}")
-    else:
-        lines.need(f"the value of ITEM: {name}")  # e.g. UNITS: one value line
-
-
-def _read_table(lines: _Lines, head: dict, names: list[str]) -> DumpBlock:
-    if "step" not in head or "count" not in head:
-        raise _error(lines.path, lines.n, "table without ITEM: TIMESTEP and ITEM: NUMBER OF")
-    header_line = lines.n
-    rows = [lines.need(f"{head['count']} table rows") for _ in range(head["count"])]
-    data = _parse_rows(rows, len(names), lines.path, header_line + 1)
-    return DumpBlock(lines.path, head["step"], head["step_line"], head["time"],
-                     head["count_line"], head["x_bounds"], names, header_line, data)  # fmt: skip
-
-
-def _parse_rows(rows: list[str], n_columns: int, path: Path, first_line: int) -> np.ndarray:
-    if not rows:
-        return np.empty((0, n_columns))
-    try:
-        data = np.loadtxt(rows, dtype=np.float64, ndmin=2)
-        if data.shape == (len(rows), n_columns):
-            return data
-    except ValueError:
-        pass
-    for k, row in enumerate(rows):
-        fields = row.split()
-        if len(fields) != n_columns:
-            raise _error(path, first_line + k, f"expected {n_columns} values, got {len(fields)}")
-        try:
-            [float(v) for v in fields]
-        except ValueError:
-            raise _error(path, first_line + k, f"not a number in {row.strip()!r}") from None
-    raise _error(path, first_line, "unreadable table")  # pragma: no cover
-
-
-# ----------------------------------------------------------------------------- import
+from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
+from stickslip.store import WALL_COLUMNS, RunWriter
 
 
 @dataclass(frozen=True)
@@ -228,13 +55,13 @@ def _layout(block: DumpBlock, columns, wall_types, box_width, physics) -> _Layou
     kind[types == wall_types[1]] = TOP
     order = np.lexsort((ids, kind))
     if np.unique(ids).size != ids.size:
-        raise _error(block.path, block.header_line, "duplicate atom ids")
+        raise format_error(block.path, block.header_line, "duplicate atom ids")
     radii = col["radius"][order]
     masses = _masses(block, columns, radii, order)
     lo, hi = block.x_bounds
     width = float(box_width) if box_width is not None else hi - lo
     if not width > 0:
-        raise _error(block.path, block.header_line, "no x box bounds: pass box_width")
+        raise format_error(block.path, block.header_line, "no x box bounds: pass box_width")
     cell = Cell(radii, masses, kind[order], width, **physics)
     sorted_ids = np.sort(ids)
     index_of_sorted = np.empty(len(ids), np.int64)
@@ -275,17 +102,17 @@ def _atoms(layout: _Layout, block: DumpBlock) -> tuple[np.ndarray, np.ndarray, n
     """(positions, velocities, omega) of one atoms block in the run's particle order."""
     n = len(layout.ids)
     if len(block.data) != n:
-        raise _error(block.path, block.count_line,
+        raise format_error(block.path, block.count_line,
                      f"the number of atoms changed from {n} to {len(block.data)}")  # fmt: skip
     col = {f: _atom_column(block, layout.columns, f)
            for f in ("id", "type", "x", "y", "vx", "vy", "omega")}  # fmt: skip
     idx, bad = layout.index(col["id"].astype(np.int64))
     if bad is not None:
-        raise _error(block.path, block.row_line(bad),
+        raise format_error(block.path, block.row_line(bad),
                      f"atom id {int(col['id'][bad])} is not in the first frame")  # fmt: skip
     if np.any(layout.types[idx] != col["type"]):
         row = int(np.flatnonzero(layout.types[idx] != col["type"])[0])
-        raise _error(block.path, block.row_line(row), "the atom's type changed")
+        raise format_error(block.path, block.row_line(row), "the atom's type changed")
     width = layout.cell.box_width
     x = np.mod(col["x"] - block.x_bounds[0] if math.isfinite(block.x_bounds[0]) else col["x"],
                width)  # fmt: skip
@@ -334,7 +161,7 @@ def _contacts(layout: _Layout, block: DumpBlock, positions, columns, clipped) ->
     b, bad_b = layout.index(col["id2"].astype(np.int64))
     for bad, field in ((bad_a, "id1"), (bad_b, "id2")):
         if bad is not None:
-            raise _error(block.path, block.row_line(bad),
+            raise format_error(block.path, block.row_line(bad),
                          f"contact names unknown atom id {int(col[field][bad])}")  # fmt: skip
     force = np.column_stack([col["fx"], col["fy"]])
     if "tx" in col:
@@ -342,13 +169,6 @@ def _contacts(layout: _Layout, block: DumpBlock, positions, columns, clipped) ->
     c = Contacts.from_pair_forces(layout.cell, positions, a, b, force)
     return replace(c, fn=clipped.clip(c.fn))
 
-
-def _normals(positions, i, j, width: float) -> tuple[np.ndarray, np.ndarray]:
-    """Unit normals from j to i (minimum image in x) and the centre distances."""
-    d = min_image_x(positions[i] - positions[j], width)
-    dist = np.hypot(d[:, 0], d[:, 1])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return d / dist[:, None], dist
 
 
 def _derived_wall(layout: _Layout, positions, velocities, contacts, previous_x) -> Wall:
@@ -366,7 +186,7 @@ def _derived_wall(layout: _Layout, positions, velocities, contacts, previous_x) 
     if previous_x is not None:
         x += cell.box_width * np.round((previous_x - x) / cell.box_width)
     on_top = cell.kind[contacts.j] == TOP
-    n, _ = _normals(positions, contacts.i[on_top], contacts.j[on_top], cell.box_width)
+    n, _ = normals(positions, contacts.i[on_top], contacts.j[on_top], cell.box_width)
     push = float(np.sum(contacts.fn[on_top] * n[:, 0] - contacts.ft[on_top] * n[:, 1]))
     vx, vy = velocities[top].mean(axis=0)
     return Wall(float(x), float(positions[top[0], 1]), float(vx), float(vy), 0.0, 0.0,
@@ -434,14 +254,15 @@ def read_wall_table(path) -> WallTable:
     names = lines[0].lstrip("#").split() if lines else []
     for name in names:
         if name not in WALL_COLUMNS:
-            raise _error(path, 1, f"unknown column {name!r} (known: {' '.join(WALL_COLUMNS)})")
+            known = " ".join(WALL_COLUMNS)
+            raise format_error(path, 1, f"unknown column {name!r} (known: {known})")
     if "step" not in names:
-        raise _error(path, 1, "the header must name a 'step' column")
+        raise format_error(path, 1, "the header must name a 'step' column")
     rows = [line for line in lines[1:] if line.strip()]
-    data = _parse_rows(rows, len(names), path, 2)
+    data = parse_rows(rows, len(names), path, 2)
     steps = data[:, names.index("step")].astype(np.int64)
     if np.any(np.diff(steps) <= 0):
-        raise _error(path, 2 + int(np.flatnonzero(np.diff(steps) <= 0)[0]) + 1,
+        raise format_error(path, 2 + int(np.flatnonzero(np.diff(steps) <= 0)[0]) + 1,
                      "steps must increase")  # fmt: skip
     return WallTable(path, names, data, {int(s): k for k, s in enumerate(steps)})
 
@@ -453,7 +274,7 @@ def _frames(layout, atoms, contacts_path, contact_columns, dt, clipped) -> Itera
     wall_x = None
     for block in atoms:
         if previous is not None and block.step <= previous.step:
-            raise _error(
+            raise format_error(
                 block.path,
                 block.step_line,
                 f"timestep {block.step} after {previous.step}: steps must increase",
@@ -465,7 +286,7 @@ def _frames(layout, atoms, contacts_path, contact_columns, dt, clipped) -> Itera
                 f"({block.path}:{block.step_line})"
             )
         if local.step != block.step:
-            raise _error(local.path, local.step_line, f"timestep {local.step} does not match "
+            raise format_error(local.path, local.step_line, f"timestep {local.step} does not match "
                          f"timestep {block.step} at {block.path}:{block.step_line}")  # fmt: skip
         positions, velocities, omega = _atoms(layout, block)
         found = _contacts(layout, local, positions, contact_columns, clipped)
@@ -474,7 +295,7 @@ def _frames(layout, atoms, contacts_path, contact_columns, dt, clipped) -> Itera
         time = block.time if block.time is not None else block.step * dt
         yield Frame(block.step, time, positions, velocities, omega, found, wall)
     if (extra := next(contacts, None)) is not None:
-        raise _error(extra.path, extra.step_line,
+        raise format_error(extra.path, extra.step_line,
                      f"timestep {extra.step} is not in the atoms dump")  # fmt: skip
 
 
@@ -629,61 +450,3 @@ def _set_frame_every(path: Path, every: int) -> None:
         h5["parameters"].attrs["frame_every"] = np.int64(every)
 
 
-# ----------------------------------------------------------------------------- export
-
-
-def export_lammps(run_path, out_prefix) -> dict[str, Path]:
-    """Write a run as LAMMPS text dumps that `import_lammps` reads back.
-
-    Files: PREFIX.atoms.dump (``id type x y vx vy omegaz radius mass``; ids are index + 1,
-    types system 1, bottom 2, top 3), PREFIX.contacts.dump (`CONTACT_COLUMNS`: ids, the
-    normal and the tangential force on the first atom) and PREFIX.wall.txt (every sample's
-    wall state). Returns {"atoms": ..., "contacts": ..., "wall": ...}.
-    """
-    prefix = str(out_prefix)
-    kinds = (("atoms", "dump"), ("contacts", "dump"), ("wall", "txt"))
-    paths = {name: Path(f"{prefix}.{name}.{ext}") for name, ext in kinds}
-    with (
-        open_run(run_path) as run,
-        open(paths["atoms"], "w") as fa,
-        open(paths["contacts"], "w") as fc,
-    ):
-        cell = run.cell
-        types = np.array([EXPORT_TYPES[k] for k in (SYSTEM, BOTTOM, TOP)])[cell.kind]
-        for frame in run.frames():
-            _write_atoms(fa, cell, frame, types)
-            _write_contacts(fc, cell, frame)
-        wall = run.wall
-        table = np.column_stack([wall[name] for name in WALL_COLUMNS])
-    np.savetxt(paths["wall"], table, fmt=["%d"] + [_FMT] * (len(WALL_COLUMNS) - 1),
-               header=" ".join(WALL_COLUMNS))  # fmt: skip
-    return paths
-
-
-def _write_header(fh, cell: Cell, frame: Frame, item: str, count: int, names) -> None:
-    y, r = frame.positions[:, 1], cell.radii
-    fh.write(
-        f"ITEM: TIME\n{frame.time!r}\nITEM: TIMESTEP\n{frame.step}\n"
-        f"ITEM: NUMBER OF {'ATOMS' if item == 'ATOMS' else 'ENTRIES'}\n{count}\n"
-        f"ITEM: BOX BOUNDS pp ff pp\n0 {cell.box_width!r}\n"
-        f"{float(np.min(y - r))!r} {float(np.max(y + r))!r}\n-0.5 0.5\n"
-        f"ITEM: {item} {' '.join(names)}\n"
-    )
-
-
-def _write_atoms(fh, cell: Cell, frame: Frame, types: np.ndarray) -> None:
-    names = [ATOM_COLUMNS[f] for f in ("id", "type", "x", "y", "vx", "vy", "omega", "radius")]
-    _write_header(fh, cell, frame, "ATOMS", len(types), [*names, "mass"])
-    v = frame.velocities.astype(np.float64)
-    table = np.column_stack([np.arange(1, len(types) + 1), types, frame.positions, v,
-                             frame.omega.astype(np.float64), cell.radii, cell.masses])  # fmt: skip
-    np.savetxt(fh, table, fmt=["%d", "%d"] + [_FMT] * 7)
-
-
-def _write_contacts(fh, cell: Cell, frame: Frame) -> None:
-    c = frame.contacts
-    _write_header(fh, cell, frame, "ENTRIES", len(c), CONTACT_COLUMNS.values())
-    n, _ = _normals(frame.positions, c.i, c.j, cell.box_width)
-    table = np.column_stack([c.i + 1, c.j + 1, c.fn * n[:, 0], c.fn * n[:, 1],
-                             -c.ft * n[:, 1], c.ft * n[:, 0]])  # fmt: skip
-    np.savetxt(fh, table, fmt=["%d", "%d"] + [_FMT] * 4)
