@@ -21,7 +21,8 @@ import numpy as np
 import pandas as pd
 
 from stickslip.analysis.effects import Epochs
-from stickslip.analysis.events import detect_slips, epoch_average
+from stickslip.analysis.epochs import epoch_average
+from stickslip.analysis.slips import detect_slips
 from stickslip.analysis.verdict import WindowSet, verdict_table
 from stickslip.measures.registry import COLUMNS
 

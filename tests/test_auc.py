@@ -6,7 +6,7 @@ import pytest
 from sklearn.metrics import roc_auc_score
 
 from stickslip.analysis.auc import roc_auc
-from stickslip.forecast.driver import _bootstrap
+from stickslip.forecast.evaluation import _bootstrap
 
 
 def test_hand_computed_auc_with_a_tie():

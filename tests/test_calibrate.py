@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip("distributed", reason='needs Dask: pip install "stickslip[dask]"')
 optuna = pytest.importorskip("optuna")
 
-from stickslip.analysis.events import detect_slips  # noqa: E402
+from stickslip.analysis.slips import detect_slips  # noqa: E402
 from stickslip.calibrate import (  # noqa: E402
     D_MAX,
     STATISTICS,
@@ -554,7 +554,7 @@ def test_confirm_pools_the_best_trials_over_more_seeds(reference, client, capsys
 
 
 def test_a_trial_run_records_its_relaxation(tmp_path, capsys):
-    from stickslip.analysis.events import SlipDetection
+    from stickslip.analysis.slips import SlipDetection
     from stickslip.calibrate.trial import run_trial_seed
 
     cfg = config.Config(**(TINY | {"relax_ratio": 1e-12, "relax_max_steps": 300}),

@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("distributed", reason='needs Dask: pip install "stickslip[dask]"')
 
-from stickslip.analysis.events import SlipDetection, detect_slips  # noqa: E402
+from stickslip.analysis.slips import SlipDetection, detect_slips  # noqa: E402
 from stickslip.measures.pipeline import measure_table  # noqa: E402
 from stickslip.model.config import Config  # noqa: E402
 from stickslip.model.errors import StickslipError  # noqa: E402

@@ -18,7 +18,8 @@ CONFIG = ROOT / "mkdocs.yml"
 
 # Modules the API reference must document, and a name each page must show.
 API_MODULES = (
-    "stickslip.analysis.events", "stickslip.analysis.verdict", "stickslip.analysis.effects",
+    "stickslip.analysis.slips", "stickslip.analysis.epochs",
+    "stickslip.analysis.verdict", "stickslip.analysis.effects",
     "stickslip.analysis.cycles", "stickslip.analysis.windows", "stickslip.present.verdict_text",
     "stickslip.measures.pipeline",
     "stickslip.measures.registry", "stickslip.measures.networks",
@@ -29,7 +30,7 @@ API_MODULES = (
     "stickslip.analysis.spring_block",
 )  # fmt: skip
 DOCUMENTED = {
-    "events": ("stickslip.analysis.events.detect_slips", "stickslip.analysis.events.epoch_average"),
+    "events": ("stickslip.analysis.slips.detect_slips", "stickslip.analysis.epochs.epoch_average"),
     "verdict": ("stickslip.analysis.verdict.verdict_table",
                 "stickslip.analysis.effects.window_effects",
                 "stickslip.present.verdict_text.markdown_table"),

@@ -292,7 +292,7 @@ def test_the_skin_is_a_run_option(tmp_path):
     recorded in production serve the other."""
     import pandas as pd
 
-    from stickslip.forecast.driver import strided_measures
+    from stickslip.forecast.measuring import strided_measures
 
     narrow, a = skin_runs(tmp_path, 0.05, None)
     wide, b = skin_runs(tmp_path, 0.3, None)

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from stickslip.analysis.events import epoch_average, pool_epochs
+from stickslip.analysis.epochs import epoch_average, pool_epochs
 from stickslip.analysis.runs import measure_windows, run_events, run_stats, with_derived
 from stickslip.analysis.verdict import AFTER_CLAIMS, CLAIMS, COLUMNS, VERDICTS
 from stickslip.cli import main

@@ -4,14 +4,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from stickslip.analysis.events import (
-    EVENT_COLUMNS,
-    SlipDetection,
-    detect_slips,
-    epoch_average,
-    epoch_derivative,
-    rise_summary,
-)
+from stickslip.analysis.epochs import epoch_average, epoch_derivative
+from stickslip.analysis.rise import rise_summary
+from stickslip.analysis.slips import EVENT_COLUMNS, SlipDetection, detect_slips
 
 DT = 0.2  # the paper's sampling, tau_c / 5
 BASE = 1e-5  # stick-phase v_x (bulk-compression drift)

@@ -7,25 +7,12 @@ import pandas as pd
 import pytest
 
 from measure_fixtures import lattice_cell
-from stickslip.analysis.events import detect_slips
-from stickslip.forecast.driver import (
-    FEATURE_SETS,
-    MIN_TEST_SLIPS,
-    SETS,
-    ForecastResult,
-    SetScore,
-    forecast_run,
-    forecast_runs,
-    forecast_table,
-    forecast_tables,
-    headline_lines,
-    pool,
-    realization_split,
-    slip_cycles,
-    split_leaks,
-    stick_labels,
-    time_split,
-)
+from stickslip.analysis.slips import detect_slips
+from stickslip.forecast.driver import forecast_run, forecast_runs, headline_lines
+from stickslip.forecast.evaluation import MIN_TEST_SLIPS, forecast_table, forecast_tables, pool
+from stickslip.forecast.labels import FEATURE_SETS, SETS, slip_cycles, stick_labels
+from stickslip.forecast.results import ForecastResult, SetScore
+from stickslip.forecast.splits import realization_split, split_leaks, time_split
 from stickslip.measures.pipeline import COLUMNS, measure_table
 from stickslip.measures.strided import rows_path
 from stickslip.model.config import Config
@@ -345,7 +332,7 @@ def test_too_few_test_slips_gives_no_number():
 
 
 def test_importance_uses_every_test_row_up_to_its_cap_then_a_fixed_subset():
-    from stickslip.forecast.driver import IMPORTANCE_ROWS, importance_rows
+    from stickslip.forecast.evaluation import IMPORTANCE_ROWS, importance_rows
 
     small = np.arange(5, 500)
     y_small = (small % 7 == 0).astype(int)

@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from stickslip.analysis.events import SlipDetection, detect_slips
 from stickslip.analysis.runs import measure_windows, run_stats, with_derived
+from stickslip.analysis.slips import SlipDetection, detect_slips
 from stickslip.analysis.windows import window_samples
 from stickslip.cli import main
 from stickslip.model.config import load_preset

@@ -7,7 +7,7 @@ import pytest
 
 from stickslip.backends import lammps as backend
 from stickslip.dem.system import System
-from stickslip.forecast.driver import strided_measures
+from stickslip.forecast.measuring import strided_measures
 from stickslip.info import describe
 from stickslip.model.config import Config, load, load_preset
 from stickslip.model.errors import StickslipError

@@ -65,7 +65,7 @@ def test_an_old_import_path_warns_and_serves_the_new_modules_names(old):
 
 @pytest.mark.parametrize("package", sorted(PACKAGED))
 def test_an_old_module_that_became_a_package_serves_its_names(package):
-    new = importlib.import_module(PACKAGED[package])
+    new = importlib.import_module(PACKAGED[package][0])
     name = next(n for n in dir(new) if not n.startswith("_") and callable(getattr(new, n)))
     with pytest.warns(DeprecationWarning, match=f"{package}.{name} moved"):
         value = getattr(importlib.import_module(package), name)

@@ -14,8 +14,8 @@ import pandas as pd
 import pytest
 from PIL import Image
 
-from stickslip.analysis.events import detect_slips
 from stickslip.analysis.run_analysis import ANIMATION_SPAN, MAX_ANIMATION_FRAMES, analyze_run
+from stickslip.analysis.slips import detect_slips
 from stickslip.cli import main
 from stickslip.measures.pipeline import COLUMNS, measure_table
 from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
@@ -334,12 +334,13 @@ def test_too_few_events_still_renders(run_file, tmp_path, n_slips):
 
 
 def test_forecast_section_is_embedded_when_present(run_file, tmp_path):
-    from stickslip.forecast.driver import ForecastResult, _too_few
+    from stickslip.forecast.evaluation import too_few
+    from stickslip.forecast.results import ForecastResult
 
     path, table_path = run_file
     out = tmp_path / "rep"
     (out / "forecast").mkdir(parents=True)
-    result = ForecastResult(_too_few((1.0, 2.0), 3, 6), n_events=3, figures={})
+    result = ForecastResult(too_few((1.0, 2.0), 3, 6), n_events=3, figures={})
     (out / "forecast" / "forecast.json").write_text(json.dumps(result.to_json()))
     page = report_run(path, out, table=table_path, progress=False)
     text = page.read_text()

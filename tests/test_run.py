@@ -15,7 +15,7 @@ import pytest
 
 from stickslip.cli import main
 from stickslip.dem.system import System
-from stickslip.forecast.driver import strided_measures
+from stickslip.forecast.measuring import strided_measures
 from stickslip.measures.strided import rows_path
 from stickslip.model.config import Config, apply_overrides, from_dict, load_preset
 from stickslip.model.errors import InstabilityError, StickslipError, StickslipWarning

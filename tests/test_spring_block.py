@@ -1,6 +1,6 @@
 """The spring-block estimate (stickslip.analysis.spring_block) against a block on a spring
 integrated with scipy: static/kinetic Coulomb friction regularised in v, driven at v_s,
-its slips found by stickslip.analysis.events.detect_slips."""
+its slips found by stickslip.analysis.slips.detect_slips."""
 
 import math
 
@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from scipy.integrate import solve_ivp
 
-from stickslip.analysis.events import EVENT_COLUMNS, SlipDetection, detect_slips
+from stickslip.analysis.slips import EVENT_COLUMNS, SlipDetection, detect_slips
 from stickslip.analysis.spring_block import (
     ARREST_CUT,
     arrest_summary,

@@ -14,7 +14,7 @@ from stickslip.analysis.effects import (
     hinge_grid,
     window_effects,
 )
-from stickslip.analysis.events import detect_slips
+from stickslip.analysis.slips import detect_slips
 from stickslip.analysis.verdict import (
     CLAIMS,
     MIN_EVENTS,

@@ -37,8 +37,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis.events import SlipDetection
 from stickslip.analysis.runs import run_events, run_measures
+from stickslip.analysis.slips import SlipDetection
 from stickslip.io.tables import import_table
 from stickslip.store import open_run
 

@@ -9,7 +9,7 @@ import argparse
 
 import numpy as np
 
-from stickslip.analysis.events import detect_slips
+from stickslip.analysis.slips import detect_slips
 from stickslip.present import plots
 from stickslip.store import open_run
 

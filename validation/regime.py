@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stickslip.analysis.events import detect_slips
+from stickslip.analysis.slips import detect_slips
 from stickslip.dem.system import System, contact_parameters
 from stickslip.model.config import apply_overrides, load_preset
 

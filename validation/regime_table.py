@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stickslip.analysis.events import detect_slips
+from stickslip.analysis.slips import detect_slips
 
 OUT = Path(__file__).parent / "out"
 

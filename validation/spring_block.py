@@ -2,7 +2,7 @@
 
     python validation/spring_block.py RUN.h5 [RUN.h5 ...] [--rows N] [--v-rough V]
 
-For each run: its slips (stickslip.analysis.events.wall_slips on the stored wall series, the
+For each run: its slips (stickslip.analysis.slips.wall_slips on the stored wall series, the
 paper's detection; --v-rough sets v*_f), each against the slip of a rigid wall of the
 run's top-wall mass on its spring k_s pulled at v_s (stickslip.analysis.spring_block; docs/
 calibration.md, "The spring-block estimate"): the spring-block's half period, the
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from stickslip.analysis.events import SlipDetection, wall_slips
+from stickslip.analysis.slips import SlipDetection, wall_slips
 from stickslip.analysis.spring_block import ARREST_CUT, arrest_summary, classify_slips
 from stickslip.model.config import from_dict
 from stickslip.model.frame import TOP

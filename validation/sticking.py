@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 from study_table import first_run  # this folder's (the script's folder is on sys.path)
 
-from stickslip.analysis.events import SlipDetection
+from stickslip.analysis.slips import SlipDetection
 from stickslip.store.reader import open_run
 
 

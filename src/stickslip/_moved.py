@@ -20,7 +20,7 @@ MOVED = {
     "stickslip.engine": "stickslip.model.engine",
     "stickslip.ensemble": "stickslip.orchestrate.ensemble",
     "stickslip.errors": "stickslip.model.errors",
-    "stickslip.events": "stickslip.analysis.events",
+    "stickslip.events": "stickslip.analysis.slips",  # and SPLIT's
     "stickslip.forecast_results": "stickslip.forecast.results",
     "stickslip.frame": "stickslip.model.frame",
     "stickslip.h5check": "stickslip.store.h5check",
@@ -34,10 +34,13 @@ MOVED = {
 # Old modules whose names are now in several: the first of MOVED, then these.
 SPLIT = {"stickslip.distributed": ("stickslip.orchestrate.sweep", "stickslip.calibrate.trial",
                                    "stickslip.present.plots"),
-         "stickslip.job": ("stickslip.orchestrate.stages",)}  # fmt: skip
+         "stickslip.job": ("stickslip.orchestrate.stages",),
+         "stickslip.events": ("stickslip.analysis.epochs", "stickslip.analysis.rise")}  # fmt: skip
 # Two old modules are packages now: their old names resolve through the package.
-PACKAGED = {"stickslip.analysis": "stickslip.analysis.runs",
-            "stickslip.forecast": "stickslip.forecast.driver"}  # fmt: skip
+PACKAGED = {"stickslip.analysis": ("stickslip.analysis.runs",),
+            "stickslip.forecast": tuple(f"stickslip.forecast.{m}" for m in (
+                "driver", "evaluation", "models", "splits", "features", "labels",
+                "measuring", "results"))}  # fmt: skip
 
 
 def warn(old: str, new: str) -> None:
@@ -47,18 +50,16 @@ def warn(old: str, new: str) -> None:
 
 def forwarder(package: str):
     """A package's module __getattr__ that serves the names of the module it replaced."""
-    new = PACKAGED[package]
+    places = PACKAGED[package]
 
     def __getattr__(name: str):
-        if name.startswith("__"):
-            raise AttributeError(name)
-        module = importlib.import_module(new)
-        try:
-            value = getattr(module, name)
-        except AttributeError:
-            raise AttributeError(f"module {package!r} has no attribute {name!r}") from None
-        warn(f"{package}.{name}", f"{new}.{name}")
-        return value
+        if not name.startswith("__"):
+            for place in places:
+                module = importlib.import_module(place)
+                if hasattr(module, name):
+                    warn(f"{package}.{name}", f"{place}.{name}")
+                    return getattr(module, name)
+        raise AttributeError(f"module {package!r} has no attribute {name!r}")
 
     return __getattr__
 

@@ -13,8 +13,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis.events import EpochStats, SlipEvents, epoch_derivative
+from stickslip.analysis.epochs import EpochStats, epoch_derivative
 from stickslip.analysis.runs import ranking, run_stats, run_verdict, table_rows, with_derived
+from stickslip.analysis.slips import SlipEvents
 from stickslip.measures.pipeline import frame_diagrams
 from stickslip.model.frame import Cell
 from stickslip.simulate.replay import frame_source

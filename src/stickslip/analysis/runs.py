@@ -16,13 +16,9 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from stickslip.analysis.events import (
-    SlipDetection,
-    SlipEvents,
-    epoch_average,
-    rise_summary,
-    wall_slips,
-)
+from stickslip.analysis.epochs import epoch_average
+from stickslip.analysis.rise import rise_summary
+from stickslip.analysis.slips import SlipDetection, SlipEvents, wall_slips
 from stickslip.analysis.windows import RunTables, control_times, pooled_verdict, window_samples
 from stickslip.measures import registry
 from stickslip.measures.pipeline import COLUMNS, MeasureAccumulator, measure_table, warm_up

@@ -98,7 +98,7 @@ def unloading_distance(peak_vx, k_s: float, mass: float) -> np.ndarray:
 
 def classify_slips(events_table: pd.DataFrame, k_s: float, mass: float, *, v_s: float = 0.0,
                    cut: float = ARREST_CUT) -> pd.DataFrame:  # fmt: skip
-    """Each slip of `events_table` (columns of stickslip.analysis.events.EVENT_COLUMNS; duration,
+    """Each slip of `events_table` (columns of stickslip.analysis.slips.EVENT_COLUMNS; duration,
     force_drop, x_advance, peak_vx used) against the spring-arrested slip of its drop:
     measured duration, peak_vx, x_advance; predicted duration_pred, peak_pred, travel_pred
     (`spring_slip` at v_s) and their ratios measured / predicted (duration_ratio,

@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis.events import SlipDetection, SlipEvents
 from stickslip.analysis.runs import TABLE_WALL_COLUMNS
+from stickslip.analysis.slips import SlipDetection, SlipEvents
 from stickslip.analysis.windows import RunTables, pooled_verdict
 from stickslip.model.errors import StickslipError
 

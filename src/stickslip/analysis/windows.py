@@ -22,7 +22,8 @@ import pandas as pd
 
 from stickslip.analysis.cycles import control_onsets, phase_epochs, windows_after, windows_before
 from stickslip.analysis.effects import Epochs
-from stickslip.analysis.events import SlipEvents, epoch_average
+from stickslip.analysis.epochs import epoch_average
+from stickslip.analysis.slips import SlipEvents
 from stickslip.analysis.verdict import WindowSet, verdict_table
 
 WINDOW = 20.0  # tau_c before each onset (Sec. 4.2: Delta t = -20 .. 0)
@@ -228,7 +229,7 @@ def phase_table(parts: list[dict[str, tuple]]) -> pd.DataFrame:
     """The cycle-phase curves pooled over the runs' cycles: index phase (0 -> 1, the bins'
     centres), columns <measure>_mean, <measure>_sem (over cycles) and n (cycles); empty
     when no run has strided rows."""
-    from stickslip.analysis.events import nan_mean_sem
+    from stickslip.analysis.epochs import nan_mean_sem
 
     got = [p["phase"][0] for p in parts if p.get("phase", (None,))[0] is not None]
     if not got:

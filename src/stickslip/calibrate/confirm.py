@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis.events import nan_mean_sem
+from stickslip.analysis.epochs import nan_mean_sem
 from stickslip.calibrate.objective import objective, statistics
 from stickslip.calibrate.spec import STATISTICS, Spec, SpecError, trial_config
 from stickslip.calibrate.study import JOURNAL, open_study, run_path, run_row, study_lock

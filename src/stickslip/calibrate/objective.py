@@ -1,6 +1,6 @@
 """Slip statistics of a trial and their distance to the targets (docs/calibration.md).
 
-The events are those of `stickslip.analysis.events.detect_slips` (the paper's rule of Sec. 3.1);
+The events are those of `stickslip.analysis.slips.detect_slips` (the paper's rule of Sec. 3.1);
 a trial's runs (one per seed) are pooled: every slip of every run counts once.
 Units: time tau_c, velocity d / tau_c, force m d / tau_c^2.
 """
@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from stickslip.analysis.events import SlipEvents
+from stickslip.analysis.slips import SlipEvents
 from stickslip.calibrate.spec import Target
 
 EVENT_FIELDS = ("peak_vx", "force_drop", "duration", "y_jump")

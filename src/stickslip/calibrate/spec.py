@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from stickslip.analysis.events import SlipDetection
+from stickslip.analysis.slips import SlipDetection
 from stickslip.model.config import Config, from_dict, physics, read_study_file, stable_dt
 from stickslip.model.config import load as load_config
 from stickslip.model.errors import ConfigError, StickslipError

@@ -5,8 +5,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from stickslip.analysis.events import SlipDetection
 from stickslip.analysis.runs import relaxation_steps, run_events
+from stickslip.analysis.slips import SlipDetection
 from stickslip.calibrate.objective import run_record
 from stickslip.calibrate.spec import counted_time
 from stickslip.model.config import Config

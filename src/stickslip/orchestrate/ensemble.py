@@ -32,8 +32,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis.events import EpochStats, SlipEvents, pool_epochs
+from stickslip.analysis.epochs import EpochStats, pool_epochs
 from stickslip.analysis.runs import run_events
+from stickslip.analysis.slips import SlipEvents
 from stickslip.model.config import Config, from_dict, same_physics
 from stickslip.model.errors import StickslipError, one_line_warnings
 from stickslip.orchestrate.dask import dask_client, gather_tasks

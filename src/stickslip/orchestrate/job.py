@@ -21,7 +21,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis.events import SlipEvents
 from stickslip.analysis.runs import (
     control_measures,
     measure_windows,
@@ -31,6 +30,7 @@ from stickslip.analysis.runs import (
     strided_rows,
     window_samples,
 )
+from stickslip.analysis.slips import SlipEvents
 from stickslip.dem.threads import usable_cores
 from stickslip.model.config import Config
 from stickslip.orchestrate.stages import (

@@ -16,13 +16,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis.events import SlipEvents
 from stickslip.analysis.runs import (
     control_measures,
     measure_windows,
     run_control_times,
     run_spacing,
 )
+from stickslip.analysis.slips import SlipEvents
 from stickslip.analysis.windows import window_samples
 from stickslip.measures.pipeline import COLUMNS
 from stickslip.model.config import Config, from_dict, same_physics
@@ -135,7 +135,7 @@ def forecast_measures(run_path: Path, path: Path, stride: int = FORECAST_STRIDE,
                       progress: bool = False) -> pd.DataFrame:  # fmt: skip
     """The forecast's strided measure table of a run (stickslip.forecast.driver.strided_measures),
     cached like `window_measures`."""
-    from stickslip.forecast.driver import strided_measures
+    from stickslip.forecast.measuring import strided_measures
 
     def compute():
         return strided_measures(run_path, stride, progress=progress)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis.events import SlipDetection, SlipEvents, wall_slips
+from stickslip.analysis.slips import SlipDetection, SlipEvents, wall_slips
 from stickslip.model.config import Config, from_dict, read_study_file
 from stickslip.model.config import load as load_config
 from stickslip.model.errors import StickslipError, one_line_warnings

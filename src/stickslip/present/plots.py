@@ -320,7 +320,7 @@ def forecast_figures(result: ForecastResult, out: Path, names: dict[str, str] | 
     if names is None:
         names = FORECAST_FIGURES
     if baselines is None:
-        from stickslip.forecast.driver import BASELINES as baselines
+        from stickslip.forecast.labels import BASELINES as baselines
     split = result.primary
     hs = [h for h, r in split.horizons.items() if r.roc is not None]
     if not hs:

@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis.events import SlipEvents
 from stickslip.analysis.run_analysis import (
     ANIMATION_SPAN,
     Featured,
@@ -25,8 +24,11 @@ from stickslip.analysis.run_analysis import (
     network_rows,
 )
 from stickslip.analysis.runs import MIN_MEAN_EVENTS
+from stickslip.analysis.slips import SlipEvents
 from stickslip.analysis.windows import WINDOW
-from stickslip.forecast.driver import BASELINES, MIN_TEST_SLIPS, SETS, with_interval
+from stickslip.forecast.driver import with_interval
+from stickslip.forecast.evaluation import MIN_TEST_SLIPS
+from stickslip.forecast.labels import BASELINES, SETS
 from stickslip.forecast.results import ForecastResult, SetScore, SplitResult
 from stickslip.measures import registry
 from stickslip.present import plots
