@@ -18,9 +18,7 @@ docs/file-format.md. In short::
 How the writer buffers and flushes, and what a reader sees while it writes: `writer`.
 """
 
-from stickslip.store.reader import Run, WallSeries, open_run
-from stickslip.store.repair import salvage
-from stickslip.store.schema import (
+from stickslip.store.layout import (
     COMPRESSIONS,
     CONTACT_DTYPES,
     FORMAT,
@@ -35,6 +33,8 @@ from stickslip.store.schema import (
     RunFileError,
     UnreadableRunError,
 )
+from stickslip.store.reader import Run, WallSeries, open_run
+from stickslip.store.repair import salvage
 from stickslip.store.writer import RunWriter
 
 __all__ = [

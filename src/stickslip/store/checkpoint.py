@@ -67,7 +67,7 @@ def load_checkpoint(path) -> tuple[dict[str, np.ndarray], dict]:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {name: npz[name] for name in npz.files}
     except Exception as exc:  # a damaged zip or .npy header fails in many ways
-        raise CheckpointError(f"{path}: not a readable checkpoint ({_reason(exc)})") from exc
+        raise CheckpointError(f"{path}: not a readable checkpoint ({error_reason(exc)})") from exc
     if META_KEY not in arrays:
         raise CheckpointError(f"{path}: not a stickslip checkpoint (no {META_KEY!r} entry)")
     try:
@@ -80,7 +80,7 @@ def load_checkpoint(path) -> tuple[dict[str, np.ndarray], dict]:
     return arrays, meta
 
 
-def _reason(exc: Exception) -> str:
+def error_reason(exc: Exception) -> str:
     """The first line of an error's message, or its type."""
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__

@@ -17,42 +17,35 @@ from stickslip.store.h5check import (
     Superblock,
     header_reads_finish,
 )
-from stickslip.store.schema import (
-    _CELL,
-    _ENDLESS,
-    _HDF5_ERRORS,
-    _RETRY_PAUSES,
+from stickslip.store.integrity import (
+    ENDLESS,
+    HDF5_ERRORS,
+    RETRY_PAUSES,
+    checked_superblock,
+    damage_as_error,
+    error_reason,
+    heap_is_free,
+    intact_counts,
+    intact_rows,
+    open_for_read,
+    readable_summary,
+    recorded_totals,
+    stored_counts,
+    stored_within,
+)
+from stickslip.store.layout import (
+    CELL_DATASETS,
     CONTACT_DTYPES,
-    PHASE_DTYPE,
     WALL_COLUMNS,
     WALL_FIELDS,
     DamagedRunError,
     RunFileError,
     UnreadableRunError,
-    _append,
-    _check_format,
-    _check_shapes,
-    _compression,
-    _copy_rows,
-    _counts,
-    _create_series,
-    _damage,
-    _datasets,
-    _heap_free,
-    _intact_counts,
-    _intact_rows,
-    _open_for_read,
-    _python_value,
-    _readable,
-    _reason,
-    _rows,
-    _seal_text,
-    _stored_within,
-    _superblock,
-    _text,
-    _text_crc,
-    _totals,
-    _write_header,
+    check_format,
+    check_shapes,
+    datasets_of,
+    python_value,
+    text_crc,
 )
 
 # ----------------------------------------------------------------------------- reader
@@ -112,17 +105,17 @@ class Run:
     def __init__(self, path, *, salvage: bool = False):
         self.path = Path(path)
         self.salvage = salvage
-        block = _superblock(self.path)
-        for pause in _RETRY_PAUSES if block.open_for_writing else ():
+        block = checked_superblock(self.path)
+        for pause in RETRY_PAUSES if block.open_for_writing else ():
             try:
                 return self._open(block)
             except DamagedRunError:  # or caught a live writer's metadata half written
                 time.sleep(pause)
-                block = _superblock(self.path)
+                block = checked_superblock(self.path)
         self._open(block)
 
     def _open(self, block: Superblock) -> None:
-        self._h5 = _open_for_read(self.path, block)
+        self._h5 = open_for_read(self.path, block)
         try:
             self._check(block)
         except BaseException:
@@ -133,40 +126,39 @@ class Run:
         self._size = block.size
         problem = f"cut short at {block.size:,} of {block.eof:,} bytes" if block.cut_short else ""
         try:
-            if not _heap_free(self._h5) and not header_reads_finish(
+            if not heap_is_free(self._h5) and not header_reads_finish(
                 self.path, swmr=self._h5.swmr_mode
             ):
-                raise OSError(_ENDLESS)
-            _check_format(self._h5, self.path)
-            _check_shapes(self._h5, self.path)
-            self._ds = _datasets(self._h5)
+                raise OSError(ENDLESS)
+            check_format(self._h5, self.path)
+            check_shapes(self._h5, self.path)
+            self._ds = datasets_of(self._h5)
             self._read_header()
-        except (*_HDF5_ERRORS, RunFileError) as exc:
+        except (*HDF5_ERRORS, RunFileError) as exc:
             if isinstance(exc, RunFileError) and not problem:
                 raise
-            problem = problem or f"damaged ({_reason(exc)})"
+            problem = problem or f"damaged ({error_reason(exc)})"
             raise UnreadableRunError(f"{self.path}: {problem}; nothing can be read") from exc
         self.wall = WallSeries(self)
         if problem and not self.salvage:
-            intact = _intact_counts(self._h5, block.size, verify=False)
+            intact = intact_counts(self._h5, block.size, verify=False)
             kind = DamagedRunError if any(intact) else UnreadableRunError
-            raise kind(
-                f"{self.path}: {problem}; {_readable(self.path, intact, _totals(self._h5))}"
-            )
+            summary = readable_summary(self.path, intact, recorded_totals(self._h5))
+            raise kind(f"{self.path}: {problem}; {summary}")
         self._count()
 
     def _read_header(self) -> None:
         par, cell = self._h5["parameters"], self._h5["cell"]
-        self.seed = int(_python_value(par.attrs["seed"]))
-        self.created = _python_value(par.attrs["created"])
+        self.seed = int(python_value(par.attrs["seed"]))
+        self.created = python_value(par.attrs["created"])
         self.frame_every = int(par.attrs["frame_every"])
         self.config_toml = par["config_toml"].asstr()[()]
-        self.config = {k: _python_value(v) for k, v in par["config"].attrs.items()}
-        self.versions = {k: _python_value(v) for k, v in par["versions"].attrs.items()}
-        if "text_crc32" in par.attrs and int(par.attrs["text_crc32"]) != _text_crc(self._h5):
+        self.config = {k: python_value(v) for k, v in par["config"].attrs.items()}
+        self.versions = {k: python_value(v) for k, v in par["versions"].attrs.items()}
+        if "text_crc32" in par.attrs and int(par.attrs["text_crc32"]) != text_crc(self._h5):
             raise OSError("the config and versions text does not match its checksum")
-        for name in _CELL:
-            if not _stored_within(self._h5[name], 0, self._size):
+        for name in CELL_DATASETS:
+            if not stored_within(self._h5[name], 0, self._size):
                 raise OSError(f"{name} lies past the end of the file")
         self.cell = Cell(
             radii=cell["radii"][()],
@@ -178,27 +170,27 @@ class Run:
     def _count(self) -> None:
         """Set n_samples, n_frames (salvage: the intact ones) and the snapshot count."""
         if self.salvage:
-            self.n_samples, self.n_frames = _intact_counts(self._h5, self._size, verify=True)
-            self._lost = (self.n_samples, self.n_frames) != _totals(self._h5)
+            self.n_samples, self.n_frames = intact_counts(self._h5, self._size, verify=True)
+            self._lost = (self.n_samples, self.n_frames) != recorded_totals(self._h5)
         else:
-            counts = self._read("the sample and frame counts", lambda: _counts(self._ds))
+            counts = self._read("the sample and frame counts", lambda: stored_counts(self._ds))
             self.n_samples, self.n_frames = counts
             self._lost = False
         self._n_snapshots = self._count_snapshots()
 
     def _read(self, what: str, read):
         """``read()``, its HDF5 errors raised as `DamagedRunError` naming ``what``."""
-        with _damage(self.path, f"cannot read {what}; stickslip salvage {self.path} "
+        with damage_as_error(self.path, f"cannot read {what}; stickslip salvage {self.path} "
                      "-o OUT.h5 copies what is intact"):  # fmt: skip
             return self._retry(read)
 
     def _retry(self, read):
         """``read()``, tried again a few times in a file a writer has open (a chunk read
         while the writer rewrites it fails its checksum)."""
-        for pause in _RETRY_PAUSES if self._h5.swmr_mode else ():
+        for pause in RETRY_PAUSES if self._h5.swmr_mode else ():
             try:
                 return read()
-            except _HDF5_ERRORS:
+            except HDF5_ERRORS:
                 time.sleep(pause)
         return read()
 
@@ -241,7 +233,7 @@ class Run:
             self._read("the snapshot index", lambda: [snaps[n].refresh() for n in snaps])
         if not self.salvage:
             return min(snaps["sample"].shape[0], snaps["offsets"].shape[0] - 1)
-        rows = {n: _intact_rows(snaps, n, self._size, True) for n in ("sample", "offsets", "bytes")}
+        rows = {n: intact_rows(snaps, n, self._size, True) for n in ("sample", "offsets", "bytes")}
         n = min(rows["sample"], rows["offsets"] - 1)
         if n <= 0:
             return 0
@@ -293,7 +285,7 @@ class Run:
         else:
             try:
                 arrays = self._retry(lambda: self._read_arrays(a, b))
-            except _HDF5_ERRORS:
+            except HDF5_ERRORS:
                 for k in range(a, b):
                     yield from self._read_block(k, k + 1)
                 return
@@ -311,30 +303,19 @@ class Run:
         walls = {f: ds[f"wall/{f}"][lo:hi] for f in WALL_FIELDS}
         return offsets, flat, per, walls, lo
 
-    def _copy_into(self, h5: h5py.File) -> None:
-        """Write this run's header and its samples, frames and snapshots into ``h5``."""
-        _write_header(h5, self.cell, self.config_toml, self.config, self.seed,
-                      self.frame_every, self.versions.get("engine"))  # fmt: skip
-        h5["parameters"].attrs["created"] = _text(self.created)
-        versions = h5["parameters/versions"].attrs
-        for key in list(versions):
-            del versions[key]
-        versions.update({k: _text(str(v)) for k, v in self.versions.items()})
-        _seal_text(h5)
-        _create_series(h5, len(self.cell.radii), _compression(self._ds))
-        n_contacts = int(self._ds["contacts/offsets"][self.n_frames])
-        out = _datasets(h5)
-        for name, ds in self._ds.items():
-            _copy_rows(ds, out[name], _rows(name, self.n_samples, self.n_frames, n_contacts))
-        phases = np.array([(p["name"].encode(), p["first_step"], p["last_step"])
-                           for p in self.phases], PHASE_DTYPE)  # fmt: skip
-        _append(h5["parameters/phases"], 0, phases)
-        n = self._n_snapshots
-        if n:
-            snaps, out = self._h5["snapshots"], h5["snapshots"]
-            _copy_rows(snaps["sample"], out["sample"], n)
-            _copy_rows(snaps["offsets"], out["offsets"], n + 1)
-            _copy_rows(snaps["bytes"], out["bytes"], int(snaps["offsets"][n]))
+    @property
+    def datasets(self) -> dict[str, h5py.Dataset]:
+        """The time series' datasets, keyed by layout.dataset_key (read within the counts)."""
+        return self._ds
+
+    @property
+    def snapshot_datasets(self) -> h5py.Group | None:
+        """The snapshots' group (`n_snapshots` of them intact), or None without one."""
+        return self._h5["snapshots"] if self._n_snapshots else None
+
+    @property
+    def n_snapshots(self) -> int:
+        return self._n_snapshots
 
     def close(self) -> None:
         self._h5.close()

@@ -15,44 +15,53 @@ from stickslip.store.h5check import (
     header_reads_finish,
     open_file,
 )
-from stickslip.store.reader import open_run
-from stickslip.store.schema import (
-    _ENDLESS,
-    _SERIES,
-    _WRITE_CACHE,
+from stickslip.store.integrity import (
+    ENDLESS,
+    checked_superblock,
+    damage_as_error,
+    error_reason,
+    heap_is_free,
+    open_for_read,
+    stored_counts,
+)
+from stickslip.store.layout import (
     LIBVER,
+    PHASE_DTYPE,
+    SERIES,
+    WRITE_CACHE,
     DamagedRunError,
     RunFileError,
-    _append,
-    _counts,
-    _damage,
-    _datasets,
-    _heap_free,
-    _open_for_read,
-    _reason,
-    _rows,
-    _superblock,
+    append_rows,
+    compression_of,
+    copy_rows,
+    create_series,
+    dataset_rows,
+    datasets_of,
+    seal_text,
+    text_array,
+    write_header,
 )
+from stickslip.store.reader import Run, open_run
 
 
-def _open_for_append(path: Path) -> h5py.File:
-    block = _superblock(path)
+def open_for_append(path: Path) -> h5py.File:
+    block = checked_superblock(path)
     if block.cut_short:
         raise DamagedRunError(
             f"{path}: cut short at {block.size:,} of {block.eof:,} bytes; cannot resume "
             "(stickslip salvage copies what is intact)"
         )
-    with _open_for_read(path, block) as h5, _damage(path, "cannot resume"):
-        swmr, heap_free = h5.swmr_mode, _heap_free(h5)
+    with open_for_read(path, block) as h5, damage_as_error(path, "cannot resume"):
+        swmr, heap_free = h5.swmr_mode, heap_is_free(h5)
     if not heap_free and not header_reads_finish(path, swmr=swmr):
-        raise DamagedRunError(f"{path}: damaged ({_ENDLESS}); cannot resume")
+        raise DamagedRunError(f"{path}: damaged ({ENDLESS}); cannot resume")
     try:
-        return h5py.File(path, "r+", libver=LIBVER, **_WRITE_CACHE)
+        return h5py.File(path, "r+", libver=LIBVER, **WRITE_CACHE)
     except OSError as exc:
         if "h5clear" not in str(exc):
-            raise RunFileError(f"{path}: cannot open for writing ({_reason(exc)})") from exc
+            raise RunFileError(f"{path}: cannot open for writing ({error_reason(exc)})") from exc
     _rebuild(path)
-    return h5py.File(path, "r+", libver=LIBVER, **_WRITE_CACHE)
+    return h5py.File(path, "r+", libver=LIBVER, **WRITE_CACHE)
 
 
 def _rebuild(path: Path) -> None:
@@ -75,7 +84,7 @@ TAIL = "file:"  # checkpoint entries that keep the run file's last, partly fille
 def _growing(h5) -> list[str]:
     """The datasets that appending grows: the series, the snapshots and the phases."""
     snapshots = [f"snapshots/{name}" for name in ("sample", "offsets", "bytes")]
-    return [*_SERIES, *(snapshots if "snapshots" in h5 else ()), "parameters/phases"]
+    return [*SERIES, *(snapshots if "snapshots" in h5 else ()), "parameters/phases"]
 
 
 def chunk_tail(h5) -> dict[str, np.ndarray]:
@@ -84,7 +93,7 @@ def chunk_tail(h5) -> dict[str, np.ndarray]:
 
     Appending rewrites that chunk in place (rows already there included), so a writer
     killed in mid-write can leave it failing its checksum: a checkpoint keeps this copy
-    (at most one chunk, 256 KiB, a dataset) and `_restore_tail` writes it back."""
+    (at most one chunk, 256 KiB, a dataset) and `restore_tail` writes it back."""
     tail = {}
     for name in _growing(h5):
         ds = h5[name]
@@ -98,7 +107,7 @@ def chunk_tail(h5) -> dict[str, np.ndarray]:
     return tail
 
 
-def _restore_tail(h5, path, arrays) -> None:
+def restore_tail(h5, path, arrays) -> None:
     """Write back the chunks a checkpoint kept (`chunk_tail`; other ``arrays`` are
     ignored). Each dataset is first cut to its kept chunk's first row, which drops that
     chunk unread, whatever a killed writer left of it."""
@@ -111,12 +120,12 @@ def _restore_tail(h5, path, arrays) -> None:
             raise RunFileError(f"{path}: {name} holds {ds.shape[0]} rows, fewer than the "
                                f"{start + len(rows)} its checkpoint vouches for")  # fmt: skip
         ds.resize(start, axis=0)
-        _append(ds, start, rows)
+        append_rows(ds, start, rows)
 
 
-def _truncate(h5, path, n_samples: int, n_frames: int, n_phases: int | None) -> None:
-    ds = _datasets(h5)
-    have_samples, have_frames = _counts(ds)
+def truncate_to(h5, path, n_samples: int, n_frames: int, n_phases: int | None) -> None:
+    ds = datasets_of(h5)
+    have_samples, have_frames = stored_counts(ds)
     if n_samples > have_samples or n_frames > have_frames:
         raise RunFileError(
             f"{path}: holds {have_samples} samples and {have_frames} frames, "
@@ -126,7 +135,7 @@ def _truncate(h5, path, n_samples: int, n_frames: int, n_phases: int | None) -> 
         raise RunFileError(f"{path}: frame {n_frames - 1} belongs to a sample past {n_samples}")
     n_contacts = int(ds["contacts/offsets"][n_frames])
     for name, d in ds.items():
-        d.resize(_rows(name, n_samples, n_frames, n_contacts), axis=0)
+        d.resize(dataset_rows(name, n_samples, n_frames, n_contacts), axis=0)
     if n_phases is not None:
         h5["parameters/phases"].resize(min(n_phases, h5["parameters/phases"].shape[0]), axis=0)
     if "snapshots" in h5:
@@ -151,9 +160,36 @@ def salvage(src, dst, *, overwrite: bool = False) -> tuple[int, int]:
     with open_run(src, salvage=True) as run:
         try:
             with h5py.File(tmp, "w", libver=LIBVER) as h5:
-                run._copy_into(h5)
+                copy_run(run, h5)
             atomic_replace(tmp, dst)
         except BaseException:
             tmp.unlink(missing_ok=True)
             raise
         return run.n_samples, run.n_frames
+
+
+def copy_run(run: Run, h5: h5py.File) -> None:
+    """Write an open run's header and its (intact) samples, frames and snapshots into ``h5``."""
+    write_header(h5, run.cell, run.config_toml, run.config, run.seed,
+                  run.frame_every, run.versions.get("engine"))  # fmt: skip
+    h5["parameters"].attrs["created"] = text_array(run.created)
+    versions = h5["parameters/versions"].attrs
+    for key in list(versions):
+        del versions[key]
+    versions.update({k: text_array(str(v)) for k, v in run.versions.items()})
+    seal_text(h5)
+    create_series(h5, len(run.cell.radii), compression_of(run.datasets))
+    n_contacts = int(run.datasets["contacts/offsets"][run.n_frames])
+    out = datasets_of(h5)
+    for name, ds in run.datasets.items():
+        copy_rows(ds, out[name], dataset_rows(name, run.n_samples, run.n_frames, n_contacts))
+    phases = np.array([(p["name"].encode(), p["first_step"], p["last_step"])
+                       for p in run.phases], PHASE_DTYPE)  # fmt: skip
+    append_rows(h5["parameters/phases"], 0, phases)
+    n = run.n_snapshots
+    if n:
+        snaps, out = run.snapshot_datasets, h5["snapshots"]
+        copy_rows(snaps["sample"], out["sample"], n)
+        copy_rows(snaps["offsets"], out["offsets"], n + 1)
+        copy_rows(snaps["bytes"], out["bytes"], int(snaps["offsets"][n]))
+

@@ -21,25 +21,23 @@ import numpy as np
 
 from stickslip.dem import record
 from stickslip.model.frame import Cell, Frame, Wall
-from stickslip.store.repair import _open_for_append, _restore_tail, _truncate, chunk_tail
-from stickslip.store.schema import (
-    _WRITE_CACHE,
+from stickslip.store.integrity import damage_as_error, error_reason, stored_counts
+from stickslip.store.layout import (
     COMPRESSIONS,
     CONTACT_DTYPES,
     LIBVER,
     PHASE_DTYPE,
     WALL_COLUMNS,
     WALL_FIELDS,
+    WRITE_CACHE,
     RunFileError,
-    _append,
-    _check_format,
-    _counts,
-    _create_series,
-    _damage,
-    _datasets,
-    _reason,
-    _write_header,
+    append_rows,
+    check_format,
+    create_series,
+    datasets_of,
+    write_header,
 )
+from stickslip.store.repair import chunk_tail, open_for_append, restore_tail, truncate_to
 
 # ----------------------------------------------------------------------------- writer
 
@@ -152,12 +150,12 @@ class RunWriter:
         if block_frames < 1 or block_samples < 1:
             raise ValueError("block_frames and block_samples must be at least 1")
         self._h5 = h5
-        self._ds = _datasets(h5)
+        self._ds = datasets_of(h5)
         self._phases_ds = h5["parameters/phases"]
         self._n = h5["cell/radii"].shape[0]
         self.frame_every = int(h5["parameters"].attrs["frame_every"])
         self._phases = [tuple(row) for row in self._phases_ds[()].tolist()]
-        self._file_samples, self._file_frames = _counts(self._ds)
+        self._file_samples, self._file_frames = stored_counts(self._ds)
         self._file_contacts = int(self._ds["contacts/offsets"][self._file_frames])
         self.n_samples, self.n_frames = self._file_samples, self._file_frames
         self._last_step = int(self._ds["wall/step"][-1]) if self.n_samples else None
@@ -203,12 +201,12 @@ class RunWriter:
         if path.exists() and not overwrite:
             raise RunFileError(f"{path}: already exists (resume it, or overwrite explicitly)")
         try:
-            h5 = h5py.File(path, "w", libver=LIBVER, **_WRITE_CACHE)
+            h5 = h5py.File(path, "w", libver=LIBVER, **WRITE_CACHE)
         except OSError as exc:
-            raise RunFileError(f"{path}: cannot create ({_reason(exc)})") from exc
+            raise RunFileError(f"{path}: cannot create ({error_reason(exc)})") from exc
         try:
-            _write_header(h5, cell, config_toml, config_flat, seed, frame_every, engine)
-            _create_series(h5, len(cell.radii), compression, checksums)
+            write_header(h5, cell, config_toml, config_flat, seed, frame_every, engine)
+            create_series(h5, len(cell.radii), compression, checksums)
             return cls(h5, **options)
         except BaseException:
             h5.close()
@@ -235,13 +233,13 @@ class RunWriter:
         rebuilt by a copy (HDF5 refuses to reopen it in place).
         """
         path = Path(path)
-        h5 = _open_for_append(path)
+        h5 = open_for_append(path)
         try:
-            with _damage(path, "cannot resume"):
-                _check_format(h5, path)
+            with damage_as_error(path, "cannot resume"):
+                check_format(h5, path)
                 if tail is not None:
-                    _restore_tail(h5, path, tail)
-                _truncate(h5, path, n_samples, n_frames, n_phases)
+                    restore_tail(h5, path, tail)
+                truncate_to(h5, path, n_samples, n_frames, n_phases)
                 return cls(h5, **options)
         except BaseException:
             h5.close()
@@ -397,9 +395,9 @@ class RunWriter:
     def _write_block(self, block: _Block) -> None:
         ds = self._ds
         if block.ns:
-            _append(ds["wall/step"], self._file_samples, block.wall_step[: block.ns])
+            append_rows(ds["wall/step"], self._file_samples, block.wall_step[: block.ns])
             for row, name in enumerate(WALL_COLUMNS[1:]):
-                _append(ds[f"wall/{name}"], self._file_samples, block.wall[row, : block.ns])
+                append_rows(ds[f"wall/{name}"], self._file_samples, block.wall[row, : block.ns])
             self._file_samples += block.ns
         if block.nf:
             self._write_frames(block)
@@ -410,12 +408,12 @@ class RunWriter:
         """Append frames: contacts first, the offsets and steps that index them last."""
         ds, nf, f0 = self._ds, block.nf, self._file_frames
         for name, buf in block.contacts.items():
-            _append(ds[f"contacts/{name}"], self._file_contacts, buf[: block.nc])
+            append_rows(ds[f"contacts/{name}"], self._file_contacts, buf[: block.nc])
         for name in ("position", "velocity", "omega", "time", "sample"):
-            _append(ds[f"frames/{name}"], f0, getattr(block, name)[:nf])
+            append_rows(ds[f"frames/{name}"], f0, getattr(block, name)[:nf])
         offsets = self._file_contacts + np.cumsum(block.n_contacts[:nf])
-        _append(ds["contacts/offsets"], f0 + 1, offsets)
-        _append(ds["frames/step"], f0, block.step[:nf])
+        append_rows(ds["contacts/offsets"], f0 + 1, offsets)
+        append_rows(ds["frames/step"], f0, block.step[:nf])
         self._file_frames += nf
         self._file_contacts += block.nc
 
@@ -424,9 +422,9 @@ class RunWriter:
         snaps = self._h5["snapshots"]
         n = snaps["sample"].shape[0]
         end = int(snaps["offsets"][n])
-        _append(snaps["bytes"], end, blob)
-        _append(snaps["offsets"], n + 1, np.array([end + len(blob)], np.int64))
-        _append(snaps["sample"], n, np.array([sample], np.int64))
+        append_rows(snaps["bytes"], end, blob)
+        append_rows(snaps["offsets"], n + 1, np.array([end + len(blob)], np.int64))
+        append_rows(snaps["sample"], n, np.array([sample], np.int64))
         self._h5.flush()
 
     def _write_phases(self, rows: np.ndarray) -> None:

@@ -1,18 +1,15 @@
 """The run file's layout: format constants, units, errors, dataset creation and the
-header, and the checks that say how much of a file is intact (docs/file-format.md).
+header (docs/file-format.md). How much of a file is intact: stickslip.store.integrity.
 """
 
 from __future__ import annotations
 
 import math
 import platform
-import re
 import zlib
 from collections.abc import Mapping
-from contextlib import contextmanager
 from datetime import UTC, datetime
 from importlib import metadata
-from pathlib import Path
 
 import h5py
 import numpy as np
@@ -20,13 +17,6 @@ import numpy as np
 from stickslip import __version__
 from stickslip.model.errors import StickslipError
 from stickslip.model.frame import Cell
-from stickslip.store.h5check import (
-    HDF5FileError,
-    Superblock,
-    bounded_retries,
-    open_file,
-    read_superblock,
-)
 
 FORMAT = "stickslip-run"
 FORMAT_VERSION = 2  # 2: text as fixed-length strings, Fletcher-32 checksums, text_crc32
@@ -60,8 +50,8 @@ UNITS = {
     "masses": "m",
 }
 _CHUNK_BYTES = 1 << 18  # target chunk size, 256 KiB
-_READ_CACHE = {"rdcc_nbytes": 32 << 20, "rdcc_nslots": 10007}
-_WRITE_CACHE = {"rdcc_nbytes": 0}  # whole-chunk writes go straight to the file
+READ_CACHE = {"rdcc_nbytes": 32 << 20, "rdcc_nslots": 10007}
+WRITE_CACHE = {"rdcc_nbytes": 0}  # whole-chunk writes go straight to the file
 
 
 class RunFileError(StickslipError, ValueError):
@@ -125,11 +115,11 @@ def _series(group, name: str, dtype, row_shape=(), compression="light", checksum
         dcpl=_filters((rows, *row_shape), name, compression, checksums),
     )
     if name in UNITS:
-        ds.attrs["unit"] = _text(UNITS[name])
+        ds.attrs["unit"] = text_array(UNITS[name])
     return ds
 
 
-def _text(value) -> np.ndarray:
+def text_array(value) -> np.ndarray:
     """A str (or a list of them) as fixed-length UTF-8: kept in its object header, which
     HDF5 checksums, not in HDF5's global heap, which it does not (and whose damage can
     send HDF5 into an endless loop)."""
@@ -141,18 +131,18 @@ def _text(value) -> np.ndarray:
 def _attr_value(value):
     """A config value as something h5py stores as an attribute."""
     if isinstance(value, str):
-        return _text(value)
+        return text_array(value)
     if isinstance(value, list | tuple) and any(isinstance(v, str) for v in value):
-        return _text([str(v) for v in value])
+        return text_array([str(v) for v in value])
     return np.asarray(value)
 
 
-def _python_value(value):
+def python_value(value):
     """An attribute value as plain Python (str, int, float, bool or list)."""
     if isinstance(value, bytes):
         return value.decode()
     if isinstance(value, np.ndarray):
-        return [_python_value(v) for v in value.tolist()]
+        return [python_value(v) for v in value.tolist()]
     if isinstance(value, np.generic):
         return value.item()
     return value
@@ -172,24 +162,24 @@ def _versions(engine: str | None = None) -> dict[str, str]:
     return versions
 
 
-def _write_header(h5, cell: Cell, config_toml, config_flat, seed, frame_every, engine) -> None:
-    h5.attrs["format"] = _text(FORMAT)
+def write_header(h5, cell: Cell, config_toml, config_flat, seed, frame_every, engine) -> None:
+    h5.attrs["format"] = text_array(FORMAT)
     h5.attrs["format_version"] = FORMAT_VERSION
     par = h5.create_group("parameters")
-    par.attrs["seed"] = np.int64(seed) if -(2**63) <= seed < 2**63 else _text(str(seed))
-    par.attrs["created"] = _text(datetime.now(UTC).isoformat(timespec="seconds"))
+    par.attrs["seed"] = np.int64(seed) if -(2**63) <= seed < 2**63 else text_array(str(seed))
+    par.attrs["created"] = text_array(datetime.now(UTC).isoformat(timespec="seconds"))
     par.attrs["frame_every"] = np.int64(frame_every)
-    par.create_dataset("config_toml", data=_text(config_toml))
+    par.create_dataset("config_toml", data=text_array(config_toml))
     cfg = par.create_group("config")
     for key, value in config_flat.items():
         cfg.attrs[key] = _attr_value(value)
     ver = par.create_group("versions")
     for key, value in _versions(engine).items():
-        ver.attrs[key] = _text(value)
+        ver.attrs[key] = text_array(value)
     par.create_dataset("phases", (0,), PHASE_DTYPE, maxshape=(None,), chunks=(64,),
                        fletcher32=True)  # fmt: skip
     _write_cell(h5.create_group("cell"), cell)
-    _seal_text(h5)
+    seal_text(h5)
 
 
 def _write_cell(group, cell: Cell) -> None:
@@ -197,40 +187,12 @@ def _write_cell(group, cell: Cell) -> None:
         data = np.asarray(getattr(cell, name), dtype=dtype)
         ds = group.create_dataset(name, data=data, chunks=data.shape, fletcher32=True)
         if name in UNITS:
-            ds.attrs["unit"] = _text(UNITS[name])
+            ds.attrs["unit"] = text_array(UNITS[name])
     for name in ("box_width", "mu", "mu_wall", "k_n"):
         group.attrs[name] = float(getattr(cell, name))
 
 
-def _text_crc(h5) -> int:
-    """CRC-32 of the text in /parameters (string attributes and config_toml, whose bytes
-    are raw data: HDF5 checksums object headers, not contiguous data)."""
-    par, crc = h5["parameters"], 0
-    for name in ("", "config", "versions"):
-        attrs = (par[name] if name else par).attrs
-        for key in sorted(attrs):
-            value = _python_value(attrs[key])
-            if isinstance(value, str) or (isinstance(value, list) and str in map(type, value)):
-                crc = zlib.crc32(f"{name}/{key}={value!r}\n".encode(), crc)
-    return zlib.crc32(par["config_toml"].asstr()[()].encode(), crc)
-
-
-_ENDLESS = "reading its header does not finish: HDF5's global heap"
-
-
-def _heap_free(h5) -> bool:
-    """True for a file of format version 2 or later, whose text `_text` keeps out of
-    HDF5's global heap (files of version 1 keep it there: reading them is tried in a
-    subprocess first)."""
-    return int(h5.attrs.get("format_version", 0)) >= 2
-
-
-def _seal_text(h5) -> None:
-    """Store `_text_crc` (in an object header, which HDF5 checksums)."""
-    h5["parameters"].attrs["text_crc32"] = np.int64(_text_crc(h5))
-
-
-def _create_series(h5, n: int, compression: str, checksums: bool = True) -> None:
+def create_series(h5, n: int, compression: str, checksums: bool = True) -> None:
     def series(group, name, dtype, row_shape=(), policy=compression):
         return _series(group, name, dtype, row_shape, policy, checksums)
 
@@ -257,46 +219,46 @@ def _create_series(h5, n: int, compression: str, checksums: bool = True) -> None
     snap_offsets[0] = 0
 
 
-_SERIES = (
+SERIES = (
     [f"wall/{c}" for c in WALL_COLUMNS]
     + [f"frames/{c}" for c in ("step", "time", "sample", "position", "velocity", "omega")]
     + [f"frames/contacts/{c}" for c in (*CONTACT_DTYPES, "offsets")]
 )
 
 
-def _key(name: str) -> str:
+def dataset_key(name: str) -> str:
     """'wall/x', 'frames/position', 'contacts/fn' (for 'frames/contacts/fn'), ..."""
     return name.replace("frames/contacts/", "contacts/")
 
 
-def _datasets(h5) -> dict[str, h5py.Dataset]:
-    """All time-series datasets, keyed by `_key`."""
-    return {_key(name): h5[name] for name in _SERIES}
+def datasets_of(h5) -> dict[str, h5py.Dataset]:
+    """All time-series datasets, keyed by `dataset_key`."""
+    return {dataset_key(name): h5[name] for name in SERIES}
 
 
-def _check_format(h5, path) -> None:
+def check_format(h5, path) -> None:
     """Refuse a file that is not a stickslip run, or lacks a dataset the format needs."""
-    fmt = _python_value(h5.attrs.get("format"))
+    fmt = python_value(h5.attrs.get("format"))
     if fmt != FORMAT:
         raise RunFileError(f"{path}: an HDF5 file but not a stickslip run (format={fmt!r})")
     version = int(h5.attrs.get("format_version", 0))
     if version > FORMAT_VERSION:
         raise RunFileError(f"{path}: written by a newer stickslip (format version {version})")
-    for name in (*_SERIES, "parameters/phases", "parameters/config_toml", *_CELL):
+    for name in (*SERIES, "parameters/phases", "parameters/config_toml", *CELL_DATASETS):
         if name not in h5:
             raise RunFileError(f"{path}: incomplete stickslip run file (no {name})")
 
 
-_CELL = ("cell/radii", "cell/masses", "cell/kind")
+CELL_DATASETS = ("cell/radii", "cell/masses", "cell/kind")
 
 
-def _check_shapes(h5, path) -> None:
+def check_shapes(h5, path) -> None:
     """Every dataset's rank and row shape as the format has them (n particles)."""
     n = h5["cell/radii"].shape[0] if h5["cell/radii"].ndim == 1 else -1
     rows = {"frames/position": (n, 2), "frames/velocity": (n, 2), "frames/omega": (n,)}
-    for name in (*_SERIES, *_CELL):
+    for name in (*SERIES, *CELL_DATASETS):
         shape = h5[name].shape
-        want = (n,) if name in _CELL else (None, *rows.get(name, ()))
+        want = (n,) if name in CELL_DATASETS else (None, *rows.get(name, ()))
         if len(shape) != len(want) or any(
             w not in (None, s) for w, s in zip(want, shape, strict=True)
         ):
@@ -306,140 +268,28 @@ def _check_shapes(h5, path) -> None:
         raise DamagedRunError(f"{path}: damaged: frames/contacts/offsets is empty")
 
 
-def _counts(ds: Mapping[str, h5py.Dataset], rows: Mapping[str, int] | None = None):
-    """(n_samples, n_frames) that are complete in every dataset (safe under SWMR).
-
-    ``rows``: how many leading rows of each dataset to trust (default: all it has).
-    """
-    rows = rows or {k: d.shape[0] for k, d in ds.items()}
-    n_samples = min(rows[f"wall/{c}"] for c in WALL_COLUMNS)
-    per_frame = [n for k, n in rows.items() if k.startswith("frames/")]
-    n_frames = max(0, min(*per_frame, rows["contacts/offsets"] - 1))
-    n_contacts = min(rows[f"contacts/{c}"] for c in CONTACT_DTYPES)
-    if n_frames > 0 and ds["contacts/offsets"][n_frames] > n_contacts:
-        offsets = ds["contacts/offsets"][: n_frames + 1]
-        n_frames = int(np.searchsorted(offsets, n_contacts, side="right")) - 1
-    if n_frames > 0 and ds["frames/sample"][n_frames - 1] >= n_samples:  # wall cut shorter
-        n_frames = int(np.searchsorted(ds["frames/sample"][:n_frames], n_samples))
-    return n_samples, n_frames
-
-
-# HDF5 errors as h5py raises them (KeyError: an object that cannot be opened;
-# UnicodeDecodeError: damaged text)
-_HDF5_ERRORS = (OSError, RuntimeError, KeyError, UnicodeDecodeError)
-_RETRY_PAUSES = (0.001, 0.004, 0.016, 0.064)  # seconds, in a file a writer has open
-
-
-def _stored_within(ds: h5py.Dataset, row: int, size: int) -> bool:
-    """True if the chunk holding ``row`` (or the contiguous data) lies in ``size`` bytes."""
-    if ds.chunks is None:
-        offset = ds.id.get_offset()
-        return offset is not None and offset + ds.id.get_storage_size() <= size
-    info = ds.id.get_chunk_info_by_coord((row,) + (0,) * (ds.ndim - 1))
-    return info.byte_offset is not None and info.byte_offset + info.size <= size
-
-
-def _intact_rows(h5, name: str, size: int, verify: bool) -> int:
-    """Leading rows of dataset ``name`` stored within the first ``size`` bytes of the file
-    (and, with ``verify``, read back without error: checksums, chunk index)."""
-    try:
-        ds = h5[name]
-        n, step = ds.shape[0], (ds.chunks or ds.shape)[0]
-        for row in range(0, n, max(step, 1)):
-            if not _stored_within(ds, row, size):
-                return row
-            if verify:
-                try:
-                    ds[row : row + step]
-                except _HDF5_ERRORS:
-                    return row
-        return n
-    except _HDF5_ERRORS:
-        return 0
-
-
-def _intact_counts(h5, size: int, verify: bool) -> tuple[int, int]:
-    """(n_samples, n_frames) whose every byte is in the file (and reads, with verify)."""
-    ds, rows = {}, {}
-    for name in _SERIES:
-        rows[_key(name)] = _intact_rows(h5, name, size, verify)
-        ds[_key(name)] = h5[name] if rows[_key(name)] else None
-    try:
-        return _counts(ds, rows)
-    except _HDF5_ERRORS:
-        return 0, 0
-
-
-def _totals(h5) -> tuple[int, int] | None:
-    """(samples, frames) the datasets' shapes promise, or None if they cannot be read."""
-    try:
-        rows = {_key(name): h5[name].shape[0] for name in _SERIES}
-    except _HDF5_ERRORS:
-        return None
-    per_frame = [n for k, n in rows.items() if k.startswith("frames/")]
-    n_frames = min(*per_frame, rows["contacts/offsets"] - 1)
-    return min(rows[f"wall/{c}"] for c in WALL_COLUMNS), n_frames
-
-
-def _readable(path, intact: tuple[int, int], totals: tuple[int, int] | None) -> str:
-    """'nothing can be read' or which samples and frames are intact."""
-    n_samples, n_frames = intact
-    if not n_samples and not n_frames:
-        return "nothing can be read"
-    of_samples, of_frames = (f" of {t:,}" for t in totals) if totals else ("", "")
-    frames = f"frames 0-{n_frames - 1:,}{of_frames}" if n_frames else "no frame"
-    return (f"intact: the wall series up to sample {n_samples - 1:,}{of_samples} and "
-            f"{frames} (stickslip salvage {path} -o OUT.h5 copies them)")  # fmt: skip
-
-
-def _append(ds: h5py.Dataset, start: int, data: np.ndarray) -> None:
+def append_rows(ds: h5py.Dataset, start: int, data: np.ndarray) -> None:
     ds.resize(start + len(data), axis=0)
     ds[start : start + len(data)] = data
 
 
-_PLAIN = {
-    "filter returned failure during read": "a data chunk fails its checksum",
-    "incorrect metadata checksum after all read attempts": "HDF5 metadata fails its checksum",
-}
-
-
-def _reason(exc: BaseException) -> str:
-    """The first line of an error's message, without h5py's wrapping."""
-    if isinstance(exc, UnicodeDecodeError):
-        return "text that is not UTF-8"
-    text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
-    text = text.splitlines()[0] if text.strip() else type(exc).__name__
-    inner = re.fullmatch(r"(?:Unable to|Can't) [^(]*\((.*)\)", text)
-    text = inner.group(1) if inner else text
-    return _PLAIN.get(text, text)
-
-
-@contextmanager
-def _damage(path, consequence: str):
-    """Raise an HDF5 error inside as a one-line `DamagedRunError` naming the file."""
-    try:
-        yield
-    except _HDF5_ERRORS as exc:
-        raise DamagedRunError(f"{path}: damaged ({_reason(exc)}); {consequence}") from exc
-
-
-def _compression(ds: Mapping[str, h5py.Dataset]) -> str:
+def compression_of(ds: Mapping[str, h5py.Dataset]) -> str:
     """The compression policy a run file was written with (`COMPRESSIONS`)."""
     if ds["contacts/fn"].compression in ("gzip", "lzf"):
         return ds["contacts/fn"].compression
     return "light" if ds["contacts/i"].scaleoffset is not None else "none"
 
 
-def _copy_rows(src: h5py.Dataset, dst: h5py.Dataset, n: int) -> None:
+def copy_rows(src: h5py.Dataset, dst: h5py.Dataset, n: int) -> None:
     """Append rows 0..n-1 of ``src`` to ``dst`` (from row 0), 64 MiB at a time."""
     row_bytes = src.dtype.itemsize * math.prod(src.shape[1:])
     step = max(1, (64 << 20) // max(1, row_bytes))
     for a in range(0, n, step):
-        _append(dst, a, src[a : min(a + step, n)])
+        append_rows(dst, a, src[a : min(a + step, n)])
 
 
-def _rows(name: str, n_samples: int, n_frames: int, n_contacts: int) -> int:
-    """Rows of the dataset `name` (a `_key`) in a run of these counts."""
+def dataset_rows(name: str, n_samples: int, n_frames: int, n_contacts: int) -> int:
+    """Rows of the dataset `name` (a `dataset_key`) in a run of these counts."""
     if name.startswith("wall/"):
         return n_samples
     if name == "contacts/offsets":
@@ -447,29 +297,19 @@ def _rows(name: str, n_samples: int, n_frames: int, n_contacts: int) -> int:
     return n_contacts if name.startswith("contacts/") else n_frames
 
 
-def _superblock(path: Path) -> Superblock:
-    if not path.exists():
-        raise RunFileError(f"{path}: no such run file")
-    if not path.is_file():
-        raise RunFileError(f"{path}: not a file")
-    try:
-        return read_superblock(path)
-    except HDF5FileError as exc:
-        kind = UnreadableRunError if "nothing can be read" in str(exc) else RunFileError
-        raise kind(f"{path}: {exc}") from None
-    except OSError as exc:
-        raise RunFileError(f"{path}: cannot read ({_reason(exc)})") from exc
+def seal_text(h5) -> None:
+    """Store `text_crc` (in an object header, which HDF5 checksums)."""
+    h5["parameters"].attrs["text_crc32"] = np.int64(text_crc(h5))
 
 
-def _open_for_read(path: Path, block: Superblock) -> h5py.File:
-    """Open for reading: in SWMR mode if a writer has (or had) the file open, or to look
-    into a cut-short file (SWMR readers skip HDF5's own end-of-file check)."""
-    cut = f"cut short at {block.size:,} of {block.eof:,} bytes"
-    if block.cut_short and (block.version < 3 or not bounded_retries()):
-        raise UnreadableRunError(f"{path}: {cut}; nothing can be read")
-    swmr = block.version >= 3 and (block.open_for_writing or block.cut_short)
-    try:
-        return open_file(path, swmr=swmr, cache=_READ_CACHE)
-    except OSError as exc:
-        raise UnreadableRunError(f"{path}: {cut if block.cut_short else 'damaged'} "
-                                 f"({_reason(exc)}); nothing can be read") from exc  # fmt: skip
+def text_crc(h5) -> int:
+    """CRC-32 of the text in /parameters (string attributes and config_toml, whose bytes
+    are raw data: HDF5 checksums object headers, not contiguous data)."""
+    par, crc = h5["parameters"], 0
+    for name in ("", "config", "versions"):
+        attrs = (par[name] if name else par).attrs
+        for key in sorted(attrs):
+            value = python_value(attrs[key])
+            if isinstance(value, str) or (isinstance(value, list) and str in map(type, value)):
+                crc = zlib.crc32(f"{name}/{key}={value!r}\n".encode(), crc)
+    return zlib.crc32(par["config_toml"].asstr()[()].encode(), crc)
