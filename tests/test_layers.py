@@ -104,3 +104,16 @@ def test_the_minimum_image_outside_the_kernels_is_the_kernels_bit_for_bit():
     np.testing.assert_array_equal(folded[:, 0], min_image_array(dx.copy(), lx))
     np.testing.assert_array_equal(folded[:, 1], d[:, 1])
     assert np.all(np.abs(folded[:, 0]) <= 0.5 * lx) and folded is not d
+
+
+def test_our_engine_satisfies_the_protocol_the_run_asks():
+    """Without LAMMPS too: dem.System is a RecordingEngine, and --engine stickslip is it."""
+    from stickslip.dem.system import System
+    from stickslip.model.config import Config
+    from stickslip.model.engine import RecordingEngine
+    from stickslip.simulate.run import engine_class
+
+    cfg = Config(n_particles=60, box_width=8.0, top_wall_particles=7, threads=1)
+    system = System.from_config(cfg)
+    assert isinstance(system, RecordingEngine) and engine_class("stickslip") is System
+    assert System.config_for(cfg) is cfg and System.can_checkpoint and System.records_in_place
