@@ -17,6 +17,7 @@ from stickslip.model.config import (
     load_preset,
     stable_dt,
     top_wall_mass,
+    wall_load,
 )
 from stickslip.model.errors import ConfigError
 
@@ -32,7 +33,7 @@ CHANGED = dict(
     prepare_steps=700,
     discard_steps=70, samples=321, sample_every=7, frame_every=3, checkpoint_every=11,
     snapshot_every=5,
-    max_overlap=0.2, preparation="frictionless",
+    max_overlap=0.2, preparation="frictionless", pressure_reading="k_n_per_d",
 )  # fmt: skip
 
 
@@ -150,3 +151,18 @@ def test_a_top_wall_too_light_for_the_integrator_is_refused_naming_its_bound():
     with pytest.raises(ConfigError, match=r"'top_wall_mass' = 1.51\d* is too light .* needs dt"):
         Config(top_wall_mass=lightest / 2, dt=1.01 * stable_dt(half))
     assert stable_dt(Config(damping="none", top_wall_mass=0.01)) == math.inf  # no dashpot
+
+
+def test_the_three_readings_of_the_pressure_load_the_wall_as_documented():
+    """p per unit length (p Lx), p as the total, p in units of k_n per d (p k_n Lx); the
+    engine pushes the wall down by that load, and a bad reading is refused by name."""
+    cfg = Config(n_particles=60, box_width=8.0, top_wall_particles=7, pressure=0.02)
+    loads = {r: wall_load(cfg.replace(pressure_reading=r)) for r in
+             ("per_length", "total", "k_n_per_d")}  # fmt: skip
+    assert loads == {"per_length": 0.02 * 8.0, "total": 0.02,
+                     "k_n_per_d": 0.02 * cfg.k_n * 8.0}  # fmt: skip
+    for reading, load in loads.items():
+        system = System.from_config(cfg.replace(pressure_reading=reading))
+        assert system.drive[0] == load  # the force the step kernel applies
+    with pytest.raises(ConfigError, match="'pressure_reading' = 'per area' must be one of 'per_length'"):
+        Config(pressure_reading="per area")

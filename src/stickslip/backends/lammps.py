@@ -32,7 +32,7 @@ from stickslip.backends import LAMMPS_ENGINE
 from stickslip.dem.contact import G0
 from stickslip.dem.damping import clipped_damping_ratio
 from stickslip.dem.system import contact_parameters, fresh_cell
-from stickslip.model.config import Config
+from stickslip.model.config import Config, wall_load
 from stickslip.model.errors import InstabilityError, StickslipError
 from stickslip.model.frame import TOP, Cell, Contacts, Frame, Wall
 
@@ -257,7 +257,7 @@ class LammpsSystem:
             f"variable anchor equal v_a0+v_vs*(step-v_s0)*{cfg.dt!r}",
             f"variable fx equal {per_atom!r}*(v_anchor-(xcm(top,x)-{self._top_offset!r}))",
             "fix frozen bottom freeze", "fix disks sys nve/sphere disc",
-            f"fix drive top addforce v_fx {-cfg.pressure * cfg.box_width / n_top!r} 0.0",
+            f"fix drive top addforce v_fx {-wall_load(cfg) / n_top!r} 0.0",
             "fix wall top rigid single force * on on off torque * off off off",
             "fix plane all enforce2d", "compute ke sys ke",
             "compute ids all property/local patom1 patom2 cutoff radius",

@@ -32,7 +32,7 @@ from stickslip.dem.damping import gamma_coefficients
 from stickslip.dem.packing import build_cell
 from stickslip.dem.space import min_image_array
 from stickslip.dem.threads import set_threads
-from stickslip.model.config import Config, collision_time
+from stickslip.model.config import Config, collision_time, wall_load
 from stickslip.model.errors import InstabilityError, StickslipError
 from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 
@@ -162,7 +162,7 @@ class System:
         self.inv_inertia_wall = 1.0 / (0.5 * wall_m * wall_r**2)
         wall_mass = cfg.top_wall_mass or float(self.cell.masses[ft:].sum())
         self.par = contact_parameters(cfg)
-        self.drive = np.array([cfg.pressure * cfg.box_width, cfg.k_s, 0.0, wall_mass or 1.0])
+        self.drive = np.array([wall_load(cfg), cfg.k_s, 0.0, wall_mass or 1.0])
         self.drag = np.zeros(1)
         self.clock = np.array([0.0, self.gw[0, 0, 0] if n_top else 0.0])
         self.step = np.zeros(1, np.int64)

@@ -29,6 +29,10 @@ from stickslip.model.errors import ConfigError
 
 PRESETS = ("paper", "demo")
 PREPARATIONS = ("standard", "frictionless")  # how the bed settles (docs/physics.md)
+# What the number `pressure` means (docs/physics.md, the load): force per unit length of
+# the wall (the paper's p, read as a 2D pressure), the wall's total force, or a pressure
+# in units of k_n per d (the paper: p is "of the order of the mean overlap").
+PRESSURE_READINGS = ("per_length", "total", "k_n_per_d")
 
 GROUPS = {
     "cell": (
@@ -51,7 +55,7 @@ GROUPS = {
         "mu",
         "mu_wall",
     ),
-    "drive": ("pressure", "k_s", "v_s"),
+    "drive": ("pressure", "pressure_reading", "k_s", "v_s"),
     "integration": ("dt", "integrator", "skin", "threads"),
     "protocol": (
         "relax_ratio",
@@ -93,7 +97,8 @@ class Config:
     mu: float = 0.7  # particle-particle Coulomb coefficient
     mu_wall: float = 2.0  # particle-wall Coulomb coefficient
     # drive
-    pressure: float = 0.02  # force per unit length on the top wall, units m / tau_c^2
+    pressure: float = 0.02  # the load on the top wall, read as pressure_reading says
+    pressure_reading: str = "per_length"  # pressure in m / tau_c^2 (PRESSURE_READINGS)
     k_s: float = math.pi**2 / 2 / 400  # pulling spring, units m / tau_c^2
     v_s: float = 1.5e-3  # speed of the spring's end, units d / tau_c
     # integration
@@ -160,7 +165,8 @@ RUN_OPTIONS = ("threads", "skin", "snapshot_every")
 # Config keys added after runs, sidecars and studies were first saved, with the value that
 # gives what was saved before them: a saved config that lacks one is read with it, and
 # identities leave it out at that value, so what was saved earlier stays valid.
-ADDED_KEYS = {"preparation": "standard", "relax_wall_speed": 0.0}
+ADDED_KEYS = {"preparation": "standard", "relax_wall_speed": 0.0,
+              "pressure_reading": "per_length"}  # fmt: skip
 # The wall's drag (relax_wall_speed) may damp its velocity at half the integrator's bound:
 # the bound is that of a free damped mode, and the wall also rests on damped contacts.
 DRAG_MARGIN = 0.5
@@ -318,6 +324,11 @@ def _checks(cfg: Config):
     yield "mu", cfg.mu >= 0, "must be >= 0"
     yield "mu_wall", cfg.mu_wall >= 0, "must be >= 0"
     yield "pressure", cfg.pressure >= 0, "must be >= 0"
+    yield (
+        "pressure_reading",
+        cfg.pressure_reading in PRESSURE_READINGS,
+        f"must be one of {', '.join(map(repr, PRESSURE_READINGS))}",
+    )
     yield "k_s", cfg.k_s >= 0, "must be >= 0"
     yield "n_particles", cfg.n_particles >= 1, "must be positive"
     yield "large_fraction", 0 <= cfg.large_fraction <= 1, "must lie in [0, 1]"
@@ -470,6 +481,17 @@ def damped_mode(cfg: Config) -> float:
                                 cfg.wall_rotation == "free")  # fmt: skip
 
 
+def wall_load(cfg: Config) -> float:
+    """The total downward force on the top wall (m d / tau_c^2) that `pressure` stands
+    for under its `pressure_reading`: p Lx (per unit length), p (the total), or
+    p k_n Lx (p in units of k_n per d, k_n in m / tau_c^2)."""
+    if cfg.pressure_reading == "total":
+        return cfg.pressure
+    if cfg.pressure_reading == "k_n_per_d":
+        return cfg.pressure * cfg.k_n * cfg.box_width
+    return cfg.pressure * cfg.box_width
+
+
 def relax_drag(cfg: Config) -> float:
     """Drag coefficient (m / tau_c) on the top wall's y velocity while relaxing: the
     wall's speed under the pressure alone tends to relax_wall_speed (0: none). It decides
@@ -477,7 +499,7 @@ def relax_drag(cfg: Config) -> float:
     bumped (stickslip.dem)."""
     if cfg.relax_wall_speed <= 0:
         return 0.0
-    return cfg.pressure * cfg.box_width / cfg.relax_wall_speed
+    return wall_load(cfg) / cfg.relax_wall_speed
 
 
 def top_wall_mass(cfg: Config) -> float:
