@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip("distributed", reason='needs Dask: pip install "stickslip[dask]"')
 optuna = pytest.importorskip("optuna")
 
-from stickslip.analysis.slips import detect_slips  # noqa: E402
+from stickslip.analysis.slips import SlipDetection, detect_slips  # noqa: E402
 from stickslip.calibrate import (  # noqa: E402
     D_MAX,
     STATISTICS,
@@ -258,14 +258,18 @@ def test_distance_and_objective_exact():
 def test_statistics_pool_runs():
     nan = math.nan
     runs = [{"slips": 2, "counted": 1000.0, "v_fine": 1e-4, "peak_vx": [0.01, 0.03],
-             "force_drop": [0.1, nan], "duration": [10.0, nan], "y_jump": [0.1, nan]},
+             "force_drop": [0.1, nan], "duration": [10.0, nan], "y_jump": [0.1, nan],
+             "sticking": 0.8},
             {"slips": 1, "counted": 3000.0, "v_fine": 3e-4, "peak_vx": [0.02],
-             "force_drop": [0.3], "duration": [20.0], "y_jump": [-0.1]}]  # fmt: skip
+             "force_drop": [0.3], "duration": [20.0], "y_jump": [-0.1],
+             "sticking": 0.6}]  # fmt: skip
     stats = statistics(runs)
     assert list(stats) == list(STATISTICS)
     assert stats == pytest.approx({"rate": 7.5, "peak_vx": 0.02, "v_fine": 2e-4,
                                    "force_drop": 0.2, "duration": 15.0,
-                                   "y_jump_fraction": 0.5})  # fmt: skip
+                                   "y_jump_fraction": 0.5, "sticking": 0.7})  # fmt: skip
+    old = [{k: v for k, v in r.items() if k != "sticking"} for r in runs]  # recorded before
+    assert math.isnan(statistics(old)["sticking"])
 
 
 def _series(bumps, n=2000, dt=0.2):
@@ -568,3 +572,29 @@ def test_a_trial_run_records_its_relaxation(tmp_path, capsys):
     settled = run_trial_seed(cfg.replace(relax_ratio=1e-2, relax_max_steps=20000),
                              str(tmp_path / "settled.h5"), SlipDetection())  # fmt: skip
     assert 0 < settled["relax_steps"] < 20000 and "warning" not in capsys.readouterr().err
+
+
+def test_a_sliding_wall_is_not_sticking_and_a_scaled_threshold_counts_no_slips(tmp_path):
+    """The sticking term and v*_f scaled with v_s on synthetic series: a wall that
+    creeps at v_s = 2.4e-3 (1.2 times the fixed v*_f, 10 % noise) sticks at no stick
+    sample and makes a crowd of "slips" by the fixed threshold, a tenth as many by the
+    scaled one; a wall at rest between its slips sticks at every stick sample."""
+    from stickslip.analysis.slips import sticking_fraction
+    from stickslip.calibrate.spec import PAPER_V_S, detection_for
+
+    rng = np.random.default_rng(4)
+    t = np.arange(20000) * 0.2
+    v_s = 2.4e-3
+    sliding = v_s * (1 + 0.1 * rng.standard_normal(t.size))
+    fixed = detect_slips(t, sliding, params=SlipDetection(v_rough=2e-3))
+    assert len(fixed) > 100 and sticking_fraction(sliding, fixed, v_s) < 0.01
+    spec = load_spec(_write_spec(tmp_path, PROTOCOL + PARAMS + TARGETS + SEARCH
+                                 + "[detection]\nscale_with_v_s = true\n"))  # fmt: skip
+    scaled = detection_for(spec, spec.base.replace(v_s=v_s))
+    assert scaled.v_rough == pytest.approx(2e-3 * v_s / PAPER_V_S)
+    assert detection_for(spec, spec.base.replace(v_s=PAPER_V_S)).v_rough == pytest.approx(2e-3)
+    few = detect_slips(t, sliding, params=scaled)
+    assert len(few) < len(fixed) / 10 and sticking_fraction(sliding, few, v_s) < 0.01
+    t_rest, at_rest, _ = _series([(300, 320), (900, 930)])
+    events = detect_slips(t_rest, at_rest)
+    assert len(events) == 2 and sticking_fraction(at_rest, events, 1.5e-3) == 1.0

@@ -161,8 +161,9 @@ def test_the_three_readings_of_the_pressure_load_the_wall_as_documented():
              ("per_length", "total", "k_n_per_d")}  # fmt: skip
     assert loads == {"per_length": 0.02 * 8.0, "total": 0.02,
                      "k_n_per_d": 0.02 * cfg.k_n * 8.0}  # fmt: skip
-    for reading, load in loads.items():
+    for reading, force in loads.items():
         system = System.from_config(cfg.replace(pressure_reading=reading))
-        assert system.drive[0] == load  # the force the step kernel applies
-    with pytest.raises(ConfigError, match="'pressure_reading' = 'per area' must be one of 'per_length'"):
+        assert system.drive[0] == force  # the force the step kernel applies
+    bad = "'pressure_reading' = 'per area' must be one of 'per_length'"
+    with pytest.raises(ConfigError, match=bad):
         Config(pressure_reading="per area")

@@ -6,9 +6,11 @@
 For each run (with --study: the first seed's run of every complete trial of a
 calibration study), over its last TAU tau_c (default 2e4, the paper studies' count): the
 spring's speed v_s (d / tau_c), the median of v_x / v_s, the fraction of samples with
-v_x < v_s / 2 (the wall sticking: in the paper's stick phase v_f is v_s / 6) and the
-fraction above the detection's v*_f (SlipDetection.v_rough). A wall that creeps has a
-median near 1 and hardly a sample below v_s / 2.
+v_x < v_s / 2 (the wall sticking: in the paper's stick phase v_f is v_s / 6), the same
+over the stick samples only (outside the detected slips: the calibration's `sticking`
+statistic, stickslip.analysis.slips.sticking_fraction) and the fraction above the
+detection's v*_f (SlipDetection.v_rough). A wall that creeps has a median near 1 and
+hardly a sample below v_s / 2.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import numpy as np
 import pandas as pd
 from study_table import first_run  # this folder's (the script's folder is on sys.path)
 
-from stickslip.analysis.slips import SlipDetection
+from stickslip.analysis.slips import SlipDetection, detect_slips, sticking_fraction
 from stickslip.store.reader import open_run
 
 
@@ -31,8 +33,10 @@ def sticking(path, last: float) -> dict:
         vx = np.asarray(run.wall["vx"])
         v_s = float(run.config["v_s"])
     vx = vx[time >= time[-1] - last]
+    events = detect_slips(time[-vx.size :], vx)
     return {"v_s": v_s, "median v_x / v_s": float(np.median(vx)) / v_s,
             "below v_s / 2": float(np.mean(vx < v_s / 2)),
+            "stick samples below v_s / 2": sticking_fraction(vx, events, v_s),
             "above v*_f": float(np.mean(vx > SlipDetection().v_rough))}  # fmt: skip
 
 

@@ -323,3 +323,16 @@ def _event_table(
     )
 
 
+STICKING_SPEED = 0.5  # of v_s: a stick sample below it counts as the wall at rest
+
+
+def sticking_fraction(vx, events: SlipEvents, v_s: float) -> float:
+    """Fraction of the stick samples (outside every slip, onset to end) at which the top
+    wall's v_x is below STICKING_SPEED v_s: near 1 for a wall that "remains almost at
+    rest" between slips (the paper), near 0 for one that creeps at about v_s. NaN
+    without stick samples."""
+    vx = np.asarray(vx, dtype=float)
+    stick = np.ones(vx.size, dtype=bool)
+    for onset, end in zip(events.onsets, events.ends, strict=True):
+        stick[onset : vx.size if end < 0 else end] = False
+    return float(np.mean(vx[stick] < STICKING_SPEED * v_s)) if stick.any() else float("nan")

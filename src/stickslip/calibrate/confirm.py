@@ -22,7 +22,7 @@ import pandas as pd
 
 from stickslip.analysis.epochs import nan_mean_sem
 from stickslip.calibrate.objective import objective, statistics
-from stickslip.calibrate.spec import STATISTICS, Spec, SpecError, trial_config
+from stickslip.calibrate.spec import STATISTICS, Spec, SpecError, detection_for, trial_config
 from stickslip.calibrate.study import JOURNAL, open_study, run_path, run_row, study_lock
 from stickslip.calibrate.trial import run_trial_seed
 from stickslip.orchestrate.dask import dask_client
@@ -69,10 +69,11 @@ def confirm_trials(spec: Spec, out_dir, count: int, seeds, *, workers: int = 2,
             raise SpecError(f"{out}: the study has no complete trial to confirm")
         cluster = contextlib.nullcontext(client) if client else dask_client(workers, scheduler)
         with cluster as dask:
-            futures = {(t.number, seed): dask.submit(
-                run_trial_seed, trial_config(spec, t.params, seed),
-                str(run_path(out, t.number, seed)), spec.detection, pure=False)
-                for t in trials for seed in all_seeds}  # fmt: skip
+            configs = {(t.number, seed): trial_config(spec, t.params, seed)
+                       for t in trials for seed in all_seeds}  # fmt: skip
+            futures = {key: dask.submit(run_trial_seed, cfg, str(run_path(out, *key)),
+                                        detection_for(spec, cfg), pure=False)
+                       for key, cfg in configs.items()}  # fmt: skip
             with tqdm(total=len(futures), desc="confirm", unit="run", disable=not progress) as bar:
                 for _ in as_completed(list(futures.values())):
                     bar.update(1)

@@ -20,10 +20,12 @@ D_MAX = 10.0  # distance of an undefined statistic, and the largest any distance
 RATE_UNIT = 1e4  # the rate is counted per 1e4 tau_c
 
 
-def run_record(events: SlipEvents, counted: float) -> dict:
-    """What one run contributes to its trial's statistics: slips, counted tau_c, v_f and
-    the per-event columns the statistics need (lists, NaN for slips that never end)."""
-    record = {"slips": len(events), "counted": float(counted), "v_fine": float(events.v_fine)}
+def run_record(events: SlipEvents, counted: float, sticking: float = math.nan) -> dict:
+    """What one run contributes to its trial's statistics: slips, counted tau_c, v_f, the
+    fraction of its stick samples at rest (analysis.slips.sticking_fraction) and the
+    per-event columns the statistics need (lists, NaN for slips that never end)."""
+    record = {"slips": len(events), "counted": float(counted), "v_fine": float(events.v_fine),
+              "sticking": float(sticking)}  # fmt: skip
     return record | {f: events.table[f].astype(float).tolist() for f in EVENT_FIELDS}
 
 
@@ -37,7 +39,9 @@ def statistics(runs: Sequence[Mapping]) -> dict:
 
     rate: slips per 1e4 tau_c counted; peak_vx: median peak v_x of the slips; v_fine: mean
     over runs of v_f; force_drop, duration: means over the slips that ended;
-    y_jump_fraction: fraction of the ended slips whose wall ends higher (y jump > 0).
+    y_jump_fraction: fraction of the ended slips whose wall ends higher (y jump > 0);
+    sticking: mean over runs of the fraction of stick samples with the wall at rest
+    (records made before it: NaN).
     """
     pooled = {f: np.concatenate([np.asarray(r[f], float) for r in runs]) for f in EVENT_FIELDS}
     jumps = pooled["y_jump"][np.isfinite(pooled["y_jump"])]
@@ -49,6 +53,8 @@ def statistics(runs: Sequence[Mapping]) -> dict:
         "force_drop": _nan_stat(pooled["force_drop"], np.mean),
         "duration": _nan_stat(pooled["duration"], np.mean),
         "y_jump_fraction": float(np.mean(jumps > 0)) if jumps.size else math.nan,
+        "sticking": _nan_stat(np.array([r.get("sticking", math.nan) for r in runs], float),
+                              np.mean),  # fmt: skip
     }
 
 

@@ -29,7 +29,11 @@ SCHEDULES = ("ordered", "as-completed")
 TARGET_KEYS = ("value", "scale")
 # statistics compared in log space (they span decades); the others linearly
 LOG_STATISTICS = ("rate", "peak_vx", "v_fine", "force_drop", "duration")
-LINEAR_STATISTICS = ("y_jump_fraction",)
+LINEAR_STATISTICS = ("y_jump_fraction", "sticking")
+# [detection] scale_with_v_s = true: v*_f = v_rough v_s / PAPER_V_S, the paper's 2e-3 at its
+# 1.5e-3 (4/3 of the pulling speed), so a faster spring's sliding wall is not counted as
+# slipping (docs/calibration.md, Study C)
+PAPER_V_S = 1.5e-3
 STATISTICS = LOG_STATISTICS + LINEAR_STATISTICS
 # parameters that are not config keys, resolved into config keys per trial
 DERIVED = ("top_wall_spacing",)
@@ -110,6 +114,7 @@ class Spec:
     startup: int
     schedule: str
     detection: SlipDetection
+    scale_with_v_s: bool = False  # [detection]: v*_f scaled with the trial's v_s
 
     def fingerprint(self) -> dict:
         """What must not change between a study and its resume (all but `trials`, and
@@ -120,7 +125,7 @@ class Spec:
             "params": [dataclasses.asdict(p) | {"choices": list(p.choices)} for p in self.params],
             "targets": [dataclasses.asdict(t) for t in self.targets],
             "detection": dataclasses.asdict(self.detection),
-        }
+        } | ({"scale_with_v_s": True} if self.scale_with_v_s else {})
         keys = ("shear", "count", "sampler", "seed", "startup", "schedule")
         return data | {k: getattr(self, k) for k in keys} | {"seeds": list(self.seeds)}
 
@@ -362,9 +367,13 @@ def _search(path, data: dict, params: tuple[Param, ...]) -> dict:
     return out
 
 
-def _detection(path, data: dict) -> SlipDetection:
+def _detection(path, data: dict) -> tuple[SlipDetection, bool]:
+    table = dict(_table(path, data, "detection"))
+    scale = table.pop("scale_with_v_s", False)
+    if not isinstance(scale, bool):
+        raise _fail(path, "[detection] 'scale_with_v_s' must be true or false")
     try:
-        return SlipDetection(**_table(path, data, "detection"))
+        return SlipDetection(**table), scale
     except TypeError as exc:
         raise _fail(path, f"[detection]: {exc}") from None
     except ValueError as exc:
@@ -380,11 +389,11 @@ def load_spec(spec_toml) -> Spec:
     # dt = "stable": a bound is checked at the dt its trial runs at (see apply_values)
     params = _params(path, data, base, fixed_derived, base.dt if stable else None)
     search = _search(path, data, params)
+    detection, scale = _detection(path, data)
     spec = Spec(path=path, name=str(data.get("name", path.stem)), base=base,
                 fixed_derived=fixed_derived, params=params, targets=_targets(path, data),
                 shear=shear, count=count, seeds=seeds, stable_dt=stable,
-                detection=_detection(path, data),
-                **search)  # fmt: skip
+                detection=detection, scale_with_v_s=scale, **search)  # fmt: skip
     for seed in seeds:  # the protocol itself must give a valid config
         try:
             trial_config(spec, {p.name: _middle(p) for p in params}, seed)
@@ -463,6 +472,15 @@ def trial_config(spec: Spec, proposal: Mapping, seed: int) -> Config:
     samples = max(1, round(spec.count / (cfg.dt * cfg.sample_every)))
     return cfg.replace(prepare_steps=round(spec.shear / cfg.dt), discard_steps=0,
                        samples=samples, frame_every=samples, threads=1, seed=seed)  # fmt: skip
+
+
+def detection_for(spec: Spec, cfg: Config) -> SlipDetection:
+    """The slip detection of a trial's run: the spec's, v*_f scaled with its v_s when
+    the spec says so (scale_with_v_s; PAPER_V_S)."""
+    if not spec.scale_with_v_s:
+        return spec.detection
+    return dataclasses.replace(spec.detection,
+                               v_rough=spec.detection.v_rough * cfg.v_s / PAPER_V_S)  # fmt: skip
 
 
 def counted_time(cfg: Config) -> float:

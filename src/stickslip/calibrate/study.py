@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from stickslip.calibrate.objective import objective, statistics
-from stickslip.calibrate.spec import STATISTICS, Spec, SpecError, trial_config
+from stickslip.calibrate.spec import STATISTICS, Spec, SpecError, detection_for, trial_config
 from stickslip.calibrate.trial import run_trial_seed
 from stickslip.model.config import ADDED_KEYS, RUN_OPTIONS, Config, from_dict
 from stickslip.model.errors import ConfigError, StickslipError
@@ -195,7 +195,7 @@ def _submit(client, spec: Spec, out: Path, number: int, trial_id: int, params: d
         return flight
     flight.config = configs[0].to_dict()
     flight.futures = [client.submit(run_trial_seed, cfg, str(run_path(out, number, cfg.seed)),
-                                    spec.detection, pure=False)
+                                    detection_for(spec, cfg), pure=False)
                       for cfg in configs]  # fmt: skip
     return flight
 

@@ -5,13 +5,16 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import numpy as np
+
 from stickslip.analysis.runs import relaxation_steps, run_events
-from stickslip.analysis.slips import SlipDetection
+from stickslip.analysis.slips import SlipDetection, sticking_fraction
 from stickslip.calibrate.objective import run_record
 from stickslip.calibrate.spec import counted_time
 from stickslip.model.config import Config
 from stickslip.model.errors import StickslipError
 from stickslip.orchestrate.sweep import exclusive, run_summary, simulate_point
+from stickslip.store import open_run
 
 
 def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
@@ -26,7 +29,7 @@ def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
         with exclusive(Path(path)):
             status = simulate_point(cfg, path)
         events = run_events(path, detection)  # detected once, for the record and the regime
-        record = run_record(events, counted_time(cfg))
+        record = run_record(events, counted_time(cfg), run_sticking(path, events, cfg.v_s))
         record |= {"regime": run_summary(path, detection, events)["regime"],
                    "run_status": status, "error": "",
                    "relax_steps": relaxation_steps(path)}  # fmt: skip
@@ -36,3 +39,8 @@ def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
                      "wall_s": time.perf_counter() - start}  # fmt: skip
 
 
+def run_sticking(path, events, v_s: float) -> float:
+    """sticking_fraction of a run's wall series (its production: the counted window)."""
+    with open_run(path) as run:
+        vx = np.asarray(run.wall["vx"])
+    return sticking_fraction(vx, events, v_s)
