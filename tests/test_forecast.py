@@ -17,8 +17,8 @@ from stickslip.measures.pipeline import COLUMNS, measure_table
 from stickslip.measures.strided import rows_path
 from stickslip.model.config import Config
 from stickslip.model.frame import Wall
+from stickslip.present.page import forecast_html
 from stickslip.present.plots import forecast_figures
-from stickslip.present.report import forecast_html
 from stickslip.simulate.run import simulate
 from stickslip.store import RunWriter, open_run
 

@@ -35,7 +35,8 @@ MOVED = {
 SPLIT = {"stickslip.distributed": ("stickslip.orchestrate.sweep", "stickslip.calibrate.trial",
                                    "stickslip.present.plots"),
          "stickslip.job": ("stickslip.orchestrate.stages",),
-         "stickslip.events": ("stickslip.analysis.epochs", "stickslip.analysis.rise")}  # fmt: skip
+         "stickslip.events": ("stickslip.analysis.epochs", "stickslip.analysis.rise"),
+         "stickslip.report": ("stickslip.present.page", "stickslip.present.figures")}  # fmt: skip
 # Two old modules are packages now: their old names resolve through the package.
 PACKAGED = {"stickslip.analysis": ("stickslip.analysis.runs",),
             "stickslip.forecast": tuple(f"stickslip.forecast.{m}" for m in (
