@@ -41,6 +41,7 @@ from stickslip.calibrate.study import (  # noqa: E402
     trial_seeded_sampler,
     trials_table,
 )
+from stickslip.calibrate.trial import run_sticking  # noqa: E402
 from stickslip.cli import main  # noqa: E402
 from stickslip.model import config  # noqa: E402
 from stickslip.orchestrate.dask import dask_client  # noqa: E402
@@ -528,7 +529,9 @@ def test_confirm_pools_the_best_trials_over_more_seeds(reference, client, capsys
         for seed in (1, 7):
             cfg = trial_config(spec, {"k_s": row.k_s, "pressure": row.pressure}, seed)
             path = out / "trials" / f"trial-{row.number:05d}-seed-{seed}.h5"
-            records.append(run_record(run_events(path, spec.detection), counted_time(cfg)))
+            events = run_events(path, spec.detection)
+            records.append(run_record(events, counted_time(cfg),
+                                      run_sticking(path, events, cfg.v_s)))  # fmt: skip
         pooled, each = statistics(records), [statistics([r]) for r in records]
         for name in STATISTICS:
             np.testing.assert_equal(getattr(row, name), pooled[name])
