@@ -20,6 +20,7 @@ from stickslip.cli import main
 from stickslip.measures.pipeline import COLUMNS, measure_table
 from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wall
 from stickslip.orchestrate.job import report_run
+from stickslip.present.page import SORTER
 from stickslip.present.report import write_report
 from stickslip.store import RunWriter, open_run
 
@@ -173,6 +174,17 @@ window.addEventListener("load", function () {
   };
   p.textContent += " WIDTH " + window.innerWidth + " VERDICT " +
     right("table.verdict tr:not(.why) td:nth-child(2)") + " RANKING " + right("table tr td");
+  var ranking = document.querySelector("table.ranking"), ratios = [];
+  ranking.rows[0].cells[5].click();  // sort by the ratio, ascending
+  for (var r = 1; r < ranking.rows.length; r++) ratios.push(ranking.rows[r].cells[5].textContent);
+  var verdict = document.querySelector("table.verdict"), pairs = 0;
+  verdict.rows[0].cells[1].click();  // sort by the verdict: each reason stays under its row
+  for (var v = 1; v < verdict.rows.length; v += 2) {
+    var row = verdict.rows[v].classList, why = verdict.rows[v + 1].classList;
+    if (!row.contains("why") && why.contains("why")) pairs++;
+  }
+  p.textContent += " RATIOS [" + ratios.join("|") + "] PAIRS " + pairs + " of " +
+    (verdict.rows.length - 1) / 2;
   document.body.appendChild(p);
 });
 </script>"""
@@ -281,7 +293,8 @@ def test_csv_tables(report):
 def test_page_links_exist_and_are_relative(report):
     out = report.parent
     text = report.read_text(encoding="utf-8")
-    assert "<script" not in text and "http://" not in text and "https://" not in text
+    assert "http://" not in text and "https://" not in text
+    assert text.count("<script") == 1 and SORTER in text  # only the tables' sorter
     for target in links(report):
         assert not re.match(r"^[a-z]+:", target) and not target.startswith("/"), target
         assert (out / target).exists(), target
@@ -311,6 +324,12 @@ def test_page_in_headless_chromium(report, tmp_path):
     assert width == 1280 and n_verdict > 0 and n_cells > 0
     assert verdict_right <= width  # the verdict column is on screen at 1280 px
     assert table_right <= width  # and so is every table cell
+    sorted_by = re.search(r"RATIOS \[(.*?)\] PAIRS (\d+) of (\d+)", dom)
+    assert sorted_by, dom[-2000:]
+    cells = sorted_by.group(1).split("|")
+    ratios = [float(cell.replace("\u2212", "-").split()[0]) for cell in cells]
+    assert len(ratios) > 5 and ratios == sorted(ratios)  # a click on "ratio" sorts by it
+    assert sorted_by.group(2) == sorted_by.group(3)  # every reason still under its row
 
 
 @pytest.mark.parametrize("n_slips", [0, 1])

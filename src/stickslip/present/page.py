@@ -82,6 +82,38 @@ td.agrees{color:#1b7a2e}td.disagrees{color:#b0300b}td.inconclusive{color:#777}
 td.untestable{color:#999}tr.why td{font-size:.85em;color:#555;border-top:none}
 table.verdict{max-width:100%}summary{cursor:pointer;margin:.4em 0}
 td.wrap{white-space:normal;min-width:16em}tr.failed td{background:#fde8e8}
+table.sortable th{cursor:pointer}table.sortable th:hover{background:#e6e6e6}
+"""
+# The page's one script: a click on a header of a `sortable` table sorts its rows by that
+# column (numbers by value, the first number of a cell such as "0.70 [0.37, 1.03]"; text
+# otherwise; again: the other way), each row keeping the `why` row folded under it.
+# Without it the page reads the same, in the order the tables were written.
+SORTER = """
+document.querySelectorAll("table.sortable").forEach(function (table) {
+  var body = table.tBodies[0], head = body.rows[0];
+  Array.prototype.forEach.call(head.cells, function (th, col) {
+    th.title = "sort by this column";
+    th.addEventListener("click", function () {
+      var up = th.dataset.up !== "1"; th.dataset.up = up ? "1" : "0";
+      var groups = [], rows = Array.prototype.slice.call(body.rows, 1);
+      rows.forEach(function (r) {
+        if (r.classList.contains("why") && groups.length) groups[groups.length - 1].push(r);
+        else groups.push([r]);
+      });
+      var key = function (g) {
+        var c = g[0].cells[col], t = c ? (c.dataset.sort || c.textContent) : "";
+        var m = t.replace(/\u2212/g, "-").match(/-?\\d+(\\.\\d+)?(e[-+]?\\d+)?/i);
+        return m ? parseFloat(m[0]) : t;
+      };
+      groups.sort(function (a, b) {
+        var x = key(a), y = key(b), n = typeof x === "number" && typeof y === "number";
+        var d = n ? x - y : String(x).localeCompare(String(y));
+        return up ? d : -d;
+      });
+      groups.forEach(function (g) { g.forEach(function (r) { body.appendChild(r); }); });
+    });
+  });
+});
 """
 
 
@@ -114,6 +146,7 @@ def render_page(title: str, summary: dict, figures: list[Figure], rise: pd.DataF
         "<h2>Figures</h2>",
         *(_figure(f) for f in figures),
         forecast,
+        f"<script>{SORTER}</script>",
         "</body></html>",
     ]
     return "\n".join(parts) + "\n"
@@ -153,7 +186,7 @@ def _verdict_table(sub: pd.DataFrame) -> str:
                f'{html.escape(str(r["paper"]))}. <i>why</i>: {html.escape(str(r["reason"]))}'
                "</td></tr>")  # fmt: skip
         rows.append(f'<tr class="{registry.group_of(r["measure"])}">{cells}</tr>{why}')
-    return f"<table class='verdict'>{head}{''.join(rows)}</table>"
+    return f"<table class='verdict sortable'>{head}{''.join(rows)}</table>"
 
 
 def ensemble_summary(analysis: RunAnalysis) -> dict:
@@ -191,7 +224,7 @@ def realizations_section(realizations: pd.DataFrame, note: str = "") -> str:
         which = ", ".join(f"r{i:03d}" for i in failed["realization"])
         warn = (f'<p class="note">Failed: {which} (reason in the table); the statistics '
                 "pool the other realizations.</p>")  # fmt: skip
-    return (f"<h2>Realizations</h2>{warn}<table>{head}{''.join(rows)}</table>"
+    return (f"<h2>Realizations</h2>{warn}<table class='sortable'>{head}{''.join(rows)}</table>"
             f'<p class="muted">{html.escape(note)}</p>')  # fmt: skip
 
 
@@ -257,7 +290,7 @@ def _ranking_table(rise: pd.DataFrame, early: str, late: str) -> str:
         "<th class='l'>shape</th><th>nonlinearity</th><th>curvature z</th></tr>"
     )
     rows = [_ranking_row(m, r) for m, r in rise.iterrows()]
-    return f"<table>{head}{''.join(rows)}</table>"
+    return f"<table class='sortable ranking'>{head}{''.join(rows)}</table>"
 
 
 def _ranking_row(measure: str, r) -> str:
@@ -271,7 +304,7 @@ def _ranking_row(measure: str, r) -> str:
         _fmt(r["early_mean"]),
         _fmt(r["late_mean"]),
         with_se(ratio, float(r["ratio_sem"])),
-        f'<td class="l">{bar}</td>',
+        f'<td class="l" data-sort="{score:.6g}">{bar}</td>',
         f'<td class="l {r["shape"]}">{r["shape"]}</td>',
         _fmt(r["nonlinearity"], 2),
         _fmt(r["curvature_z"], 2),
