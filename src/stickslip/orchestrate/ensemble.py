@@ -25,7 +25,7 @@ import os
 import shutil
 import tomllib
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -46,6 +46,8 @@ from stickslip.orchestrate.stages import (
     forecast_measures,
     run_duration,
     simulate_stage,
+    stages_line,
+    timed,
     window_measures,
 )
 from stickslip.simulate.run import PHASES, checkpoint_path
@@ -77,6 +79,7 @@ class Realization:
     stats: EpochStats
     duration: float
     forecast_table: str | None = None
+    seconds: dict = field(default_factory=dict, compare=False)  # its stages' wall times
 
     def row(self) -> dict:
         """Its row of the realizations table (rate: slips per 1000 tau_c)."""
@@ -99,6 +102,8 @@ class EnsembleResult:
     stats: EpochStats  # pooled over the realizations that finished
     verdict: pd.DataFrame
     forecast: ForecastResult | None = None
+    stage_seconds: dict[str, float] = field(default_factory=dict)  # wall time of each stage
+    realization_seconds: dict[int, dict] = field(default_factory=dict)  # and of theirs
 
 
 # ----------------------------------------------------------------------------- one realization
@@ -124,26 +129,29 @@ def run_realization(cfg: Config, directory, index: int, forecast: bool = True) -
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     run_path = d / "run.h5"
+    seconds: dict[str, float] = {}
     set_stage(d, "simulate")
-    with one_line_warnings():  # a worker passes its output on: one line a warning
+    with one_line_warnings(), timed(seconds, "simulation"):  # a worker: one line a warning
         status = simulate_stage(cfg, run_path, progress=False)
     set_stage(d, "measures")
-    events = run_events(run_path)
-    events.table.to_csv(d / "events.csv", index=False)
-    table = window_measures(run_path, d / "measures.parquet", events, progress=False)
-    control_table(run_path, d / "controls.parquet", events, progress=False)
-    with open_run(run_path) as run:
-        stats = run_stats(with_derived(table), events, np.asarray(run.wall["time"]))
-    del table
+    with timed(seconds, "measures"):
+        events = run_events(run_path)
+        events.table.to_csv(d / "events.csv", index=False)
+        table = window_measures(run_path, d / "measures.parquet", events, progress=False)
+        control_table(run_path, d / "controls.parquet", events, progress=False)
+        with open_run(run_path) as run:
+            stats = run_stats(with_derived(table), events, np.asarray(run.wall["time"]))
+        del table
     strided = None
     if forecast:
         set_stage(d, "forecast measures")
         strided = d / "forecast_measures.parquet"
-        forecast_measures(run_path, strided, FORECAST_STRIDE)
+        with timed(seconds, "forecast measures"):
+            forecast_measures(run_path, strided, FORECAST_STRIDE)
     set_stage(d, "done")
     strided = None if strided is None else str(strided)
     return Realization(index, cfg.seed, str(run_path), status, events, stats,
-                       run_duration(run_path), strided)  # fmt: skip
+                       run_duration(run_path), strided, seconds)  # fmt: skip
 
 
 def set_stage(directory: Path, stage: str) -> None:
@@ -255,8 +263,13 @@ def run_ensemble(cfg: Config, out_dir, realizations: int, *, workers: int | None
     dirs = [realization_dir(out, i) for i in range(realizations)]
     for d in dirs:
         (d / STAGE_FILE).unlink(missing_ok=True)
-    outcomes = _run_tasks(cfgs, dirs, workers, scheduler, progress, forecast)
-    return pool(out, cfgs, outcomes, progress=progress, forecast=forecast)
+    seconds: dict[str, float] = {}
+    with timed(seconds, "realizations"):
+        outcomes = _run_tasks(cfgs, dirs, workers, scheduler, progress, forecast)
+    result = pool(out, cfgs, outcomes, progress=progress, forecast=forecast)
+    theirs = {r.index: r.seconds for r in outcomes if isinstance(r, Realization)}
+    return replace(result, stage_seconds=seconds | result.stage_seconds,
+                   realization_seconds=theirs)  # fmt: skip
 
 
 def check_ensemble_config(cfg: Config, out: Path) -> None:
@@ -311,13 +324,17 @@ def pool(out: Path, cfgs: list[Config], outcomes: list, *, progress: bool = True
     first = ok[0]
     featured = (first.index, first.run, pd.read_parquet(Path(first.run).with_name(
         "measures.parquet")), first.events)  # fmt: skip
-    verdict, phase = pooled_verdict(ok)
+    seconds: dict[str, float] = {}
+    with timed(seconds, "pooled verdict"):
+        verdict, phase = pooled_verdict(ok)
     forecast_dir = out / "report" / "forecast"
-    result = _forecast(ok, forecast_dir, progress) if forecast else None
-    analysis = analyze_ensemble(table, events, stats, verdict, phase=phase, featured=featured,
-                                forecast=result)  # fmt: skip
-    page = write_report(analysis, out / "report")
-    return EnsembleResult(page, table, events, stats, verdict, result)
+    with timed(seconds, "pooled forecast"):
+        result = _forecast(ok, forecast_dir, progress) if forecast else None
+    with timed(seconds, "report"):
+        analysis = analyze_ensemble(table, events, stats, verdict, phase=phase,
+                                    featured=featured, forecast=result)  # fmt: skip
+        page = write_report(analysis, out / "report")
+    return EnsembleResult(page, table, events, stats, verdict, result, seconds)
 
 
 def pooled_verdict(realizations: list[Realization]):
@@ -379,4 +396,10 @@ def headline(result: EnsembleResult) -> str:
 
     fixed = result.verdict[result.verdict["window"] == "fixed"]
     lines.append(f"verdict (fixed window): {counts_line(fixed)}")
-    return "\n".join(lines + headline_lines(result.forecast))
+    lines += headline_lines(result.forecast)
+    if result.stage_seconds:
+        lines.append(stages_line(result.stage_seconds))
+    if result.realization_seconds:  # the slowest realization's own stages
+        k, slowest = max(result.realization_seconds.items(), key=lambda kv: sum(kv[1].values()))
+        lines.append(f"slowest realization r{k:03d}: " + stages_line(slowest)[len("time: "):])
+    return "\n".join(lines)

@@ -12,8 +12,6 @@ finished stage. With K > 1 realizations it runs an ensemble (stickslip.orchestra
 from __future__ import annotations
 
 import shutil
-import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -41,6 +39,8 @@ from stickslip.orchestrate.stages import (
     read_forecast,
     run_duration,
     simulate_stage,
+    stages_line,
+    timed,
     window_measures,
 )
 from stickslip.simulate.run import spare_core
@@ -55,16 +55,6 @@ class JobResult:
     duration: float  # production time, tau_c
     forecast: ForecastResult | None = None  # if it ran
     stage_seconds: dict[str, float] = field(default_factory=dict)  # wall time of each stage
-
-
-@contextmanager
-def _timed(seconds: dict[str, float], stage: str):
-    """Add the wall time (s) of the block to seconds[stage]."""
-    start = time.perf_counter()
-    try:
-        yield
-    finally:
-        seconds[stage] = seconds.get(stage, 0.0) + time.perf_counter() - start
 
 
 def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
@@ -89,9 +79,9 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
     run_path = out / "run.h5"
     spare = usable_cores() > 1  # after the simulation: whatever its engine's threads
     seconds: dict[str, float] = {}
-    with _timed(seconds, "simulation"):
+    with timed(seconds, "simulation"):
         simulate_stage(cfg, run_path, progress, aside=forecast and spare_core(cfg))
-    with _timed(seconds, "measures before the slips"):
+    with timed(seconds, "measures before the slips"):
         events = run_events(run_path)
         events.table.to_csv(out / "events.csv", index=False)
         table = window_measures(run_path, out / "measures.parquet", events, progress,
@@ -107,16 +97,16 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
     if forecast and spare:  # the forecast in a second process while the figures are drawn
         from stickslip.simulate.aside import call_aside
 
-        with _timed(seconds, "forecast beside the report"):
+        with timed(seconds, "forecast beside the report"):
             with call_aside("stickslip.orchestrate.stages:cached_forecast", [run_path],
                             forecast_dir, False) as fc:  # fmt: skip
                 analysis = analyze_run(run_path, table, events, verdict=verdict, phase=phase)
                 page = write_report(analysis, out / "report", forecast=fc)
             result = fc()
     else:
-        with _timed(seconds, "forecast"):
+        with timed(seconds, "forecast"):
             result = cached_forecast([run_path], forecast_dir, progress) if forecast else None
-        with _timed(seconds, "report"):
+        with timed(seconds, "report"):
             analysis = analyze_run(run_path, table, events, verdict=verdict, phase=phase,
                                    forecast=result)  # fmt: skip
             page = write_report(analysis, out / "report")
@@ -142,15 +132,8 @@ def headline(result) -> str:
                      f"v_f {result.events.v_fine:.3g}")  # fmt: skip
     lines += headline_lines(result.forecast)
     if result.stage_seconds:
-        stages = result.stage_seconds.items()
-        lines.append("time: " + ", ".join(f"{stage} {_duration(s)}" for stage, s in stages))
+        lines.append(stages_line(result.stage_seconds))
     return "\n".join(lines)
-
-
-def _duration(seconds: float) -> str:
-    """'42 s', '3 min 05 s'."""
-    minutes, rest = divmod(round(seconds), 60)
-    return f"{minutes} min {rest:02d} s" if minutes else f"{rest} s"
 
 
 def report_run(run_path, out_dir=None, *, table=None, progress: bool = True,

@@ -9,7 +9,9 @@ cached_table (Parquet, newer than its run) and read_json.
 from __future__ import annotations
 
 import json
+import time
 import tomllib
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -35,6 +37,29 @@ if TYPE_CHECKING:
     from stickslip.forecast.results import ForecastResult
 
 FORECAST_STRIDE = MEASURE_EVERY  # samples between the forecast's rows, made in production
+
+
+@contextmanager
+def timed(seconds: dict[str, float], stage: str):
+    """Add the wall time (s) of the block to seconds[stage]."""
+    start = time.perf_counter()
+    try:
+        yield
+    finally:
+        seconds[stage] = seconds.get(stage, 0.0) + time.perf_counter() - start
+
+
+def duration_text(seconds: float) -> str:
+    """'42 s', '3 min 05 s'."""
+    minutes, rest = divmod(round(seconds), 60)
+    return f"{minutes} min {rest:02d} s" if minutes else f"{rest} s"
+
+
+def stages_line(seconds: dict[str, float]) -> str:
+    """'time: simulation 26 s, measures 17 s' (empty without stages)."""
+    if not seconds:
+        return ""
+    return "time: " + ", ".join(f"{stage} {duration_text(s)}" for stage, s in seconds.items())
 
 
 def check_counts(realizations: int, workers: int | None) -> None:
