@@ -88,4 +88,5 @@ nav:
       - api/events.md
       - api/verdict.md
       - api/forecast.md
+      - api/report.md
       - api/spring-block.md
