@@ -35,6 +35,7 @@ import pandas as pd
 from stickslip.analysis.epochs import EpochStats, pool_epochs
 from stickslip.analysis.runs import run_events
 from stickslip.analysis.slips import SlipEvents
+from stickslip.dem.threads import usable_cores
 from stickslip.model.config import Config, from_dict, same_physics
 from stickslip.model.errors import StickslipError, one_line_warnings
 from stickslip.orchestrate.dask import dask_client, gather_tasks
@@ -328,8 +329,20 @@ def pool(out: Path, cfgs: list[Config], outcomes: list, *, progress: bool = True
     with timed(seconds, "pooled verdict"):
         verdict, phase = pooled_verdict(ok)
     forecast_dir = out / "report" / "forecast"
+    runs, tables = [r.run for r in ok], [r.forecast_table for r in ok]
+    if forecast and usable_cores() > 1:  # beside the report's figures, as the main job's
+        from stickslip.simulate.aside import call_aside
+
+        with timed(seconds, "pooled forecast beside the report"):
+            with call_aside(f"{__name__}:pooled_forecast", runs, tables,
+                            str(forecast_dir)) as fc:  # fmt: skip
+                analysis = analyze_ensemble(table, events, stats, verdict, phase=phase,
+                                            featured=featured)  # fmt: skip
+                page = write_report(analysis, out / "report", forecast=fc)
+            result = fc()
+        return EnsembleResult(page, table, events, stats, verdict, result, seconds)
     with timed(seconds, "pooled forecast"):
-        result = _forecast(ok, forecast_dir, progress) if forecast else None
+        result = pooled_forecast(runs, tables, forecast_dir, progress) if forecast else None
     with timed(seconds, "report"):
         analysis = analyze_ensemble(table, events, stats, verdict, phase=phase,
                                     featured=featured, forecast=result)  # fmt: skip
@@ -370,11 +383,12 @@ def pooled_events(realizations: list[Realization]) -> pd.DataFrame:
     return table[front + [c for c in table.columns if c not in front]]
 
 
-def _forecast(realizations: list[Realization], out: Path, progress: bool) -> ForecastResult:
-    """The forecast over the finished realizations (index = position among them), with the
-    main job's cache rule (`stages.cached_forecast`)."""
-    return cached_forecast([Path(r.run) for r in realizations], out, progress,
-                           lambda: [pd.read_parquet(r.forecast_table) for r in realizations])
+def pooled_forecast(runs: list[str], tables: list[str], out, progress: bool = False
+                    ) -> ForecastResult:  # fmt: skip
+    """The forecast over the finished realizations' run files and strided tables (index
+    = position among them), with the main job's cache rule (`stages.cached_forecast`)."""
+    return cached_forecast([Path(p) for p in runs], Path(out), progress,
+                           lambda: [pd.read_parquet(t) for t in tables])
 
 
 def headline(result: EnsembleResult) -> str:
