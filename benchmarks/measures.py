@@ -5,8 +5,10 @@ in a 50 d wide periodic box between a bottom and a top row of wall disks; contac
 overlapping pairs, with random positive normal forces and tangential forces up to mu fn.
 Consecutive frames move the disks by STEP, lasting forces drift by DRIFT (relative) and new
 contacts start weak. Group cases reuse the frame's SystemContacts; `pipeline` is
-`measure_table` per frame. (On several processes or a cluster, from a run file:
-benchmarks/distributed.py.)
+`measure_table` per frame. The `_decorrelated` cases pair networks that share little:
+W2 between the frames of two independent synthetic packings, and the pipeline over the
+engine's frames DECORRELATED steps apart (as inside a slip). (On several processes or a
+cluster, from a run file: benchmarks/distributed.py.)
 
     python benchmarks/measures.py [--frames 10] [--repeat 3]
 """
@@ -41,6 +43,7 @@ from stickslip.model.frame import BOTTOM, SYSTEM, TOP, Cell, Contacts, Frame, Wa
 
 N, WIDTH, COLS, SPACING_Y, JITTER = 2500, 50.0, 50, 0.79, 0.08
 DRIFT = 1e-3  # relative change of a lasting contact force per sample
+DECORRELATED = 2000  # engine steps between the frames of the decorrelated pipeline case
 STEP = 0.004  # random displacement of a disk per sample (d)
 
 
@@ -151,24 +154,31 @@ def main() -> None:
         "w2b0": lambda: wasserstein(pa[0], pb[0]),
         "w2b1": lambda: wasserstein(pa[1], pb[1]),
     }  # fmt: skip
+    other_cell, other = synthetic_run(1, seed=1)  # an independent packing of the same size
+    po = frame_diagrams(other_cell, other[0])
+    cases["w2b0_decorrelated"] = lambda: wasserstein(pa[0], po[0])
+    cases["w2b1_decorrelated"] = lambda: wasserstein(pa[1], po[1])
     for name, fn in cases.items():
         _emit(name, _ms(fn, args.repeat))
     nf = len(frames)
     _emit("pipeline", _ms(lambda: measure_table(cell, frames), args.repeat, nf))
     cell, frames = engine_frames(60)
     _emit("pipeline_engine_frames", _ms(lambda: measure_table(cell, frames), 1, len(frames)))
+    cell, frames = engine_frames(12, steps=DECORRELATED)
+    _emit("pipeline_engine_frames_decorrelated",
+          _ms(lambda: measure_table(cell, frames), 1, len(frames)))  # fmt: skip
 
 
-def engine_frames(n: int):
-    """n consecutive samples (10 steps apart) of the sheared paper cell, from the engine
-    (the state cached by benchmarks/engine.py): real, slowly changing force networks."""
+def engine_frames(n: int, steps: int = 10):
+    """n samples `steps` apart (10: consecutive) of the sheared paper cell, from the
+    engine (the state cached by benchmarks/engine.py): real force networks."""
     from engine import sheared_paper_cell
 
     system = sheared_paper_cell(50000)
     system.cfg = system.cfg.replace(threads=1)
     frames = []
     for _ in range(n):
-        system.advance(10)
+        system.advance(steps)
         frames.append(system.frame())
     return system.cell, frames
 
