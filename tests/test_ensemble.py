@@ -4,6 +4,7 @@
 import io
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -262,6 +263,12 @@ def test_failed_realization_is_reported_and_the_rest_pooled(ensemble, tmp_path, 
                  *SETS]) == 0  # fmt: skip
     printed = capsys.readouterr()
     assert "r001 (seed 2): failed: CheckpointError" in printed.err + printed.out
+    # the headline ends with the stages' wall times and the slowest realization's own
+    stages = re.search(r"^time: realizations [^\n]*, pooled verdict [^\n]*, pooled forecast"
+                       r"[^\n]*$", printed.out, re.M)  # fmt: skip
+    assert stages, printed.out
+    assert re.search(r"^slowest realization r000: simulation \d+ s, measures \d+ s",
+                     printed.out, re.M), printed.out  # fmt: skip
     table = pd.read_csv(out / "report" / "realizations.csv")
     assert table["status"].tolist() == ["reused", "failed"]
     assert "not a readable checkpoint" in table["error"][1]
