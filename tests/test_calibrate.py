@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip("distributed", reason='needs Dask: pip install "stickslip[dask]"')
 optuna = pytest.importorskip("optuna")
 
-from stickslip.analysis.slips import SlipDetection, detect_slips  # noqa: E402
+from stickslip.analysis.slips import SlipDetection, detect_slips, sticking_fraction  # noqa: E402
 from stickslip.calibrate import (  # noqa: E402
     D_MAX,
     STATISTICS,
@@ -41,10 +41,10 @@ from stickslip.calibrate.study import (  # noqa: E402
     trial_seeded_sampler,
     trials_table,
 )
-from stickslip.calibrate.trial import run_sticking  # noqa: E402
 from stickslip.cli import main  # noqa: E402
 from stickslip.model import config  # noqa: E402
 from stickslip.orchestrate.dask import dask_client  # noqa: E402
+from stickslip.store import open_run  # noqa: E402
 
 TINY = dict(n_particles=60, box_width=8.0, top_wall_particles=7, relax_ratio=1e-2,
             relax_max_steps=20000, checkpoint_every=50)  # fmt: skip
@@ -530,8 +530,10 @@ def test_confirm_pools_the_best_trials_over_more_seeds(reference, client, capsys
             cfg = trial_config(spec, {"k_s": row.k_s, "pressure": row.pressure}, seed)
             path = out / "trials" / f"trial-{row.number:05d}-seed-{seed}.h5"
             events = run_events(path, spec.detection)
+            with open_run(path) as run:
+                vx = np.asarray(run.wall["vx"])
             records.append(run_record(events, counted_time(cfg),
-                                      run_sticking(path, events, cfg.v_s)))  # fmt: skip
+                                      sticking_fraction(vx, events, cfg.v_s)))  # fmt: skip
         pooled, each = statistics(records), [statistics([r]) for r in records]
         for name in STATISTICS:
             np.testing.assert_equal(getattr(row, name), pooled[name])
@@ -582,7 +584,6 @@ def test_a_sliding_wall_is_not_sticking_and_a_scaled_threshold_counts_no_slips(t
     creeps at v_s = 2.4e-3 (1.2 times the fixed v*_f, 10 % noise) sticks at no stick
     sample and makes a crowd of "slips" by the fixed threshold, a tenth as many by the
     scaled one; a wall at rest between its slips sticks at every stick sample."""
-    from stickslip.analysis.slips import sticking_fraction
     from stickslip.calibrate.spec import PAPER_V_S, detection_for
 
     rng = np.random.default_rng(4)

@@ -52,7 +52,7 @@ def main() -> None:
     parts = [run_realization(realization_config(cfg, k), out / "realizations" / f"r{k:03d}", k,
                              forecast=False) for k in done]  # fmt: skip
     events = pooled_events(parts)
-    verdict, _ = pooled_verdict(parts, events)
+    verdict, _ = pooled_verdict(parts)
     path = args.output or out / "finished-verdict.csv"
     verdict.to_csv(path, index=False)
     print(f"{len(done)} realizations finished ({', '.join(f'r{k:03d}' for k in done)}): "

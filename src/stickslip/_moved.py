@@ -49,20 +49,29 @@ def warn(old: str, new: str) -> None:
                   DeprecationWarning, stacklevel=3)  # fmt: skip
 
 
-def forwarder(package: str):
-    """A package's module __getattr__ that serves the names of the module it replaced."""
-    places = PACKAGED[package]
+def serving(label: str, places, on_found=None):
+    """A module __getattr__ that serves the names of the modules `places` (dotted names,
+    imported on first use), the first that has it; `on_found(name, place)` is called for
+    each name served. A name none has: AttributeError naming `label`."""
 
     def __getattr__(name: str):
         if not name.startswith("__"):
             for place in places:
                 module = importlib.import_module(place)
                 if hasattr(module, name):
-                    warn(f"{package}.{name}", f"{place}.{name}")
+                    if on_found is not None:
+                        on_found(name, place)
                     return getattr(module, name)
-        raise AttributeError(f"module {package!r} has no attribute {name!r}")
+        raise AttributeError(f"module {label!r} has no attribute {name!r}")
 
     return __getattr__
+
+
+def forwarder(package: str):
+    """A package's module __getattr__ that serves the names of the module it replaced,
+    each with a DeprecationWarning."""
+    return serving(package, PACKAGED[package],
+                   lambda name, place: warn(f"{package}.{name}", f"{place}.{name}"))  # fmt: skip
 
 
 class _Moved(MetaPathFinder, Loader):
@@ -76,16 +85,10 @@ class _Moved(MetaPathFinder, Loader):
 
     def exec_module(self, module) -> None:
         old = module.__name__
-        places = [importlib.import_module(m) for m in (MOVED[old], *SPLIT.get(old, ()))]
-
-        def __getattr__(name: str):
-            for place in places:
-                if hasattr(place, name):
-                    return getattr(place, name)
-            raise AttributeError(f"module {old!r} has no attribute {name!r}")
-
-        module.__getattr__ = __getattr__
-        module.__dir__ = lambda: sorted({n for p in places for n in dir(p)})
+        places = (MOVED[old], *SPLIT.get(old, ()))
+        modules = [importlib.import_module(m) for m in places]  # an old name's import fails now
+        module.__getattr__ = serving(old, places)
+        module.__dir__ = lambda: sorted({n for m in modules for n in dir(m)})
         warn(old, MOVED[old])
 
 

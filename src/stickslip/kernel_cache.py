@@ -13,6 +13,7 @@ from __future__ import annotations
 import ast
 import hashlib
 import os
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -26,7 +27,10 @@ NUMBA_DECORATORS = frozenset({"njit", "jit", "intrinsic", "vectorize", "guvector
 def compiles_with_numba(source: str) -> bool:
     """Whether a module's source defines a function numba compiles (one decorated with
     njit, jit, intrinsic, vectorize or guvectorize, called or not): the one rule for a
-    kernel module, here and in the engine's fingerprint (stickslip.dem)."""
+    kernel module, here and in the engine's fingerprint (stickslip.dem). Parsed only
+    where the text holds such a decorator: this runs on every module at every import."""
+    if not re.search(r"@\s*(?:\w+\.)*(?:" + "|".join(NUMBA_DECORATORS) + r")\b", source):
+        return False
     for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.FunctionDef):
             for decorator in node.decorator_list:

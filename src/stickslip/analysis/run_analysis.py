@@ -53,9 +53,10 @@ class Featured:
 class RunAnalysis:
     """Everything a report shows.
 
-    title: what it is of; facts: the run's or ensemble's headline values (units in
-    docs/report.md); events: the events table as events.csv holds it; stats: the
-    superposed-epoch statistics, derivatives their time derivatives; ranking:
+    title: what it is of; facts: a run's headline values (units in docs/report.md; an
+    ensemble's come from its realizations); events: the events table as events.csv
+    holds it; stats: the superposed-epoch statistics, derivatives their time
+    derivatives; ranking:
     runs.ranking; verdict and phase: the verdict table and cycle-phase curves; featured:
     the slip shown in detail (None: none); forecast: a ForecastResult or None;
     realizations: an ensemble's table of realizations (None for one run)."""
@@ -105,8 +106,7 @@ def analyze_ensemble(realizations: pd.DataFrame, events: pd.DataFrame, stats: Ep
             own = run_stats(table, own_events, wall["time"])
             shown = featured_slip(run_path, run, wall, table, own_events, own, animate,
                                   realization=index)  # fmt: skip
-    facts = {"realizations": len(realizations)}
-    return RunAnalysis(f"ensemble of {len(realizations)} realizations", facts, events, stats,
+    return RunAnalysis(f"ensemble of {len(realizations)} realizations", {}, events, stats,
                        epoch_derivative(stats), ranking(stats), verdict, phase, shown,
                        forecast, realizations)  # fmt: skip
 

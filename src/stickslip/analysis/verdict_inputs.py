@@ -66,17 +66,20 @@ def read_inputs(directory) -> tuple[RunTables, float]:
     """(RunTables, bed height in d) kept by `write_inputs` in `directory`."""
     d = Path(directory)
     meta = _meta(d)
-    events = _events(d, meta)
+    return _tables(d, meta, _events(d, meta)), meta["height"]
+
+
+def _tables(d: Path, meta: dict, events: SlipEvents) -> RunTables:
+    """The RunTables of folder d, its inputs.json `meta` and events already read."""
     rows = meta["rows"]
     table = _expanded(pd.read_parquet(d / "windows.parquet"), rows)
     controls = d / "controls.parquet"
     controls = _expanded(pd.read_parquet(controls), rows) if controls.exists() else None
     strided = d / "strided.parquet"
     strided = pd.read_parquet(strided) if strided.exists() else None
-    tables = RunTables(events, table, controls, np.asarray(meta["control_at"], np.int64),
-                       strided, meta["stride"], meta["dt"], meta["seed"],
-                       meta["realization"])  # fmt: skip
-    return tables, meta["height"]
+    return RunTables(events, table, controls, np.asarray(meta["control_at"], np.int64),
+                     strided, meta["stride"], meta["dt"], meta["seed"],
+                     meta["realization"])  # fmt: skip
 
 
 def _meta(d: Path) -> dict:
@@ -118,5 +121,5 @@ def pooled_verdict_of(directories) -> tuple[pd.DataFrame, pd.DataFrame]:
     dirs = [Path(d) for d in directories]
     metas = [_meta(d) for d in dirs]
     events = [_events(d, m) for d, m in zip(dirs, metas, strict=True)]
-    tables = (read_inputs(d)[0] for d in dirs)
+    tables = (_tables(*kept) for kept in zip(dirs, metas, events, strict=True))
     return pooled_verdict(tables, events, [m["height"] for m in metas])

@@ -13,7 +13,7 @@ from stickslip.calibrate.objective import run_record
 from stickslip.calibrate.spec import counted_time
 from stickslip.model.config import Config
 from stickslip.model.errors import StickslipError
-from stickslip.orchestrate.sweep import exclusive, run_summary, simulate_point
+from stickslip.orchestrate.sweep import exclusive, regime, simulate_point
 from stickslip.store import open_run
 
 
@@ -29,18 +29,14 @@ def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
         with exclusive(Path(path)):
             status = simulate_point(cfg, path)
         events = run_events(path, detection)  # detected once, for the record and the regime
-        record = run_record(events, counted_time(cfg), run_sticking(path, events, cfg.v_s))
-        record |= {"regime": run_summary(path, detection, events)["regime"],
-                   "run_status": status, "error": "",
-                   "relax_steps": relaxation_steps(path)}  # fmt: skip
+        with open_run(path) as run:
+            vx = np.asarray(run.wall["vx"])
+        record = run_record(events, counted_time(cfg), sticking_fraction(vx, events, cfg.v_s))
+        peaks = events.table["peak_vx"].to_numpy(float)
+        record |= {"regime": regime(vx, peaks, detection.v_rough), "run_status": status,
+                   "error": "", "relax_steps": relaxation_steps(path)}  # fmt: skip
     except (StickslipError, ValueError) as exc:
         record = {"error": f"{type(exc).__name__}: {exc}".replace("\n", " ")}
     return record | {"seed": cfg.seed, "run": Path(path).name,
                      "wall_s": time.perf_counter() - start}  # fmt: skip
 
-
-def run_sticking(path, events, v_s: float) -> float:
-    """sticking_fraction of a run's wall series (its production: the counted window)."""
-    with open_run(path) as run:
-        vx = np.asarray(run.wall["vx"])
-    return sticking_fraction(vx, events, v_s)

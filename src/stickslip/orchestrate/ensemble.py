@@ -330,23 +330,25 @@ def pool(out: Path, cfgs: list[Config], outcomes: list, *, progress: bool = True
         verdict, phase = pooled_verdict(ok)
     forecast_dir = out / "report" / "forecast"
     runs, tables = [r.run for r in ok], [r.forecast_table for r in ok]
+
+    def report(shown):  # shown: the forecast, or a call that waits for it
+        analysis = analyze_ensemble(table, events, stats, verdict, phase=phase,
+                                    featured=featured)  # fmt: skip
+        return write_report(analysis, out / "report", forecast=shown)
+
     if forecast and usable_cores() > 1:  # beside the report's figures, as the main job's
         from stickslip.simulate.aside import call_aside
 
         with timed(seconds, "pooled forecast beside the report"):
             with call_aside(f"{__name__}:pooled_forecast", runs, tables,
                             str(forecast_dir)) as fc:  # fmt: skip
-                analysis = analyze_ensemble(table, events, stats, verdict, phase=phase,
-                                            featured=featured)  # fmt: skip
-                page = write_report(analysis, out / "report", forecast=fc)
+                page = report(fc)
             result = fc()
-        return EnsembleResult(page, table, events, stats, verdict, result, seconds)
-    with timed(seconds, "pooled forecast"):
-        result = pooled_forecast(runs, tables, forecast_dir, progress) if forecast else None
-    with timed(seconds, "report"):
-        analysis = analyze_ensemble(table, events, stats, verdict, phase=phase,
-                                    featured=featured, forecast=result)  # fmt: skip
-        page = write_report(analysis, out / "report")
+    else:
+        with timed(seconds, "pooled forecast"):
+            result = pooled_forecast(runs, tables, forecast_dir, progress) if forecast else None
+        with timed(seconds, "report"):
+            page = report(result)
     return EnsembleResult(page, table, events, stats, verdict, result, seconds)
 
 

@@ -94,22 +94,23 @@ def run_job(cfg: Config, out_dir, *, force: bool = False, progress: bool = True,
     from stickslip.analysis.run_analysis import analyze_run
     from stickslip.present.report import write_report
 
+    def report(shown):  # shown: the forecast, or a call that waits for it
+        analysis = analyze_run(run_path, table, events, verdict=verdict, phase=phase)
+        return write_report(analysis, out / "report", forecast=shown)
+
     if forecast and spare:  # the forecast in a second process while the figures are drawn
         from stickslip.simulate.aside import call_aside
 
         with timed(seconds, "forecast beside the report"):
             with call_aside("stickslip.orchestrate.stages:cached_forecast", [run_path],
                             forecast_dir, False) as fc:  # fmt: skip
-                analysis = analyze_run(run_path, table, events, verdict=verdict, phase=phase)
-                page = write_report(analysis, out / "report", forecast=fc)
+                page = report(fc)
             result = fc()
     else:
         with timed(seconds, "forecast"):
             result = cached_forecast([run_path], forecast_dir, progress) if forecast else None
         with timed(seconds, "report"):
-            analysis = analyze_run(run_path, table, events, verdict=verdict, phase=phase,
-                                   forecast=result)  # fmt: skip
-            page = write_report(analysis, out / "report")
+            page = report(result)
     return JobResult(page, events, run_duration(run_path), result, seconds)
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from stickslip.analysis.slips import SlipDetection, SlipEvents, wall_slips
+from stickslip.analysis.slips import SlipDetection, wall_slips
 from stickslip.model.config import Config, from_dict, read_study_file
 from stickslip.model.config import load as load_config
 from stickslip.model.errors import StickslipError, one_line_warnings
@@ -39,14 +39,12 @@ def regime(vx: np.ndarray, peaks: np.ndarray, v_rough: float) -> str:
     return "creep/stick"
 
 
-def run_summary(run_path, detection: SlipDetection | None = None,
-                events: SlipEvents | None = None) -> dict:  # fmt: skip
-    """Slip count, mean interval, mean force drop, moving fraction and regime of a run
-    (its slips detected here, unless `events`, detected with `detection`, are given)."""
+def run_summary(run_path, detection: SlipDetection | None = None) -> dict:
+    """Slip count, mean interval, mean force drop, moving fraction and regime of a run."""
     params = detection or SlipDetection()
     with open_run(run_path) as run:
         vx = np.asarray(run.wall["vx"])
-        events = wall_slips(run.wall, params) if events is None else events
+        events = wall_slips(run.wall, params)
     table = events.table
     return {
         "slips": len(events),
