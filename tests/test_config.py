@@ -34,6 +34,7 @@ CHANGED = dict(
     discard_steps=70, samples=321, sample_every=7, frame_every=3, checkpoint_every=11,
     snapshot_every=5,
     max_overlap=0.2, preparation="frictionless", pressure_reading="k_n_per_d",
+    top_wall="flexible", wall_coupling=0.3 * math.pi,
 )  # fmt: skip
 
 

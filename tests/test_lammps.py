@@ -195,7 +195,8 @@ def test_demo_run_file_reads_like_ours(tmp_path):
             simulate(cfg, path, resume=True, progress=False, engine=engine)
     with pytest.raises(StickslipError, match="wall_rotation"):
         backend.LammpsSystem.from_config(cfg.replace(wall_rotation="free"))
-    for key, value in (("relax_wall_speed", 0.05), ("preparation", "frictionless")):
+    for key, value in (("relax_wall_speed", 0.05), ("preparation", "frictionless"),
+                       ("top_wall", "flexible")):
         with pytest.raises(StickslipError, match=f"{key} = .* is not supported by --engine"):
             simulate(cfg.replace(**{key: value}), tmp_path / "refused.h5", progress=False,
                      engine="lammps")  # fmt: skip

@@ -173,7 +173,8 @@ class LammpsSystem:
             raise StickslipError(f"wall_rotation = {cfg.wall_rotation!r} is not supported "
                                  "by --engine lammps (its wall disks never spin)")  # fmt: skip
         for key, unsupported in (("relax_wall_speed", cfg.relax_wall_speed != 0),
-                                 ("preparation", cfg.preparation == "frictionless")):
+                                 ("preparation", cfg.preparation == "frictionless"),
+                                 ("top_wall", cfg.top_wall == "flexible")):
             if unsupported:  # refused before a run file exists
                 raise _unsupported(key, getattr(cfg, key))
         self.cfg = cfg

@@ -1,6 +1,7 @@
 """What a production sample records, written by compiled code (numba kernels; no I/O).
 
-wall_state       the top wall's x, y, v_x, v_y, a_x, a_y, spring force and anchor
+wall_state       the top wall's x, y, v_x, v_y, a_x, a_y, spring force and anchor (a
+                 flexible wall's: the means over its disks)
 kinematics_into  positions, velocities, spins of every particle into given arrays
 touching_into    the touching pairs and their forces into given contact columns
 produce          sample after sample: advance sample_every steps, write the sample's wall
@@ -58,10 +59,20 @@ def wall_state(gw, clock, drive, dt):
     and zero force for a cell without one."""
     if gw.shape[1] == 0:
         return math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, 0.0, 0.0
-    x, y = gw[0, 0, 0], gw[0, 0, 1]
+    x, y = _body_mean(gw, 0, 0), _body_mean(gw, 0, 1)
     anchor = clock[step.ANCHOR]
-    return (x, y, gw[1, 0, 0] / dt, gw[1, 0, 1] / dt, gw[2, 0, 0] * 2 / dt**2,
-            gw[2, 0, 1] * 2 / dt**2, drive[step.K_S] * (anchor - x), anchor)  # fmt: skip
+    return (x, y, _body_mean(gw, 1, 0) / dt, _body_mean(gw, 1, 1) / dt,
+            _body_mean(gw, 2, 0) * 2 / dt**2, _body_mean(gw, 2, 1) * 2 / dt**2,
+            drive[step.K_S] * (anchor - x), anchor)  # fmt: skip
+
+
+@njit(inline="always")
+def _body_mean(gw, k, d):
+    """Mean of gw[k, :, d] over the wall's bodies (one: that value, bit for bit)."""
+    total = gw[k, 0, d]
+    for b in range(1, gw.shape[1]):
+        total += gw[k, b, d]
+    return total / gw.shape[1]
 
 
 @njit(cache=True, nogil=True)

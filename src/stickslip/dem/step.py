@@ -2,7 +2,8 @@
 
 One step: predict particles and top wall, place the wall's particles on the wall; stop
 for a neighbour-list rebuild if anything moved more than skin/2 since the last one; pair
-forces at the prediction; top-wall force = contacts + spring - pressure; gather and
+forces at the prediction; top-wall force = contacts + spring - pressure (a flexible
+wall's: each disk's share, and its bonds to its neighbours); gather and
 correct (free-rotating wall disks, if any, get their spins integrated the same way).
 A pass over the pairs (gather, contact law, largest overlap) and one over the
 particles (accelerations, correction, next prediction) run block by block. With several
@@ -60,13 +61,17 @@ MAX_OVERLAP, SKIN, Y_LOW, Y_MARGIN = range(4)
 
 @njit(cache=True, nogil=True)
 def place_wall(gw, pos, vel, first_top, top_off, lx, dt):
-    """Top-wall particles on the rigid wall: positions (x wrapped) and velocities."""
+    """Top-wall particles on their bodies: positions (x wrapped) and velocities. A rigid
+    wall is one body (gw[:, 0]); a flexible one a body a disk (gw[:, w]), whose x is the
+    wall's as that disk sees it (its own x less its rest offset top_off[w])."""
+    flexible = gw.shape[1] > 1
     for w in range(top_off.shape[0]):
         q = first_top + w
-        pos[q, 0] = wrap(gw[0, 0, 0] + top_off[w], lx)
-        pos[q, 1] = gw[0, 0, 1]
-        vel[q, 0] = gw[1, 0, 0] / dt
-        vel[q, 1] = gw[1, 0, 1] / dt
+        b = w if flexible else 0
+        pos[q, 0] = wrap(gw[0, b, 0] + top_off[w], lx)
+        pos[q, 1] = gw[0, b, 1]
+        vel[q, 0] = gw[1, b, 0] / dt
+        vel[q, 1] = gw[1, b, 1] / dt
 
 
 @njit(inline="always")
@@ -170,7 +175,12 @@ def wall_spin_accelerations(n_sys, tstart, tlist, ft, radius, inv_inertia, acc_s
 @njit(cache=True, nogil=True)
 def check_state(g, gw, limits):
     """(particle, status) of the first non-finite or escaped particle; (-1, OK) if fine."""
-    top = gw[0, 0, 1] + limits[Y_MARGIN] if gw.shape[1] > 0 else np.inf
+    top = np.inf
+    if gw.shape[1] > 0:
+        top = gw[0, 0, 1]
+        for b in range(1, gw.shape[1]):
+            top = max(top, gw[0, b, 1])
+        top += limits[Y_MARGIN]
     if _all_fine(g, limits[Y_LOW], top):
         return -1, OK
     for i in range(g.shape[1]):
@@ -201,7 +211,7 @@ class Arrays(NamedTuple):
     """Every array the step loop reads or writes (see dem.system.System for meanings)."""
 
     g: np.ndarray  # (5, n_sys, 3) scaled derivatives of x, y, theta
-    gw: np.ndarray  # (5, 1 or 0, 2) the top wall's
+    gw: np.ndarray  # (5, bodies, 2) the top wall's: 1 body (rigid), n_top (flexible), 0
     pos: np.ndarray  # (n, 2) positions at the last prediction, x wrapped
     vel: np.ndarray  # (n, 2)
     omg: np.ndarray  # (n,)
@@ -220,7 +230,7 @@ class Arrays(NamedTuple):
     tlist: np.ndarray
     hist: np.ndarray  # (P,) tangential histories
     ref_pos: np.ndarray  # (n_sys, 2) positions at the last rebuild
-    ref_wall: np.ndarray  # (2,) wall position at the last rebuild
+    ref_wall: np.ndarray  # (2 bodies,) the wall bodies' positions at the last rebuild
     par: np.ndarray  # contact parameters (dem.contact)
     drive: np.ndarray  # P_FORCE, K_S, V_S, WALL_MASS
     clock: np.ndarray  # TIME, ANCHOR
@@ -228,13 +238,16 @@ class Arrays(NamedTuple):
     # (1,) drag coefficient on the top wall's y velocity (force per d / tau_c): a setting
     # of the protocol while relaxing (relax_wall_speed), not part of the state; 0: none
     drag: np.ndarray
+    # (1,) stiffness of a flexible wall's bonds between neighbouring disks (m / tau_c^2):
+    # a setting (wall_coupling), like drag
+    coupling: np.ndarray
     # (P,) outputs of the last force evaluation (and `forces` below)
     fn: np.ndarray
     ft: np.ndarray
     touch: np.ndarray  # (P,) uint8: the pair overlapped in the last force evaluation
     forces: np.ndarray  # (P, 4) fx, fy, ft, a row a pair (dem.contact.FX, FY, FT)
     acc: np.ndarray  # (n_sys, 3) work array
-    acc_w: np.ndarray  # (1 or 0, 2) work array
+    acc_w: np.ndarray  # (bodies, 2) work array
     gs: np.ndarray  # (5, n_wall or 0, 1) spins of free-rotating wall disks
     acc_s: np.ndarray  # (n_wall or 0, 1) work array
     inv_inertia_wall: np.ndarray  # (n_wall or 0,)
@@ -287,7 +300,9 @@ def _wall_accelerations(a):
         wall_spin_accelerations(
             n_sys, a.tstart, a.tlist, a.ft, a.radius, a.inv_inertia_wall, a.acc_s
         )
-    if a.top_off.shape[0] > 0:
+    if a.gw.shape[1] > 1:
+        _flexible_wall_accelerations(a)
+    elif a.top_off.shape[0] > 0:
         first_top = a.pos.shape[0] - a.top_off.shape[0]
         wx, wy = body_force(first_top, a.pos.shape[0], a.tstart, a.tlist, a.forces)
         drive, m_w = a.drive, a.drive[WALL_MASS]
@@ -296,6 +311,28 @@ def _wall_accelerations(a):
         if a.drag[0] != 0.0:
             fy -= a.drag[0] * a.gw[1, 0, 1] / a.par[DT]
         a.acc_w[0, 1] = fy / m_w
+
+
+@njit(cache=True, nogil=True)
+def _flexible_wall_accelerations(a):
+    """a.acc_w of a flexible wall: each disk its own body with an equal share of the
+    wall's spring, load, mass and drag, its contacts, and a bond of stiffness a.coupling
+    to each neighbour (a ring, periodic in x) on their relative displacement from rest."""
+    n_w = a.gw.shape[1]
+    first_top = a.pos.shape[0] - n_w
+    drive, gw, k_c = a.drive, a.gw, a.coupling[0]
+    k_w, p_w = drive[K_S] / n_w, drive[P_FORCE] / n_w
+    m_w, c_w = drive[WALL_MASS] / n_w, a.drag[0] / n_w
+    for w in range(n_w):
+        left, right = (w - 1) % n_w, (w + 1) % n_w
+        fx, fy = body_force(first_top + w, first_top + w + 1, a.tstart, a.tlist, a.forces)
+        x, y = gw[0, w, 0], gw[0, w, 1]
+        fx += k_w * (a.clock[ANCHOR] - x) + k_c * (gw[0, left, 0] + gw[0, right, 0] - 2.0 * x)
+        fy += k_c * (gw[0, left, 1] + gw[0, right, 1] - 2.0 * y) - p_w
+        if c_w != 0.0:
+            fy -= c_w * gw[1, w, 1] / a.par[DT]
+        a.acc_w[w, 0] = fx / m_w
+        a.acc_w[w, 1] = fy / m_w
 
 
 @njit(cache=True, nogil=True)
@@ -323,6 +360,9 @@ def _predict_bodies(a, gear):
         place_wall(a.gw, a.pos, a.vel, first_top, a.top_off, lx, dt)
         gw, ref = a.gw, a.ref_wall
         worst = (gw[0, 0, 0] - ref[0]) ** 2 + (gw[0, 0, 1] - ref[1]) ** 2
+        for b in range(1, gw.shape[1]):  # the other disks of a flexible wall
+            dx, dy = gw[0, b, 0] - ref[2 * b], gw[0, b, 1] - ref[2 * b + 1]
+            worst = max(worst, dx**2 + dy**2)
     if a.gs.shape[1] > 0:
         predict(a.gs, gear)
         n_sys = a.g.shape[1]

@@ -79,10 +79,12 @@ def contact_parameters(cfg: Config) -> np.ndarray:
 
 
 class System:
-    """A cell of system disks between an optional fixed bottom row and a rigid top row.
+    """A cell of system disks between an optional fixed bottom row and a top row, rigid
+    or flexible (cfg.top_wall: a body a disk, bonded to its neighbours).
 
     positions (n, 2), radii (n,), kind (n,) ordered SYSTEM, BOTTOM, TOP; the top-wall disks
-    share one y. masses default to (2R)^2 (mass proportional to area, small disk = 1).
+    share one y (a flexible wall starts at rest in that shape). masses default to (2R)^2
+    (mass proportional to area, small disk = 1).
     Implements stickslip.model.engine.Engine: one process, bitwise checkpoints, compiled
     recording straight into the writer's buffers.
     """
@@ -143,13 +145,14 @@ class System:
         self.g[1, :, :2] = dt * velocities[:ns]
         self.g[1, :, 2] = dt * omega[:ns]
         n_top = len(self.cell.kind) - ft
-        self.gw = np.zeros((5, 1 if n_top else 0, 2))
+        bodies = (n_top if cfg.top_wall == "flexible" else 1) if n_top else 0
+        self.gw = np.zeros((5, bodies, 2))
         self.top_off = positions[ft:, 0] - (positions[ft, 0] if n_top else 0.0)
         if n_top:
             if np.ptp(positions[ft:, 1]) > 0:
                 raise ValueError("top-wall particles must share one y")
-            self.gw[0, 0] = positions[ft]
-            self.gw[1, 0] = dt * velocities[ft]
+            self.gw[0, :] = positions[ft]
+            self.gw[1, :] = dt * velocities[ft : ft + bodies]
         m = self.cell.masses[:ns]
         r = self.cell.radii[:ns]
         self.inv_mass = 1.0 / m
@@ -164,6 +167,7 @@ class System:
         self.par = contact_parameters(cfg)
         self.drive = np.array([wall_load(cfg), cfg.k_s, 0.0, wall_mass or 1.0])
         self.drag = np.zeros(1)
+        self.coupling = np.array([cfg.wall_coupling])
         self.clock = np.array([0.0, self.gw[0, 0, 0] if n_top else 0.0])
         self.step = np.zeros(1, np.int64)
         has_bottom = bool(np.any(self.cell.kind == BOTTOM))
@@ -201,7 +205,7 @@ class System:
         self.fn, self.ft = np.zeros(len(pi)), np.zeros(len(pi))
         self.touch = np.zeros(len(pi), np.uint8)
         self.ref_pos = self.pos[: self.n_sys].copy()
-        self.ref_wall = self.gw[0, 0].copy() if self.gw.shape[1] else np.zeros(2)
+        self.ref_wall = self.gw[0].reshape(-1).copy() if self.gw.shape[1] else np.zeros(2)
 
     def set_accelerations(self) -> None:
         """Start the integrator from the accelerations of the current forces."""
@@ -281,7 +285,7 @@ class System:
     def attach_spring(self, stretch: float = 0.0) -> None:
         """Put the spring's end at the wall's x (zero stretch), or `stretch` (d) ahead of
         it: the spring then pulls with k_s * stretch."""
-        x = self.gw[0, 0, 0] if self.gw.shape[1] else 0.0
+        x = self.wall.x if self.gw.shape[1] else 0.0
         self.clock[step.ANCHOR] = x + stretch if stretch else x  # the same bits at 0
 
     def set_wall_derivative(self, order: int, value) -> None:
@@ -292,7 +296,7 @@ class System:
             raise ValueError(f"the top wall's derivatives of order 2 to 4, not {order} "
                              "(or the cell has no top wall)")  # fmt: skip
         scale = self.cfg.dt**order / math.factorial(order)  # the integrator's dt^k / k!
-        self.gw[order, 0] = np.asarray(value, float) * scale
+        self.gw[order, :] = np.asarray(value, float) * scale  # every disk of a flexible wall
 
     def set_friction(self, on: bool) -> None:
         """Coulomb friction as configured (on), or none: mu = mu_wall = 0, so every

@@ -33,6 +33,9 @@ PREPARATIONS = ("standard", "frictionless")  # how the bed settles (docs/physics
 # the wall (the paper's p, read as a 2D pressure), the wall's total force, or a pressure
 # in units of k_n per d (the paper: p is "of the order of the mean overlap").
 PRESSURE_READINGS = ("per_length", "total", "k_n_per_d")
+# The top wall: one rigid body, or "flexible": each disk its own body with an equal share
+# of the wall's mass, spring and load, bonded to its neighbours by wall_coupling.
+TOP_WALLS = ("rigid", "flexible")
 
 GROUPS = {
     "cell": (
@@ -42,6 +45,8 @@ GROUPS = {
         "box_width",
         "top_wall_particles",
         "top_wall_mass",
+        "top_wall",
+        "wall_coupling",
         "wall_rotation",
         "seed",
     ),
@@ -85,6 +90,8 @@ class Config:
     box_width: float = 35.0  # Lx, periodic, units d (ours; see docs/physics.md)
     top_wall_particles: int = 32  # small disks in the top wall, evenly spaced over Lx
     top_wall_mass: float = 0.0  # units m; 0 means the sum of its particles' masses
+    top_wall: str = "rigid"  # TOP_WALLS: one rigid body, or a body a disk (docs/physics.md)
+    wall_coupling: float = 0.0  # a flexible wall's bonds between neighbours, m / tau_c^2
     wall_rotation: str = "locked"  # "locked": wall disks never spin; "free": each spins
     seed: int = 1
     # contact
@@ -166,7 +173,8 @@ RUN_OPTIONS = ("threads", "skin", "snapshot_every")
 # gives what was saved before them: a saved config that lacks one is read with it, and
 # identities leave it out at that value, so what was saved earlier stays valid.
 ADDED_KEYS = {"preparation": "standard", "relax_wall_speed": 0.0,
-              "pressure_reading": "per_length"}  # fmt: skip
+              "pressure_reading": "per_length", "top_wall": "rigid",
+              "wall_coupling": 0.0}  # fmt: skip
 # The wall's drag (relax_wall_speed) may damp its velocity at half the integrator's bound:
 # the bound is that of a free damped mode, and the wall also rests on damped contacts.
 DRAG_MARGIN = 0.5
@@ -341,6 +349,23 @@ def _checks(cfg: Config):
     )
     yield "top_wall_mass", cfg.top_wall_mass >= 0, "must be >= 0 (0: sum of its particles)"
     yield "wall_rotation", cfg.wall_rotation in ("locked", "free"), "must be 'locked' or 'free'"
+    walls = ", ".join(map(repr, TOP_WALLS))
+    yield "top_wall", cfg.top_wall in TOP_WALLS, f"must be one of {walls}"
+    yield "wall_coupling", cfg.wall_coupling >= 0, "must be >= 0 (0: no bonds)"
+    yield (
+        "wall_coupling",
+        cfg.wall_coupling == 0 or cfg.top_wall == "flexible",
+        "bonds the disks of a flexible wall only: set top_wall = 'flexible' (or 0)",
+    )
+    bond_dt = bond_stable_dt(cfg)
+    if bond_dt < math.inf:
+        yield (
+            "wall_coupling",
+            cfg.dt <= bond_dt,
+            f"is too stiff for dt = {cfg.dt:g}: a wall disk's bonds oscillate with a half "
+            f"period of {10 * bond_dt:.3g} tau_c, which needs dt <= "
+            f"{_round(bond_dt, up=False):.3g} (a tenth of it, as for a contact)",
+        )
     yield (
         "n_particles",
         estimated_height(cfg) >= 4 * cfg.large_diameter,
@@ -413,14 +438,14 @@ def _checks(cfg: Config):
 
 def stable_dt(cfg: Config) -> float:
     """The largest dt (tau_c) at which cfg's integrator is stable with its damping, the
-    top wall's mass and the wall's drag: the checks that refuse "'dt' = ... is too large
-    for integrator ... with this damping", "'top_wall_mass' = ... is too light" and
-    "'relax_wall_speed' = ... is too small" accept exactly dt <= stable_dt(cfg)
-    (docs/physics.md, stability). It does not depend on cfg.dt, so it also serves a
-    Config.unchecked. inf where nothing bounds dt (damping = "none", no drag) or the
-    values it needs are invalid (other checks refuse those). validate also needs dt <=
-    collision_time(cfg) / 10."""
-    limit = min(_drag_stable_dt(cfg), _wall_stable_dt(cfg))
+    top wall's mass, the wall's drag and bonds: the checks that refuse "'dt' = ... is too
+    large for integrator ... with this damping", "'top_wall_mass' = ... is too light",
+    "'relax_wall_speed' = ... is too small" and "'wall_coupling' = ... is too stiff"
+    accept exactly dt <= stable_dt(cfg) (docs/physics.md, stability). It does not depend
+    on cfg.dt, so it also serves a Config.unchecked. inf where nothing bounds dt
+    (damping = "none", no drag) or the values it needs are invalid (other checks refuse
+    those). validate also needs dt <= collision_time(cfg) / 10."""
+    limit = min(_drag_stable_dt(cfg), _wall_stable_dt(cfg), bond_stable_dt(cfg))
     if _has_damped_mode(cfg):
         limit = min(limit, _mode_stable_dt(cfg.integrator, damped_mode(cfg)))
     return limit
@@ -447,6 +472,16 @@ def _wall_stable_dt(cfg: Config) -> float:
         return math.inf
     rate = wall_mode(cfg)
     return STABLE_DAMPING[cfg.integrator] / rate if rate > 0 else math.inf
+
+
+def bond_stable_dt(cfg: Config) -> float:
+    """A tenth of the half period of a flexible wall's fastest bond mode, pi sqrt(m_w /
+    4 k_c) with m_w = M / top_wall_particles (the chain's zone-edge mode): the largest
+    dt its bonds allow, as collision_time / 10 for a contact; inf without bonds."""
+    if cfg.wall_coupling <= 0 or cfg.top_wall_particles < 1 or top_wall_mass(cfg) <= 0:
+        return math.inf
+    share = top_wall_mass(cfg) / cfg.top_wall_particles
+    return 0.1 * math.pi * math.sqrt(share / (4 * cfg.wall_coupling))
 
 
 def _round(x: float, *, up: bool) -> float:
