@@ -17,6 +17,7 @@ pytest.importorskip("distributed", reason='needs Dask: pip install "stickslip[da
 optuna = pytest.importorskip("optuna")
 
 from stickslip.analysis.slips import SlipDetection, detect_slips, sticking_fraction  # noqa: E402
+from stickslip.analysis.steady import drift, steady_wall  # noqa: E402
 from stickslip.calibrate import (  # noqa: E402
     D_MAX,
     STATISTICS,
@@ -602,3 +603,64 @@ def test_a_sliding_wall_is_not_sticking_and_a_scaled_threshold_counts_no_slips(t
     t_rest, at_rest, _ = _series([(300, 320), (900, 930)])
     events = detect_slips(t_rest, at_rest)
     assert len(events) == 2 and sticking_fraction(at_rest, events, 1.5e-3) == 1.0
+
+
+def test_a_loading_spring_or_compacting_bed_drifts_and_a_saw_tooth_does_not():
+    """analysis.steady on synthetic windows: a spring force still loading at k_s v_s
+    (noise 1 % of its rise) drifts; the same force as a stationary saw-tooth of slips does
+    not, nor a wall y that only fluctuates; a y that compacts by 0.05 d over the window
+    with 0.01 d of noise drifts."""
+    rng = np.random.default_rng(7)
+    t = np.arange(10000) * 2.0
+    loading = 1.85e-5 * t
+    loading += 0.01 * np.ptp(loading) * rng.standard_normal(t.size)
+    tooth = 0.2 + 2.4e-3 * ((t % 130.0) / 130.0)  # the paper's drop every 130 tau_c
+    y_steady = 76.0 + 0.01 * rng.standard_normal(t.size)
+    y_compacting = y_steady - 0.05 * t / t[-1]
+    trend, noise = drift(t, loading)
+    assert trend == pytest.approx(1.85e-5 * t[-1], rel=0.01) and noise < 0.02 * trend
+    assert steady_wall(t, y_steady, tooth)
+    assert not steady_wall(t, y_steady, loading)
+    assert not steady_wall(t, y_compacting, tooth)
+    assert not steady_wall(t[:2], y_steady[:2], tooth[:2])  # undefined: not steady
+
+
+def test_load_shears_until_the_spring_is_loaded_and_steady_leaves_trials_unscored(tmp_path):
+    """[protocol] load = c: a trial shears c x 0.3 L / (k_s v_s) if that is longer than
+    `shear` (at most shear_max); steady = true: a trial whose relaxation was cut or whose
+    window still drifts is recorded with its statistics but not scored."""
+    from stickslip.calibrate.spec import shear_time
+    from stickslip.calibrate.study import unscored
+
+    body = PROTOCOL.replace("seeds", "load = 2.0\nshear_max = 9000.0\nsteady = true\nseeds")
+    spec = load_spec(_write_spec(tmp_path, body + SEARCH + PARAMS + TARGETS))
+    assert (spec.load, spec.shear_max, spec.steady) == (2.0, 9000.0, True)
+    cfg = trial_config(spec, {"k_s": 1.0}, 1)  # L = 0.02 x 8 = 0.16, k_s v_s = 1.85e-5
+    loading = 2.0 * 0.3 * 0.16 / (cfg.k_s * cfg.v_s)
+    assert shear_time(spec, cfg) == pytest.approx(loading) and 9000 > loading > 6.0
+    assert cfg.prepare_steps == round(loading / cfg.dt)
+    assert shear_time(spec, cfg.replace(pressure=1.0)) == 9000.0  # capped
+    assert shear_time(spec, cfg.replace(pressure=1e-6)) == 6.0  # `shear` is the least
+    good = {"seed": 1, "relaxed": True, "steady": True}
+    assert unscored(spec, [good]) == ""
+    assert unscored(spec, [good, good | {"seed": 2, "steady": False}]) == (
+        "seed 2: wall y or spring force still drifting")
+    assert "relaxation cut" in unscored(spec, [good | {"relaxed": False}])
+    plain = load_spec(_write_spec(tmp_path, PROTOCOL + SEARCH + PARAMS + TARGETS))
+    assert unscored(plain, [good | {"steady": False}]) == ""  # studies A and B: all scored
+    assert "load" not in plain.fingerprint() and spec.fingerprint()["steady"] is True
+    for bad, words in (("load = -1.0", "'load' must be > 0"),
+                       ("steady = 1", "'steady' must be true or false")):  # fmt: skip
+        with pytest.raises(SpecError, match=words):
+            load_spec(_write_spec(tmp_path, PROTOCOL.replace("seeds", f"{bad}\nseeds")
+                                  + SEARCH + PARAMS + TARGETS))  # fmt: skip
+
+
+def test_a_searched_coupling_bonds_only_flexible_walls(tmp_path):
+    body = (PROTOCOL + SEARCH + '[params.top_wall]\nchoices = ["rigid", "flexible"]\n'
+            + '[params.wall_coupling]\nkind = "log-float"\nbounds = [0.01, 1.0]\n' + TARGETS)
+    spec = load_spec(_write_spec(tmp_path, body))
+    rigid = trial_config(spec, {"top_wall": "rigid", "wall_coupling": 0.5}, 1)
+    flexible = trial_config(spec, {"top_wall": "flexible", "wall_coupling": 0.5}, 1)
+    assert (rigid.top_wall, rigid.wall_coupling) == ("rigid", 0.0)
+    assert (flexible.top_wall, flexible.wall_coupling) == ("flexible", 0.5)

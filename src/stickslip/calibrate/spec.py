@@ -15,14 +15,25 @@ from importlib import resources
 from pathlib import Path
 
 from stickslip.analysis.slips import SlipDetection
-from stickslip.model.config import Config, from_dict, physics, read_study_file, stable_dt
+from stickslip.model.config import (
+    Config,
+    from_dict,
+    physics,
+    read_study_file,
+    stable_dt,
+    wall_load,
+)
 from stickslip.model.config import load as load_config
 from stickslip.model.errors import ConfigError, StickslipError
 
 SPEC_KEYS = ("base", "name", "set", "params", "targets", "protocol", "search", "detection")
 PARAM_KEYS = ("kind", "bounds", "scale", "choices")
 KINDS = ("float", "log-float", "int")
-PROTOCOL_KEYS = ("shear", "count", "seeds", "dt")
+PROTOCOL_KEYS = ("shear", "count", "seeds", "dt", "load", "shear_max", "steady")
+# [protocol] load = c: shear at least c times the spring's loading time to the steady
+# stick-slip force, LOAD_FRICTION x the wall's load / (k_s v_s) (the effective friction
+# measured in the paper cell, 0.28: docs/calibration.md, Study C), at most shear_max
+LOAD_FRICTION = 0.3
 SEARCH_KEYS = ("trials", "sampler", "seed", "startup", "schedule")
 SAMPLERS = ("tpe", "cmaes")
 SCHEDULES = ("ordered", "as-completed")
@@ -115,6 +126,9 @@ class Spec:
     schedule: str
     detection: SlipDetection
     scale_with_v_s: bool = False  # [detection]: v*_f scaled with the trial's v_s
+    load: float = 0.0  # [protocol]: shear >= load x the spring's loading time (0: off)
+    shear_max: float = math.inf  # [protocol]: the longest shear `load` may ask for, tau_c
+    steady: bool = False  # [protocol]: score only runs relaxed and steady (steady_wall)
 
     def fingerprint(self) -> dict:
         """What must not change between a study and its resume (all but `trials`, and
@@ -126,6 +140,10 @@ class Spec:
             "targets": [dataclasses.asdict(t) for t in self.targets],
             "detection": dataclasses.asdict(self.detection),
         } | ({"scale_with_v_s": True} if self.scale_with_v_s else {})
+        # keys added since Studies A and B, in their fingerprints only when set
+        data |= {k: getattr(self, k) for k, off in (("load", 0.0), ("shear_max", math.inf),
+                                                    ("steady", False))
+                 if getattr(self, k) != off}  # fmt: skip
         keys = ("shear", "count", "sampler", "seed", "startup", "schedule")
         return data | {k: getattr(self, k) for k in keys} | {"seeds": list(self.seeds)}
 
@@ -322,6 +340,22 @@ def _targets(path, data: dict) -> tuple[Target, ...]:
     return tuple(targets)
 
 
+def _loading(path, data: dict) -> dict:
+    """[protocol] load, shear_max and steady, as Spec fields (those given)."""
+    table = _table(path, data, "protocol", PROTOCOL_KEYS)
+    out = {}
+    for key in ("load", "shear_max"):
+        if key in table:
+            out[key] = float(_number(path, f"[protocol] '{key}'", table[key]))
+            if not out[key] > 0:
+                raise _fail(path, f"[protocol] '{key}' must be > 0, got {table[key]}")
+    if "steady" in table:
+        if not isinstance(table["steady"], bool):
+            raise _fail(path, "[protocol] 'steady' must be true or false")
+        out["steady"] = table["steady"]
+    return out
+
+
 def _protocol(path, data: dict, base: Config) -> tuple[float, float, tuple[int, ...], bool]:
     table = _table(path, data, "protocol", PROTOCOL_KEYS)
     if table.get("dt", "base") not in ("base", "stable"):
@@ -393,7 +427,8 @@ def load_spec(spec_toml) -> Spec:
     spec = Spec(path=path, name=str(data.get("name", path.stem)), base=base,
                 fixed_derived=fixed_derived, params=params, targets=_targets(path, data),
                 shear=shear, count=count, seeds=seeds, stable_dt=stable,
-                detection=detection, scale_with_v_s=scale, **search)  # fmt: skip
+                detection=detection, scale_with_v_s=scale, **_loading(path, data),
+                **search)  # fmt: skip
     for seed in seeds:  # the protocol itself must give a valid config
         try:
             trial_config(spec, {p.name: _middle(p) for p in params}, seed)
@@ -434,10 +469,13 @@ def resolve_value(param: Param, value, cfg: Config):
 
 def apply_values(cfg: Config, values: Mapping, dt_cap: float | None = None) -> Config:
     """``cfg`` with config keys and derived keys (top_wall_spacing: top_wall_particles =
-    round(box_width / spacing), with the new box_width) applied at once; with dt_cap (a
+    round(box_width / spacing), with the new box_width) applied at once (wall_coupling
+    is 0 on a rigid wall: a searched coupling applies to flexible walls only); with dt_cap (a
     spec's dt = "stable"), dt = min(dt_cap, config.stable_dt of the result), so the
     values are checked at the dt they run at. ConfigError if the result is invalid."""
     plain = {k: v for k, v in values.items() if k not in DERIVED}
+    if plain.get("top_wall", cfg.top_wall) == "rigid" and "wall_coupling" in plain:
+        plain["wall_coupling"] = 0.0  # bonds a flexible wall's disks: none on a rigid one
     if "top_wall_spacing" in values:
         width = plain.get("box_width", cfg.box_width)
         plain["top_wall_particles"] = max(1, round(width / values["top_wall_spacing"]))
@@ -459,7 +497,7 @@ def trial_config(spec: Spec, proposal: Mapping, seed: int) -> Config:
     """The config of one run of a trial: the base with [set], the proposal's plain and
     derived values, then its scale-form values (relative to the config so far), then the
     protocol (with dt = "stable", dt = min(base dt, the largest dt the integrator is
-    stable at with the trial's damping); prepare_steps = shear / dt, no discard,
+    stable at with the trial's damping); prepare_steps = shear_time / dt, no discard,
     samples = count / (dt sample_every), one stored frame, threads = 1, the seed).
     ConfigError if the combination is invalid."""
     by_name = {p.name: p for p in spec.params}
@@ -470,8 +508,18 @@ def trial_config(spec: Spec, proposal: Mapping, seed: int) -> Config:
               if by_name[k].relative}  # fmt: skip
     cfg = apply_values(cfg, scaled, dt_cap)
     samples = max(1, round(spec.count / (cfg.dt * cfg.sample_every)))
-    return cfg.replace(prepare_steps=round(spec.shear / cfg.dt), discard_steps=0,
+    return cfg.replace(prepare_steps=round(shear_time(spec, cfg) / cfg.dt), discard_steps=0,
                        samples=samples, frame_every=samples, threads=1, seed=seed)  # fmt: skip
+
+
+def shear_time(spec: Spec, cfg: Config) -> float:
+    """tau_c a trial shears before counting: the spec's shear, or (load = c) c times the
+    time the spring takes to load to the steady stick-slip force, LOAD_FRICTION x
+    wall_load / (k_s v_s), if longer, but at most shear_max."""
+    if spec.load <= 0 or cfg.k_s * cfg.v_s <= 0:
+        return spec.shear
+    loading = spec.load * LOAD_FRICTION * wall_load(cfg) / (cfg.k_s * cfg.v_s)
+    return max(spec.shear, min(spec.shear_max, loading))
 
 
 def detection_for(spec: Spec, cfg: Config) -> SlipDetection:

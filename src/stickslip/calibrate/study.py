@@ -223,7 +223,8 @@ def _clean(value):
     return value
 
 
-RUN_KEYS = ("seed", "run", "run_status", "regime", "relax_steps", "wall_s", "error")
+RUN_KEYS = ("seed", "run", "run_status", "regime", "relax_steps", "relaxed", "steady", "wall_s",
+            "error")
 
 
 def run_row(record: dict) -> dict:
@@ -253,7 +254,24 @@ def _tell(study, spec: Spec, flight: _InFlight) -> None:
     value, distances = objective(spec.targets, stats)
     trial.set_user_attr("stats", _clean(stats))
     trial.set_user_attr("distances", distances)
+    reason = unscored(spec, records)
+    if reason:
+        trial.set_user_attr("unscored", reason)
+        study.tell(trial, state=optuna.trial.TrialState.FAIL)
+        return
     study.tell(trial, value)
+
+
+def unscored(spec: Spec, records: list[dict]) -> str:
+    """Why a trial's runs are not scored under [protocol] steady = true (a relaxation
+    cut at relax_max_steps, a counted window still drifting: analysis.steady), or ""."""
+    if not spec.steady:
+        return ""
+    reasons = [f"seed {r['seed']}: {why}" for r in records
+               for why, ok in (("relaxation cut at relax_max_steps", r.get("relaxed")),
+                               ("wall y or spring force still drifting", r.get("steady")))
+               if not ok]  # fmt: skip
+    return "; ".join(reasons)
 
 
 def _best_text(study) -> str:
@@ -366,7 +384,8 @@ def trials_table(study, spec: Spec) -> pd.DataFrame:
     rows = []
     for t in study.get_trials(deepcopy=False):
         attrs, config = t.user_attrs, t.user_attrs.get("config") or {}
-        row = {"number": t.number, "status": STATUS.get(t.state.name, t.state.name.lower())}
+        status = STATUS.get(t.state.name, t.state.name.lower())
+        row = {"number": t.number, "status": "unscored" if "unscored" in attrs else status}
         for p in spec.params:
             row[p.name] = t.params.get(p.name)
             if p.relative:
@@ -380,6 +399,8 @@ def trials_table(study, spec: Spec) -> pd.DataFrame:
         row |= {f"d_{k}": v for k, v in (attrs.get("distances") or {}).items()}
         row |= {"objective": t.value if t.value is not None else np.nan,
                 "wall_s": attrs.get("wall_s", np.nan), "error": attrs.get("error", "")}  # fmt: skip
+        if spec.steady:
+            row["unscored"] = attrs.get("unscored", "")
         rows.append(row)
     return pd.DataFrame(rows).fillna({"regime": "", "error": ""}) if rows else pd.DataFrame()
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from stickslip.analysis.runs import relaxation_steps, run_events
 from stickslip.analysis.slips import SlipDetection, sticking_fraction
+from stickslip.analysis.steady import steady_wall
 from stickslip.calibrate.objective import run_record
 from stickslip.calibrate.spec import counted_time
 from stickslip.model.config import Config
@@ -22,7 +23,8 @@ def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
     simulate via simulate_point (resumed from its checkpoint, skipped if complete) and return
     its slip record (calibrate.objective.run_record) with seed, regime, run status,
     relax_steps (those of its relaxation: relax_max_steps if it was cut there;
-    analysis.relaxation_steps) and wall_s (s). A StickslipError or ValueError, e.g. an
+    analysis.relaxation_steps), relaxed (it was not cut), steady (its counted window:
+    analysis.steady.steady_wall) and wall_s (s). A StickslipError or ValueError, e.g. an
     unstable run, is returned as ``error`` (one line) instead of raised."""
     start = time.perf_counter()
     try:
@@ -30,11 +32,16 @@ def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
             status = simulate_point(cfg, path)
         events = run_events(path, detection)  # detected once, for the record and the regime
         with open_run(path) as run:
-            vx = np.asarray(run.wall["vx"])
+            wall = {k: np.asarray(run.wall[k]) for k in ("time", "vx", "y", "spring_force")}
+        vx = wall["vx"]
         record = run_record(events, counted_time(cfg), sticking_fraction(vx, events, cfg.v_s))
         peaks = events.table["peak_vx"].to_numpy(float)
+        relax_steps = relaxation_steps(path)
         record |= {"regime": regime(vx, peaks, detection.v_rough), "run_status": status,
-                   "error": "", "relax_steps": relaxation_steps(path)}  # fmt: skip
+                   "error": "", "relax_steps": relax_steps,
+                   "relaxed": relax_steps is not None and relax_steps < cfg.relax_max_steps,
+                   "steady": steady_wall(wall["time"], wall["y"],
+                                         wall["spring_force"])}  # fmt: skip
     except (StickslipError, ValueError) as exc:
         record = {"error": f"{type(exc).__name__}: {exc}".replace("\n", " ")}
     return record | {"seed": cfg.seed, "run": Path(path).name,
