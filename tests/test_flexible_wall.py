@@ -115,7 +115,7 @@ def test_a_flexible_walls_run_records_its_means_replays_and_measures(tmp_path, c
     assert len(table) == 10 and np.all(np.isfinite(table["Z"]))
     capsys.readouterr()
     assert main(["info", str(path)]) == 0
-    assert "flexible" in capsys.readouterr().out
+    assert "top wall   flexible, M = its disks' masses, bonds k_c = 0.2" in capsys.readouterr().out
     assert main(["measures", str(path), "-o", str(tmp_path / "m.csv"), "-q"]) == 0
     assert main(["report", str(path), "-q", "--no-animation"]) == 0
     assert (tmp_path / "run-report" / "index.html").exists()

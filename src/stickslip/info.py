@@ -22,6 +22,7 @@ def describe(path) -> str:
             f"engine     {_engine(run.versions.get('engine'), cfg.get('source'))}",
             f"cell       N = {cell.n_system} system disks + {len(cell.radii) - cell.n_system} "
             f"wall disks, Lx = {cell.box_width:g} d, mu = {cell.mu:g} / {cell.mu_wall:g} (wall)",
+            f"top wall   {_top_wall(cfg)}",
             f"drive      p = {_known(cfg.get('pressure'))}, k_s = {_known(cfg.get('k_s'), '.4g')}, "
             f"v_s = {_known(cfg.get('v_s'))}, dt = {_known(cfg.get('dt'))}, "
             f"integrator {_known(cfg.get('integrator'))}, seed {run.seed}",
@@ -42,6 +43,16 @@ def describe(path) -> str:
                 f"{wall['spring_force'][-1]:.4g} at the end"
             )
     return "\n".join(lines)
+
+
+def _top_wall(cfg: dict) -> str:
+    """The top wall's kind, mass (m) and, flexible, its bonds (m / tau_c^2)."""
+    mass = cfg.get("top_wall_mass")
+    text = f"{cfg.get('top_wall', 'rigid')}, M = " + (
+        "its disks' masses" if mass == 0 else _known(mass, "g"))
+    if cfg.get("top_wall") == "flexible":
+        text += f", bonds k_c = {_known(cfg.get('wall_coupling'), 'g')} between neighbours"
+    return text
 
 
 def _known(value, spec: str = "") -> str:
