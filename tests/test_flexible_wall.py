@@ -119,3 +119,16 @@ def test_a_flexible_walls_run_records_its_means_replays_and_measures(tmp_path, c
     assert main(["measures", str(path), "-o", str(tmp_path / "m.csv"), "-q"]) == 0
     assert main(["report", str(path), "-q", "--no-animation"]) == 0
     assert (tmp_path / "run-report" / "index.html").exists()
+
+
+def test_a_flexible_wall_restores_bit_for_bit():
+    cfg = Config(**(TINY | {"samples": 0}))
+    a = System.from_config(cfg)
+    a.advance(700)
+    b = System.from_config(cfg)
+    b.restore(a.state())
+    a.advance(500)
+    b.advance(500)
+    np.testing.assert_array_equal(a.gw, b.gw)
+    np.testing.assert_array_equal(a.g, b.g)
+    assert a.gw.shape == (5, 7, 2) and np.ptp(a.gw[0, :, 1]) > 0  # its disks move apart
