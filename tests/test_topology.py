@@ -7,6 +7,7 @@ import pytest
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
+from stickslip.measures._topology_kernels import w2_squared_kernel
 from stickslip.measures.topology import persistence, total_persistence, wasserstein
 
 
@@ -310,3 +311,23 @@ def test_w2_uncorrelated_and_degenerate_diagrams():
         assert wasserstein(a, b) == pytest.approx(ref, rel=1e-12, abs=1e-300)
         w2 = wasserstein(a, b, nearest=1)  # one candidate each: the certificate adds the rest
         assert w2 == pytest.approx(ref, rel=1e-12, abs=1e-300)
+
+
+def test_w2_of_independent_realistic_diagrams():
+    # two independent force networks of realistic size (hundreds of PD0 points each), as
+    # inside a slip: every optimal partner may be far, both orders of the two diagrams
+    # (the solver puts the larger first), repeated points, one candidate per point or more
+    rng = np.random.default_rng(10)
+    pa = persistence(*_contact_graph(rng, nx=40, ny=40))[0]
+    pb = persistence(*_contact_graph(rng, nx=44, ny=36))[0]
+    big_a, big_b = _random_diagram(rng, 700, False), _random_diagram(rng, 640, False)
+    doubled = np.vstack([pb, pb[:60]])  # points on top of each other
+    for a, b in [(pa, pb), (pb, pa), (big_a, big_b), (pa, doubled)]:
+        assert 300 <= min(len(a), len(b)) and len(a) != len(b)
+        ref = _w2_reference(a, b)
+        for nearest in (1, 12):
+            assert wasserstein(a, b, nearest=nearest) == pytest.approx(ref, rel=1e-12)
+        # the certificate: feasible duals and no duality gap, to rounding
+        _, rounds, slack = w2_squared_kernel(*(np.ascontiguousarray(c) for c in (*a.T, *b.T)),
+                                             12, 1000)  # fmt: skip
+        assert rounds > 0 and slack < 1e-13

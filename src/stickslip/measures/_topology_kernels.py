@@ -284,14 +284,20 @@ def persistence_kernel(n, src, dst, w, flag):
 # Equivalently maximise the gain sum_M g_ij, g_ij = da_i + db_j - c_ij, over matchings of
 # the pairs with g_ij > 0. Its LP dual: y_i >= 0, z_j >= 0, y_i + z_j >= g_ij for ALL pairs,
 # with complementary slackness (free points have zero potential, matched pairs are tight).
-# The solver works on the usual square "diagonal-augmented" assignment problem restricted to
-# candidate pairs P (rows: A, then a diagonal copy per B point; columns: B, then a diagonal
-# copy per A point; the zero-cost diagonal-diagonal edges are kept only for pairs in P),
-# whose optimum equals the maximum-gain matching on P. Its duals give y, z (see
-# `w2_squared_kernel`), which are then checked against every pair.
+# The solver works on candidate pairs P as a transportation problem with one diagonal node
+# per side: rows A_0..A_{n-1} (supply 1) and DA = n (supply m), columns B_0..B_{m-1}
+# (demand 1) and DB = m (demand n); edges A_i-B_j for (i, j) in P (cost c_ij), A_i-DB
+# (da_i), DA-B_j (db_j, every j) and DA-DB (0, unbounded). Its optimum is the best matching
+# on P; its duals give y, z (see `_gain_duals`), which are then checked against every pair.
+# n >= m, so that DA can start by sending its m units to DB. state = [number of A points
+# on the diagonal, flow DA-DB]; col_of (n,): column of each A row (FREE, B index, or m for
+# DB); row_of (m,): row of each B column (FREE, A index, or n for DA).
+
+FREE = -1
+BIDS_PER_ROW = 5  # bids of the first-round auction, per A point
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _heap_push(hk, hv, size, key, val):
     i = size
     hk[i] = key
@@ -329,126 +335,291 @@ def _heap_pop(hk, hv, size):
 
 
 @njit(cache=True)
-def _greedy_start(indptr, cols, cost, u, col_of, row_of):
-    """Row duals u = row minima (column duals 0); assign each row to a free argmin column."""
-    for r in range(len(indptr) - 1):
-        best = np.inf
-        arg = -1
+def _greedy_start(indptr, cols, cost, da, db, u, v, col_of, row_of, state):
+    """Initial duals and partial assignment (DA sends its m units to DB).
+
+    A B point whose diagonal is no farther than every candidate partner goes to the
+    diagonal (held by DA, v_j = db_j: tight). Then row duals u = least c - v (DB: da_i);
+    each A row takes its argmin column, a B point if still free or DB if it has room.
+    """
+    n, m = len(indptr) - 1, len(row_of)
+    least = db.copy()
+    for k in range(indptr[n]):
+        least[cols[k]] = min(least[cols[k]], cost[k])
+    for j in range(m):
+        if least[j] == db[j]:
+            row_of[j] = n
+            v[j] = db[j]
+            state[1] -= 1
+    for r in range(n):
+        best = da[r]
+        arg = m
         for k in range(indptr[r], indptr[r + 1]):
             c = cols[k]
-            if cost[k] < best or (cost[k] == best and row_of[c] < 0 and row_of[arg] >= 0):
-                best = cost[k]
+            h = cost[k] - v[c]
+            if h < best or (h == best and row_of[c] < 0 and arg < m and row_of[arg] >= 0):
+                best = h
                 arg = c
         u[r] = best
-        if row_of[arg] < 0:
+        if arg < m and row_of[arg] < 0:
             row_of[arg] = r
             col_of[r] = arg
+        elif arg == m and state[0] + state[1] < n:
+            col_of[r] = m
+            state[0] += 1
 
 
 @njit(cache=True)
-def _repair(indptr, cols, cost, u, v, col_of, row_of):
-    """Make duals of an earlier solve feasible on a graph with more edges (a warm start).
+def _bid(indptr, cols, cost, da, v, r):
+    """Least and second least of the reduced row costs c - v of row r over its B columns and
+    DB (index m): (u1, j1, u2)."""
+    m = len(v) - 1
+    u1 = da[r] - v[m]
+    j1 = m
+    u2 = np.inf
+    for k in range(indptr[r], indptr[r + 1]):
+        h = cost[k] - v[cols[k]]
+        if h < u1:
+            u2 = u1
+            u1 = h
+            j1 = cols[k]
+        elif h < u2:
+            u2 = h
+    return u1, j1, u2
 
-    A row with an edge of negative reduced cost gets u = its least cost - v; if its
-    matched edge is then no longer tight, the row is unmatched. Reduced costs are then
-    >= 0 and matched edges tight again, all `_assignment_ssp` needs.
+
+@njit(cache=True)
+def _auction(indptr, cols, cost, da, u, v, col_of, row_of, state, max_bids):
+    """Assign free A rows by bids (the augmenting row reduction of Jonker and Volgenant).
+
+    A free row takes its least column at u = its second least c - v; a B column's v falls
+    by the difference, so the edge is tight and every reduced cost stays >= 0, and the A
+    row that held it becomes free and bids later (DA's unit, if DA held it, moves to DB);
+    DB is taken while it has room. Stops after max_bids bids; rows left free (their least
+    column needs room on DB that is not there) go to `_assignment_ssp`.
     """
-    for r in range(len(indptr) - 1):
-        low = u[r]
+    n, m = len(indptr) - 1, len(row_of)
+    queue = np.empty(n + max_bids, dtype=np.int64)
+    size = 0
+    for r in range(n):
+        if col_of[r] == FREE:
+            queue[size] = r
+            size += 1
+    t = 0
+    while t < size and t < max_bids:
+        r = queue[t]
+        t += 1
+        u1, j1, u2 = _bid(indptr, cols, cost, da, v, r)
+        if j1 == m:
+            if state[0] + state[1] < n:
+                u[r] = u1
+                col_of[r] = m
+                state[0] += 1
+            continue
+        old = row_of[j1]
+        if old == n:  # DA's unit moves to DB, if it has room
+            if state[0] + state[1] == n:
+                continue
+            state[1] += 1
+        u[r] = u2
+        v[j1] -= u2 - u1
+        row_of[j1] = r
+        col_of[r] = j1
+        if 0 <= old < n:
+            col_of[old] = FREE
+            queue[size] = old
+            size += 1
+
+
+@njit(cache=True)
+def _repair(indptr, cols, cost, da, u, v, col_of, row_of, state, rows):
+    """Make the duals of an earlier solve feasible after edges were added to `rows` (a
+    warm start): such a row with an edge of negative reduced cost gets u = its least
+    cost - v and is unassigned (its assigned edge is then not tight). Reduced costs are
+    then >= 0 and assigned edges tight, all `_assignment_ssp` needs."""
+    m = len(row_of)
+    for r in rows:
+        low = da[r] - v[m]
         for k in range(indptr[r], indptr[r + 1]):
             low = min(low, cost[k] - v[cols[k]])
         if low < u[r]:
             u[r] = low
             c = col_of[r]
-            if c >= 0:
-                row_of[c] = -1
-                col_of[r] = -1
+            if c == m:
+                state[0] -= 1
+            elif c >= 0:
+                row_of[c] = FREE
+            col_of[r] = FREE
+
+
+@njit(cache=True, inline="always")
+def _relax(x, d, p, dist, pred, touched, n_touch, hk, hv, size):
+    """Lower node x's tentative distance to d (reached from p) if shorter; returns
+    (n_touch, heap size, whether it was lowered)."""
+    if d >= dist[x]:
+        return n_touch, size, False
+    if dist[x] == np.inf:
+        touched[n_touch] = x
+        n_touch += 1
+    dist[x] = d
+    pred[x] = p
+    return n_touch, _heap_push(hk, hv, size, d, x), True
 
 
 @njit(cache=True)
-def _assignment_ssp(indptr, cols, cost, u, v, col_of, row_of):
-    """Complete a min-cost perfect assignment on a sparse square graph, with optimal duals.
+def _scan(i, d0, indptr, cols, cost, da, db, u, v, row_of, room, dist, done, pred, touched,
+          n_touch, hk, hv, size):  # fmt: skip
+    """Relax the residual edges out of row i (A_i, or DA = n), reached at distance d0.
 
-    Starts from duals u, v (reduced costs cost - u - v >= 0) and a partial matching
-    (col_of, row_of, -1 = free) whose edges are tight, e.g. from `_greedy_start` or
-    `_repair`; all four are updated in place. Shortest augmenting paths from each free
-    row (Dijkstra on reduced costs, binary heap). The graph must admit a perfect
-    assignment.
+    Returns (n_touch, heap size, sink): sink is a free column (or DB with room) reached at
+    distance d0, the nearest possible, else -1.
     """
-    nn = len(indptr) - 1
-    dist = np.full(nn, np.inf)
-    done = np.zeros(nn, dtype=np.bool_)
-    pred = np.empty(nn, dtype=np.int64)
-    touched = np.empty(nn, dtype=np.int64)
-    srows = np.empty(nn, dtype=np.int64)
-    rowd = np.empty(nn)
-    hk = np.empty(len(cols) + 1)
-    hv = np.empty(len(cols) + 1, dtype=np.int64)
-    for root in range(nn):
-        if col_of[root] >= 0:
+    n, m = len(indptr) - 1, len(row_of)
+    base = d0 - u[i]
+    if i < n:
+        for k in range(indptr[i], indptr[i + 1]):
+            c = cols[k]
+            if not done[c]:
+                n_touch, size, low = _relax(c, base + cost[k] - v[c], i, dist, pred, touched,
+                                            n_touch, hk, hv, size)  # fmt: skip
+                if low and row_of[c] < 0 and dist[c] <= d0:
+                    return n_touch, size, c
+        d_db = base + da[i] - v[m]
+    else:
+        for c in range(m):
+            if row_of[c] != n and not done[c]:
+                n_touch, size, low = _relax(c, base + db[c] - v[c], i, dist, pred, touched,
+                                            n_touch, hk, hv, size)  # fmt: skip
+                if low and row_of[c] < 0 and dist[c] <= d0:
+                    return n_touch, size, c
+        d_db = base - v[m]
+    if not done[m]:
+        n_touch, size, low = _relax(m, d_db, i, dist, pred, touched, n_touch, hk, hv, size)
+        if low and room and dist[m] <= d0:
+            return n_touch, size, m
+    return n_touch, size, -1
+
+
+@njit(cache=True)
+def _augment(sink, root, pred, col_of, row_of, state):
+    """Shift the assignment along the path root -> ... -> sink (pred: the row that reached
+    each column, at m + 1 + r the column through which row r was reached)."""
+    n, m = len(col_of), len(row_of)
+    c = sink
+    while True:
+        r = pred[c]
+        if c < m:
+            row_of[c] = r
+        else:
+            state[0 if r < n else 1] += 1
+        if r < n:
+            col_of[r] = c
+        if r == root:
+            return
+        c = pred[m + 1 + r]
+        if c == m:
+            state[0 if r < n else 1] -= 1
+
+
+@njit(cache=True)
+def _pop_valid(hk, hv, size, done, dist):
+    """Pop heap entries until one is current (not done, key = its distance); returns
+    (node or -1 when the heap is empty, heap size)."""
+    while size > 0:
+        size = _heap_pop(hk, hv, size)
+        x = hv[size]
+        if not done[x] and hk[size] == dist[x]:
+            return x, size
+    return -1, size
+
+
+@njit(cache=True)
+def _through_flow(x, d0, da, db, u, v, col_of, state, dist, done, pred, touched, n_touch,
+                  hk, hv, size):  # fmt: skip
+    """Relax the rows reached backwards through flow from column x (reached at d0): DA
+    from a B column it holds, or, from a full DB, every A point on the diagonal and DA.
+    These edges carry flow but need not be tight; the length is minus the reduced cost
+    (>= 0, clipped for rounding). Returns (n_touch, heap size)."""
+    n, m = len(col_of), len(v) - 1
+    if x < m:
+        if not done[m + 1 + n]:
+            d = d0 + max(0.0, u[n] + v[x] - db[x])
+            n_touch, size, _ = _relax(m + 1 + n, d, x, dist, pred, touched, n_touch, hk, hv,
+                                      size)  # fmt: skip
+        return n_touch, size
+    for q in range(n):
+        if col_of[q] == m:
+            d = d0 + max(0.0, u[q] + v[m] - da[q])
+            n_touch, size, _ = _relax(m + 1 + q, d, m, dist, pred, touched, n_touch, hk, hv,
+                                      size)  # fmt: skip
+    if state[1] > 0 and not done[m + 1 + n]:
+        d = d0 + max(0.0, u[n] + v[m])
+        n_touch, size, _ = _relax(m + 1 + n, d, m, dist, pred, touched, n_touch, hk, hv, size)
+    return n_touch, size
+
+
+@njit(cache=True)
+def _assignment_ssp(indptr, cols, cost, da, db, u, v, col_of, row_of, state):
+    """Complete the transportation problem from a partial solution, with optimal duals.
+
+    Starts from duals u (n + 1, DA last), v (m + 1, DB last) with reduced costs >= 0 on
+    every residual edge and a partial assignment whose A-B edges are tight, e.g. from
+    `_greedy_start` or `_repair`; all are updated in place. Shortest augmenting paths from
+    each free A row (Dijkstra on reduced costs over columns and rows, node ids: column c,
+    row m + 1 + r; binary heap); a path ends at a free B column or at DB with room. The
+    diagonal is one node per side: DB leads to every A point on it and to DA, DA to every
+    B point (no plateau of interchangeable copies).
+    """
+    n, m = len(indptr) - 1, len(row_of)
+    dist = np.full(m + n + 2, np.inf)
+    done = np.zeros(m + n + 2, dtype=np.bool_)
+    pred = np.empty(m + n + 2, dtype=np.int64)
+    touched = np.empty(m + n + 2, dtype=np.int64)
+    hk = np.empty(len(cols) + 2 * (n + m) + 2)  # at most one push per edge scanned
+    hv = np.empty(len(cols) + 2 * (n + m) + 2, dtype=np.int64)
+    for root in range(n):
+        if col_of[root] != FREE:
             continue
-        n_touch = 0
-        n_rows = 1
-        srows[0] = root
-        rowd[root] = 0.0
-        i = root
-        di = 0.0
-        size = 0
-        sink = -1
+        room = state[0] + state[1] < n
+        x = m + 1 + root
+        dist[x] = 0.0
+        done[x] = True
+        touched[0] = x
+        n_touch, size, sink = _scan(root, 0.0, indptr, cols, cost, da, db, u, v, row_of, room,
+                                    dist, done, pred, touched, 1, hk, hv, 0)  # fmt: skip
         while sink < 0:
-            for k in range(indptr[i], indptr[i + 1]):
-                c = cols[k]
-                if done[c]:
-                    continue
-                d = di + cost[k] - u[i] - v[c]
-                if d < dist[c]:
-                    if dist[c] == np.inf:
-                        touched[n_touch] = c
-                        n_touch += 1
-                    dist[c] = d
-                    pred[c] = i
-                    if row_of[c] < 0 and d <= di:  # a free column at the minimum distance
-                        sink = c
-                        break
-                    size = _heap_push(hk, hv, size, d, c)
-            if sink >= 0:
-                break
-            c = -1
-            while size > 0:
-                size = _heap_pop(hk, hv, size)
-                cand = hv[size]
-                if not done[cand] and hk[size] == dist[cand]:
-                    c = cand
-                    break
-            if c < 0:
-                raise ValueError("no perfect assignment")
-            done[c] = True
-            if row_of[c] < 0:
-                sink = c
-                break
-            i = row_of[c]
-            di = dist[c]
-            srows[n_rows] = i
-            rowd[i] = di
-            n_rows += 1
+            x, size = _pop_valid(hk, hv, size, done, dist)
+            if x < 0:
+                raise ValueError("no augmenting path")
+            done[x] = True
+            d0 = dist[x]
+            if (x < m and row_of[x] < 0) or (x == m and room):
+                sink = x
+            elif x > m or (x < m and row_of[x] < n):
+                r = x - m - 1
+                if x < m:  # A_r holds x by a tight edge: reached at the same distance
+                    r = row_of[x]
+                    dist[m + 1 + r] = d0
+                    done[m + 1 + r] = True
+                    pred[m + 1 + r] = x
+                    touched[n_touch] = m + 1 + r
+                    n_touch += 1
+                n_touch, size, sink = _scan(r, d0, indptr, cols, cost, da, db, u, v, row_of,
+                                            room, dist, done, pred, touched, n_touch, hk, hv,
+                                            size)  # fmt: skip
+            else:
+                n_touch, size = _through_flow(x, d0, da, db, u, v, col_of, state, dist, done,
+                                              pred, touched, n_touch, hk, hv, size)  # fmt: skip
         big_d = dist[sink]
-        for t in range(n_rows):
-            u[srows[t]] += big_d - rowd[srows[t]]
         for t in range(n_touch):
-            c = touched[t]
-            if done[c]:
-                v[c] -= big_d - dist[c]
-            dist[c] = np.inf
-            done[c] = False
-        c = sink
-        while True:
-            i = pred[c]
-            row_of[c] = i
-            nxt = col_of[i]
-            col_of[i] = c
-            if i == root:
-                break
-            c = nxt
+            x = touched[t]
+            if done[x] and x <= m:
+                v[x] -= big_d - dist[x]
+            elif done[x]:
+                u[x - m - 1] += big_d - dist[x]
+            dist[x] = np.inf
+            done[x] = False
+        _augment(sink, root, pred, col_of, row_of, state)
 
 
 @njit(cache=True)
@@ -465,7 +636,8 @@ def _pair_cost(b1, d1, b2, d2):
 
 @njit(cache=True)
 def _candidate_csr(n, pi, pj, ab, ad, bb, bd):
-    """Per-A CSR (indptr, cols) of the candidate pairs, deduplicated, gain > 0 only."""
+    """Per-A CSR (indptr, cols, cost) of the candidate pairs, deduplicated, gain > 0 only;
+    cost: the squared L-inf distance c_ij."""
     cnt = np.zeros(n + 1, dtype=np.int64)
     for p in range(len(pi)):
         cnt[pi[p] + 1] += 1
@@ -477,6 +649,7 @@ def _candidate_csr(n, pi, pj, ab, ad, bb, bd):
         fill[pi[p]] += 1
     out_ptr = np.zeros(n + 1, dtype=np.int64)
     out_cols = np.empty(len(pi), dtype=np.int64)
+    out_cost = np.empty(len(pi))
     seen = np.full(len(bb), -1, dtype=np.int64)
     k = 0
     for i in range(n):
@@ -484,50 +657,13 @@ def _candidate_csr(n, pi, pj, ab, ad, bb, bd):
         for j in cols[indptr[i] : indptr[i + 1]]:
             if seen[j] != i:
                 seen[j] = i
-                g = da + _diag_cost(bb[j], bd[j]) - _pair_cost(ab[i], ad[i], bb[j], bd[j])
-                if g > 0.0:
+                c = _pair_cost(ab[i], ad[i], bb[j], bd[j])
+                if da + _diag_cost(bb[j], bd[j]) - c > 0.0:
                     out_cols[k] = j
+                    out_cost[k] = c
                     k += 1
         out_ptr[i + 1] = k
-    return out_ptr, out_cols[:k].copy()
-
-
-@njit(cache=True)
-def _augmented_graph(n, m, a_ptr, a_cols, ab, ad, bb, bd):
-    """Square CSR (indptr, cols, cost) of the diagonal-augmented problem on the candidates.
-
-    Rows 0..n-1: A_i -> B_j (j in P(i), squared L-inf cost), A_i -> diagonal copy m+i.
-    Rows n+j: diagonal copy of B_j -> B_j, and -> m+i at cost 0 for every pair (i, j) in P.
-    """
-    nnz = a_ptr[n]
-    deg_b = np.zeros(m, dtype=np.int64)
-    for k in range(nnz):
-        deg_b[a_cols[k]] += 1
-    indptr = np.zeros(n + m + 1, dtype=np.int64)
-    for i in range(n):
-        indptr[i + 1] = indptr[i] + (a_ptr[i + 1] - a_ptr[i]) + 1
-    for j in range(m):
-        indptr[n + j + 1] = indptr[n + j] + deg_b[j] + 1
-    cols = np.empty(indptr[n + m], dtype=np.int64)
-    cost = np.empty(indptr[n + m])
-    fill = indptr[:-1].copy()
-    for i in range(n):
-        for k in range(a_ptr[i], a_ptr[i + 1]):
-            j = a_cols[k]
-            cols[fill[i]] = j
-            cost[fill[i]] = _pair_cost(ab[i], ad[i], bb[j], bd[j])
-            fill[i] += 1
-            r = n + j
-            cols[fill[r]] = m + i
-            cost[fill[r]] = 0.0
-            fill[r] += 1
-        cols[fill[i]] = m + i
-        cost[fill[i]] = _diag_cost(ab[i], ad[i])
-    for j in range(m):
-        r = n + j
-        cols[fill[r]] = j
-        cost[fill[r]] = _diag_cost(bb[j], bd[j])
-    return indptr, cols, cost
+    return out_ptr, out_cols[:k].copy(), out_cost[:k].copy()
 
 
 @njit(cache=True)
@@ -665,26 +801,97 @@ def _matching_cost(ab, ad, bb, bd, mate_a, mate_b):
 
 
 @njit(cache=True)
-def _gain_duals(n, m, ab, ad, bb, bd, col_of, row_of, u, v):
-    """Matching (mate_a, mate_b) and max-gain duals y, z from the augmented solution.
+def _gain_duals(n, m, da, db, col_of, u, v):
+    """Matching (mate_a, mate_b) and max-gain duals y, z from the transportation solution.
 
-    y_i = reduced cost of A_i's diagonal edge, z_j = that of B_j's. For a pair (i, j) in P,
-    y_i + z_j - g_ij = rc(A_i, B_j) + rc(copy_j, copy_i) >= 0; for a matched pair both
-    terms vanish, because re-pairing the diagonal copies along M gives another optimal
-    assignment and complementary slackness holds between any optimal primal and dual.
+    y_i = da_i - u_i - v_DB (reduced cost of A_i -> DB), z_j = db_j - u_DA - v_j (that of
+    DA -> B_j). For a pair (i, j) in P, y_i + z_j - g_ij = rc(A_i, B_j) + rc(DA, DB) >= 0;
+    both vanish for a matched pair (DA -> DB then carries flow), and a point on the
+    diagonal has zero dual (its edge to the diagonal carries flow, so it is tight).
     """
     mate_a = np.full(n, -1, dtype=np.int64)
     mate_b = np.full(m, -1, dtype=np.int64)
     y = np.empty(n)
     z = np.empty(m)
     for i in range(n):
-        if col_of[i] < m:
+        if 0 <= col_of[i] < m:
             mate_a[i] = col_of[i]
             mate_b[col_of[i]] = i
-        y[i] = max(0.0, _diag_cost(ab[i], ad[i]) - u[i] - v[m + i])
+        y[i] = max(0.0, da[i] - u[i] - v[m])
     for j in range(m):
-        z[j] = max(0.0, _diag_cost(bb[j], bd[j]) - u[n + j] - v[j])
+        z[j] = max(0.0, db[j] - u[n] - v[j])
     return mate_a, mate_b, y, z
+
+
+@njit(cache=True)
+def _new_violations(ab, ad, bb, bd, y, z, scale, indptr, cols, out_i, out_j, nv):
+    """Keep in out_i, out_j (first nv entries on entry) the violated pairs that are not
+    candidates yet; returns (their count, worst violation on candidate pairs relative to
+    scale: rounding, since the solver had those pairs)."""
+    new = 0
+    worst_in = 0.0
+    for t in range(nv):
+        i, j = out_i[t], out_j[t]
+        present = False
+        for q in range(indptr[i], indptr[i + 1]):
+            if cols[q] == j:
+                present = True
+        if present:
+            g = _diag_cost(ab[i], ad[i]) + _diag_cost(bb[j], bd[j])
+            g -= _pair_cost(ab[i], ad[i], bb[j], bd[j])
+            worst_in = max(worst_in, (g - y[i] - z[j]) / scale)
+        else:
+            out_i[new] = i
+            out_j[new] = j
+            new += 1
+    return new, worst_in
+
+
+@njit(cache=True)
+def _w2_squared_rounds(ab, ad, bb, bd, k, max_rounds):
+    """`w2_squared_kernel`'s matching (mate_a, mate_b), rounds and slack, for n >= m
+    points."""
+    n, m = len(ab), len(bb)
+    pi, pj = _nearest_pairs(ab, ad, bb, bd, k)
+    qj, qi = _nearest_pairs(bb, bd, ab, ad, k)
+    pi = np.concatenate((pi, qi))
+    pj = np.concatenate((pj, qj))
+    da = np.empty(n)
+    db = np.empty(m)
+    scale = 1e-300
+    for i in range(n):
+        da[i] = _diag_cost(ab[i], ad[i])
+        scale = max(scale, da[i])
+    for j in range(m):
+        db[j] = _diag_cost(bb[j], bd[j])
+        scale = max(scale, db[j])
+    tol = 8.0 * 2.220446049250313e-16 * scale
+    out_i = np.empty(n * m, dtype=np.int64)
+    out_j = np.empty(n * m, dtype=np.int64)
+    u = np.zeros(n + 1)
+    v = np.zeros(m + 1)
+    col_of = np.full(n, FREE, dtype=np.int64)
+    row_of = np.full(m, FREE, dtype=np.int64)
+    state = np.array([0, m], dtype=np.int64)  # DA starts sending its m units to DB
+    rounds = new = 0
+    while True:
+        rounds += 1
+        indptr, cols, cost = _candidate_csr(n, pi, pj, ab, ad, bb, bd)
+        if rounds == 1:
+            _greedy_start(indptr, cols, cost, da, db, u, v, col_of, row_of, state)
+            _auction(indptr, cols, cost, da, u, v, col_of, row_of, state, BIDS_PER_ROW * n)
+        else:
+            _repair(indptr, cols, cost, da, u, v, col_of, row_of, state, np.unique(out_i[:new]))
+        _assignment_ssp(indptr, cols, cost, da, db, u, v, col_of, row_of, state)
+        mate_a, mate_b, y, z = _gain_duals(n, m, da, db, col_of, u, v)
+        nv = _violations_dense(ab, ad, bb, bd, y, z, tol, out_i, out_j)
+        new, worst_in = _new_violations(ab, ad, bb, bd, y, z, scale, indptr, cols, out_i, out_j, nv)
+        if new == 0 or rounds >= max_rounds:
+            total = _matching_cost(ab, ad, bb, bd, mate_a, mate_b)
+            gap = (np.sum(y) + np.sum(z) - (np.sum(da) + np.sum(db) - total)) / scale
+            return mate_a, mate_b, (rounds if new == 0 else -1), max(worst_in, abs(gap))
+        pi = np.concatenate((pi, out_i[:new]))
+        pj = np.concatenate((pj, out_j[:new]))
 
 
 @njit(cache=True)
@@ -694,60 +901,18 @@ def w2_squared_kernel(ab, ad, bb, bd, k, max_rounds):
     Solves the matching on a candidate set (each point's k nearest points of the other
     diagram), then certifies optimality with the max-gain duals against ALL pairs;
     violated pairs are added and the problem re-solved, warm-started from the last duals,
-    until none remain. Returns (w2^2, rounds, worst violation on candidate pairs relative
-    to the cost scale); rounds = -1 if max_rounds was exhausted.
+    until none remain. Returns (w2^2, rounds, slack): slack, relative to the cost scale
+    (the largest diagonal cost), is the larger of the worst violation on candidate pairs
+    and the duality gap |sum y + sum z - gain of the matching|, so that a matching the
+    solver got wrong cannot pass (with feasible duals and no gap it is optimal);
+    rounds = -1 if max_rounds was exhausted. Both diagrams non-empty.
     """
-    n, m = len(ab), len(bb)
-    pi, pj = _nearest_pairs(ab, ad, bb, bd, k)
-    qj, qi = _nearest_pairs(bb, bd, ab, ad, k)
-    pi = np.concatenate((pi, qi))
-    pj = np.concatenate((pj, qj))
-    scale = 0.0
-    for i in range(n):
-        scale = max(scale, _diag_cost(ab[i], ad[i]))
-    for j in range(m):
-        scale = max(scale, _diag_cost(bb[j], bd[j]))
-    scale = max(scale, 1e-300)
-    tol = 8.0 * 2.220446049250313e-16 * scale
-    out_i = np.empty(n * m, dtype=np.int64)
-    out_j = np.empty(n * m, dtype=np.int64)
-    u = np.zeros(n + m)
-    v = np.zeros(n + m)
-    col_of = np.full(n + m, -1, dtype=np.int64)
-    row_of = np.full(n + m, -1, dtype=np.int64)
-    rounds = 0
-    while True:
-        rounds += 1
-        a_ptr, a_cols = _candidate_csr(n, pi, pj, ab, ad, bb, bd)
-        indptr, cols, cost = _augmented_graph(n, m, a_ptr, a_cols, ab, ad, bb, bd)
-        if rounds == 1:
-            _greedy_start(indptr, cols, cost, u, col_of, row_of)
-        else:
-            _repair(indptr, cols, cost, u, v, col_of, row_of)
-        _assignment_ssp(indptr, cols, cost, u, v, col_of, row_of)
-        mate_a, mate_b, y, z = _gain_duals(n, m, ab, ad, bb, bd, col_of, row_of, u, v)
-        nv = _violations_dense(ab, ad, bb, bd, y, z, tol, out_i, out_j)
-        new = 0
-        worst_in = 0.0
-        for t in range(nv):
-            i, j = out_i[t], out_j[t]
-            present = False
-            for q in range(a_ptr[i], a_ptr[i + 1]):
-                if a_cols[q] == j:
-                    present = True
-            if present:  # rounding on a pair the solver already saw
-                g = _diag_cost(ab[i], ad[i]) + _diag_cost(bb[j], bd[j])
-                g -= _pair_cost(ab[i], ad[i], bb[j], bd[j])
-                worst_in = max(worst_in, (g - y[i] - z[j]) / scale)
-            else:
-                out_i[new] = i
-                out_j[new] = j
-                new += 1
-        if new == 0 or rounds >= max_rounds:
-            total = _matching_cost(ab, ad, bb, bd, mate_a, mate_b)
-            return total, (rounds if new == 0 else -1), worst_in
-        pi = np.concatenate((pi, out_i[:new]))
-        pj = np.concatenate((pj, out_j[:new]))
+    if len(ab) < len(bb):  # the solver needs the larger diagram as rows
+        mate_b, mate_a, rounds, slack = _w2_squared_rounds(bb, bd, ab, ad, k, max_rounds)
+    else:
+        mate_a, mate_b, rounds, slack = _w2_squared_rounds(ab, ad, bb, bd, k, max_rounds)
+    # summed in the order of A, then B, whichever diagram the solver took as rows
+    return _matching_cost(ab, ad, bb, bd, mate_a, mate_b), rounds, slack
 
 
 @njit(cache=True, error_model="numpy")

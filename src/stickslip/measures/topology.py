@@ -23,8 +23,11 @@ from stickslip.measures._topology_kernels import (
     w2_squared_kernel,
 )
 
-_NEAREST = 8  # first candidate partners of each point (L-inf); any value gives the same result
+_NEAREST = 12  # first candidate partners of each point (L-inf); any value gives the same result
 _MAX_ROUNDS = 1000
+# rounding allowed in the certificate's sums, per point, relative to the cost scale: a
+# wrong matching leaves a gap of the order of a cost, about 1e-3 and up
+_SLACK_PER_POINT = 1e-9
 
 
 def persistence(n_vertices: int, edges, weights, *, triangles: bool = True):
@@ -91,7 +94,7 @@ def wasserstein(pd_a, pd_b, *, nearest: int = _NEAREST) -> float:
     if not (np.any(a[:, 1]) or np.any(b[:, 1])):  # all deaths 0 (PD1): 1D alignment DP
         w2sq = w2_squared_1d_kernel(a[:, 0].copy(), b[:, 0].copy())
         return float(np.sqrt(max(w2sq, 0.0)))
-    w2sq, rounds, _ = w2_squared_kernel(
+    w2sq, rounds, slack = w2_squared_kernel(
         np.ascontiguousarray(a[:, 0]),
         np.ascontiguousarray(a[:, 1]),
         np.ascontiguousarray(b[:, 0]),
@@ -101,4 +104,7 @@ def wasserstein(pd_a, pd_b, *, nearest: int = _NEAREST) -> float:
     )
     if rounds < 0:
         raise RuntimeError("W2 certificate did not converge")
+    if slack > _SLACK_PER_POINT * (len(a) + len(b)):
+        raise RuntimeError(f"W2 certificate failed: a duality gap of {slack:.3g} of the "
+                           "cost scale (the matching is not optimal)")  # fmt: skip
     return float(np.sqrt(max(w2sq, 0.0)))
