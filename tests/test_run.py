@@ -436,14 +436,16 @@ def test_a_run_killed_while_its_file_was_created_starts_again_on_resume(tmp_path
 
 
 def test_sidecars_from_before_a_config_key_was_added_stay_valid(tmp_path):
-    """A run's rows sidecar written before `preparation`, `relax_wall_speed` and
-    `pressure_reading` existed (its identity lacks the keys) is used by a run of
-    preparation = "standard" without the wall's drag and with the pressure per unit
-    length, not by one of "frictionless", with the drag or with another reading."""
+    """A run's rows sidecar written before `preparation`, `relax_wall_speed`,
+    `pressure_reading`, `top_wall` and `wall_coupling` existed (its identity lacks the
+    keys) is used by a run of preparation = "standard" without the wall's drag, with the
+    pressure per unit length and a rigid wall, not by one of "frictionless", with the
+    drag, another reading or a flexible wall."""
     from stickslip.measures.strided import identity
     from stickslip.model.config import ADDED_KEYS, RUN_OPTIONS
 
-    assert set(ADDED_KEYS) == {"preparation", "relax_wall_speed", "pressure_reading"}
+    assert set(ADDED_KEYS) == {"preparation", "relax_wall_speed", "pressure_reading",
+                               "top_wall", "wall_coupling"}  # fmt: skip
     cfg = tiny().to_dict()  # older sidecars lack the run options too (snapshot_every)
     kept = {k: v for k, v in cfg.items() if k not in ("samples", *RUN_OPTIONS, *ADDED_KEYS)}
     older = json.dumps(kept, sort_keys=True)
@@ -451,6 +453,7 @@ def test_sidecars_from_before_a_config_key_was_added_stay_valid(tmp_path):
     assert identity(cfg | {"preparation": "frictionless"}) != older
     assert identity(cfg | {"relax_wall_speed": 0.05}) != older
     assert identity(cfg | {"pressure_reading": "total"}) != older
+    assert identity(cfg | {"top_wall": "flexible", "wall_coupling": 0.1}) != older
 
 
 def test_sidecars_from_before_the_skin_became_a_run_option_stay_valid(tmp_path):
