@@ -39,6 +39,7 @@ from stickslip.calibrate.study import (  # noqa: E402
     _submit,
     _suggest,
     _tell,
+    run_path,
     trial_seeded_sampler,
     trials_table,
 )
@@ -607,29 +608,35 @@ def test_a_sliding_wall_is_not_sticking_and_a_scaled_threshold_counts_no_slips(t
 
 def test_a_loading_spring_or_compacting_bed_drifts_and_a_saw_tooth_does_not():
     """analysis.steady on synthetic windows: a spring force still loading at k_s v_s
-    (noise 1 % of its rise) drifts; the same force as a stationary saw-tooth of slips does
-    not, nor a wall y that only fluctuates; a y that compacts by 0.05 d over the window
-    with 0.01 d of noise drifts."""
+    (noise 1 % of its rise) drifts; stationary saw-teeth of irregular length (0.5-1.5 x
+    their mean, a random phase) do not, with 2 to 30 teeth in the window, nor a wall y
+    that only fluctuates; a y that compacts by 0.2 d over the window with 0.01 d of
+    noise drifts."""
     rng = np.random.default_rng(7)
     t = np.arange(10000) * 2.0
     loading = 1.85e-5 * t
     loading += 0.01 * np.ptp(loading) * rng.standard_normal(t.size)
-    tooth = 0.2 + 2.4e-3 * ((t % 130.0) / 130.0)  # the paper's drop every 130 tau_c
     y_steady = 76.0 + 0.01 * rng.standard_normal(t.size)
-    y_compacting = y_steady - 0.05 * t / t[-1]
+    y_compacting = y_steady - 0.2 * t / t[-1]
     trend, noise = drift(t, loading)
     assert trend == pytest.approx(1.85e-5 * t[-1], rel=0.01) and noise < 0.02 * trend
-    assert steady_wall(t, y_steady, tooth)
+    for teeth in (2, 3, 6, 30):
+        for _ in range(50):
+            slips = np.cumsum(rng.uniform(0.5, 1.5, 4 * teeth + 4)) * t[-1] / teeth
+            slips -= slips[0] + rng.uniform(0, t[-1] / teeth)  # one before the window
+            last = slips[np.searchsorted(slips, t, side="right") - 1]
+            tooth = 0.2 + 1.85e-5 * (t - last)
+            assert steady_wall(t, y_steady, tooth)
     assert not steady_wall(t, y_steady, loading)
-    assert not steady_wall(t, y_compacting, tooth)
-    assert not steady_wall(t[:2], y_steady[:2], tooth[:2])  # undefined: not steady
+    assert not steady_wall(t, y_compacting, 0.2 + 0 * t + 1e-4 * rng.standard_normal(t.size))
+    assert not steady_wall(t[:2], y_steady[:2], loading[:2])  # undefined: not steady
 
 
 def test_load_shears_until_the_spring_is_loaded_and_steady_leaves_trials_unscored(tmp_path):
     """[protocol] load = c: a trial shears c x 0.3 L / (k_s v_s) if that is longer than
     `shear` (at most shear_max); steady = true: a trial whose relaxation was cut or whose
     window still drifts is recorded with its statistics but not scored."""
-    from stickslip.calibrate.spec import shear_time
+    from stickslip.calibrate.spec import shear_time, unloaded
     from stickslip.calibrate.study import unscored
 
     body = PROTOCOL.replace("seeds", "load = 2.0\nshear_max = 9000.0\nsteady = true\nseeds")
@@ -641,6 +648,7 @@ def test_load_shears_until_the_spring_is_loaded_and_steady_leaves_trials_unscore
     assert cfg.prepare_steps == round(loading / cfg.dt)
     assert shear_time(spec, cfg.replace(pressure=1.0)) == 9000.0  # capped
     assert shear_time(spec, cfg.replace(pressure=1e-6)) == 6.0  # `shear` is the least
+    assert unloaded(spec, cfg.replace(pressure=1.0)) and not unloaded(spec, cfg)
     good = {"seed": 1, "relaxed": True, "steady": True}
     assert unscored(spec, [good]) == ""
     assert unscored(spec, [good, good | {"seed": 2, "steady": False}]) == (
@@ -664,3 +672,22 @@ def test_a_searched_coupling_bonds_only_flexible_walls(tmp_path):
     flexible = trial_config(spec, {"top_wall": "flexible", "wall_coupling": 0.5}, 1)
     assert (rigid.top_wall, rigid.wall_coupling) == ("rigid", 0.0)
     assert (flexible.top_wall, flexible.wall_coupling) == ("flexible", 0.5)
+
+
+def test_a_trial_whose_spring_cannot_load_is_not_run(tmp_path, client):
+    """steady = true: a trial whose loading time (load x 0.3 L / (k_s v_s)) is past
+    shear_max is told as unscored without a run; the others run and are scored or
+    marked."""
+    from stickslip.calibrate.spec import unloaded
+
+    body = (PROTOCOL.replace("seeds", "load = 2.0\nshear_max = 1000.0\nsteady = true\nseeds")
+            + SEARCH.replace("trials = 6", "trials = 4")
+            + "[params.pressure]\nkind = \"log-float\"\nbounds = [0.001, 0.01]\n" + TARGETS)
+    spec = load_spec(_write_spec(tmp_path, body))
+    table = run_study(spec, tmp_path / "study", client=client, plots=False)
+    skipped = table["unscored"].str.startswith("not run")
+    assert 0 < skipped.sum() < len(table) and (table["status"][skipped] == "unscored").all()
+    for row in table.itertuples():
+        cfg = trial_config(spec, {"pressure": row.pressure}, 1)
+        assert unloaded(spec, cfg) == row.unscored.startswith("not run")
+        assert run_path(tmp_path / "study", row.number, 1).exists() != unloaded(spec, cfg)

@@ -2,15 +2,20 @@
 that the long-time mean of the top wall's y stops drifting, applied also to the spring
 force, which rises steadily while a fresh spring is still loading.
 
-A series is steady over a window when its least-squares linear trend, the slope times
-the window's length, is no larger than the rms of its fluctuations about that line: a
-loading spring's force or a compacting bed's y drift by more than they fluctuate; a
-stick-slip saw-tooth or a sliding wall's noise do not.
+A series drifts over a window when its least-squares linear trend, the slope times the
+window's length, exceeds STEADY_FACTOR times the rms of its fluctuations about that
+line. A steady stick-slip series is a saw-tooth whose teeth a window cuts anywhere, so
+its trend is not zero: on saw-teeth of irregular length (0.5-1.5 x their mean, a random
+phase, 200 draws each) the trend is up to 4.6 times the rms with 2 or 3 teeth in the
+window, 3.4 with 6, 2.6 with 10 and 1.4 with 30; a spring still loading at k_s v_s, or a
+bed still compacting, drifts by tens to hundreds of times its fluctuations.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+STEADY_FACTOR = 5.0  # a trend above this many rms fluctuations is a drift
 
 
 def drift(time, series) -> tuple[float, float]:
@@ -27,11 +32,11 @@ def drift(time, series) -> tuple[float, float]:
     return float(abs(slope) * (t[-1] - t[0])), float(np.sqrt(np.mean(residual**2)))
 
 
-def steady_wall(time, y, spring_force) -> bool:
+def steady_wall(time, y, spring_force, factor: float = STEADY_FACTOR) -> bool:
     """True if neither the wall's y nor the spring force drifts over the window by more
-    than it fluctuates (`drift`); False too when either is undefined."""
+    than `factor` times its fluctuations (`drift`); False too when either is undefined."""
     for series in (y, spring_force):
         trend, noise = drift(time, series)
-        if not trend <= noise:  # NaN: not steady
+        if not trend <= factor * noise:  # NaN: not steady
             return False
     return True

@@ -512,14 +512,23 @@ def trial_config(spec: Spec, proposal: Mapping, seed: int) -> Config:
                        samples=samples, frame_every=samples, threads=1, seed=seed)  # fmt: skip
 
 
-def shear_time(spec: Spec, cfg: Config) -> float:
-    """tau_c a trial shears before counting: the spec's shear, or (load = c) c times the
-    time the spring takes to load to the steady stick-slip force, LOAD_FRICTION x
-    wall_load / (k_s v_s), if longer, but at most shear_max."""
+def loading_time(spec: Spec, cfg: Config) -> float:
+    """spec.load times the tau_c a fresh spring takes to load to the steady stick-slip
+    force, LOAD_FRICTION x wall_load / (k_s v_s); 0 without `load` (or a spring)."""
     if spec.load <= 0 or cfg.k_s * cfg.v_s <= 0:
-        return spec.shear
-    loading = spec.load * LOAD_FRICTION * wall_load(cfg) / (cfg.k_s * cfg.v_s)
-    return max(spec.shear, min(spec.shear_max, loading))
+        return 0.0
+    return spec.load * LOAD_FRICTION * wall_load(cfg) / (cfg.k_s * cfg.v_s)
+
+
+def shear_time(spec: Spec, cfg: Config) -> float:
+    """tau_c a trial shears before counting: the spec's shear, or `loading_time` if
+    longer, but at most shear_max."""
+    return max(spec.shear, min(spec.shear_max, loading_time(spec, cfg)))
+
+
+def unloaded(spec: Spec, cfg: Config) -> bool:
+    """Whether shear_max cut a trial's shear short of its `loading_time`."""
+    return loading_time(spec, cfg) > spec.shear_max
 
 
 def detection_for(spec: Spec, cfg: Config) -> SlipDetection:

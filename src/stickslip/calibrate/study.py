@@ -24,7 +24,15 @@ import numpy as np
 import pandas as pd
 
 from stickslip.calibrate.objective import objective, statistics
-from stickslip.calibrate.spec import STATISTICS, Spec, SpecError, detection_for, trial_config
+from stickslip.calibrate.spec import (
+    STATISTICS,
+    Spec,
+    SpecError,
+    detection_for,
+    loading_time,
+    trial_config,
+    unloaded,
+)
 from stickslip.calibrate.trial import run_trial_seed
 from stickslip.model.config import ADDED_KEYS, RUN_OPTIONS, Config, from_dict
 from stickslip.model.errors import ConfigError, StickslipError
@@ -184,6 +192,7 @@ class _InFlight:
     futures: list
     config: dict | None = None
     error: str = ""
+    unscored: str = ""  # why it is not run: its spring could not load (spec.unloaded)
 
 
 def _submit(client, spec: Spec, out: Path, number: int, trial_id: int, params: dict):
@@ -194,6 +203,10 @@ def _submit(client, spec: Spec, out: Path, number: int, trial_id: int, params: d
         flight.error = f"ConfigError: {exc}"
         return flight
     flight.config = configs[0].to_dict()
+    if spec.steady and unloaded(spec, configs[0]):
+        flight.unscored = (f"not run: its spring needs {loading_time(spec, configs[0]):.3g} "
+                           f"tau_c to load, past shear_max = {spec.shear_max:g}")  # fmt: skip
+        return flight
     flight.futures = [client.submit(run_trial_seed, cfg, str(run_path(out, number, cfg.seed)),
                                     detection_for(spec, cfg), pure=False)
                       for cfg in configs]  # fmt: skip
@@ -241,6 +254,11 @@ def _tell(study, spec: Spec, flight: _InFlight) -> None:
 
     records = [f.result() for f in flight.futures]
     trial = optuna.Trial(study, flight.trial_id)
+    if flight.unscored:
+        trial.set_user_attr("config", flight.config)
+        trial.set_user_attr("unscored", flight.unscored)
+        study.tell(trial, state=optuna.trial.TrialState.FAIL)
+        return
     runs = [run_row(r) for r in records]
     errors = [r["error"] for r in records if r["error"]] + [flight.error] * bool(flight.error)
     trial.set_user_attr("runs", [_clean(r) for r in runs])
