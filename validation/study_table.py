@@ -37,7 +37,8 @@ LABELS = {"box_width": "Lx (d)", "top_wall_spacing": "top-wall spacing (d)",
           "duration": "mean duration (tau_c)", "y_jump_fraction": "y-jump fraction",
           "v_s": "v_s (x)", "pressure": "p (x)", "k_s": "k_s (x)", "restitution": "e"}  # fmt: skip
 FORMATS = {"rate": "{:.1f}", "peak_vx": "{:.2e}", "v_fine": "{:.1e}", "force_drop": "{:.1e}",
-           "duration": "{:.0f}", "y_jump_fraction": "{:.2f}", "objective": "{:.2f}"}  # fmt: skip
+           "duration": "{:.0f}", "y_jump_fraction": "{:.2f}", "sticking": "{:.2f}",
+           "objective": "{:.2f}"}  # fmt: skip
 
 
 def parameters(table: pd.DataFrame) -> list[str]:
@@ -84,12 +85,16 @@ def markdown(out: Path, first: int = 0) -> str:
         return f"{out}: no trials yet"
     done = table[(table["status"] != "running") & (table["number"] >= first)]
     params = parameters(table)
-    columns = ["trial", *params, *STATISTICS, "objective", "relaxation steps"]
-    lines = header([LABELS.get(c, c) for c in columns])
+    stats = [s for s in STATISTICS if s in table.columns]  # sticking: since Study C
+    marked = "unscored" in table.columns  # [protocol] steady = true
+    columns = ["trial", *params, *stats, "objective", "relaxation steps"]
+    lines = header([LABELS.get(c, c) for c in columns] + ["unscored"] * marked)
     for trial in done.to_dict("records"):
         values = [str(trial["number"]), *(cell(trial[p]) for p in params)]
-        values += [cell(trial[s], FORMATS[s]) for s in (*STATISTICS, "objective")]
+        values += [cell(trial[s], FORMATS[s]) for s in (*stats, "objective")]
         values.append(relax_steps(first_run(out, trial["number"], trial["seeds"])))
+        if marked:
+            values.append(trial["unscored"] if isinstance(trial["unscored"], str) else "")
         lines.append(row(values))
     complete = table[table["status"] == "complete"]
     if len(complete):
