@@ -340,23 +340,9 @@ def _targets(path, data: dict) -> tuple[Target, ...]:
     return tuple(targets)
 
 
-def _loading(path, data: dict) -> dict:
-    """[protocol] load, shear_max and steady, as Spec fields (those given)."""
-    table = _table(path, data, "protocol", PROTOCOL_KEYS)
-    out = {}
-    for key in ("load", "shear_max"):
-        if key in table:
-            out[key] = float(_number(path, f"[protocol] '{key}'", table[key]))
-            if not out[key] > 0:
-                raise _fail(path, f"[protocol] '{key}' must be > 0, got {table[key]}")
-    if "steady" in table:
-        if not isinstance(table["steady"], bool):
-            raise _fail(path, "[protocol] 'steady' must be true or false")
-        out["steady"] = table["steady"]
-    return out
-
-
-def _protocol(path, data: dict, base: Config) -> tuple[float, float, tuple[int, ...], bool]:
+def _protocol(path, data: dict, base: Config) -> dict:
+    """[protocol] as Spec fields: shear, count, seeds, stable_dt, and load, shear_max and
+    steady where given."""
     table = _table(path, data, "protocol", PROTOCOL_KEYS)
     if table.get("dt", "base") not in ("base", "stable"):
         raise _fail(path, "[protocol] 'dt' must be \"base\" or \"stable\"")
@@ -373,7 +359,18 @@ def _protocol(path, data: dict, base: Config) -> tuple[float, float, tuple[int, 
     seeds = [_number(path, "[protocol] 'seeds'", s, integer=True) for s in seeds]
     if len(set(seeds)) != len(seeds):
         raise _fail(path, "[protocol] 'seeds' repeat a value")
-    return float(shear), float(count), tuple(seeds), table.get("dt") == "stable"
+    out = {"shear": float(shear), "count": float(count), "seeds": tuple(seeds),
+           "stable_dt": table.get("dt") == "stable"}  # fmt: skip
+    for key in ("load", "shear_max"):
+        if key in table:
+            out[key] = float(_number(path, f"[protocol] '{key}'", table[key]))
+            if not out[key] > 0:
+                raise _fail(path, f"[protocol] '{key}' must be > 0, got {table[key]}")
+    if "steady" in table:
+        if not isinstance(table["steady"], bool):
+            raise _fail(path, "[protocol] 'steady' must be true or false")
+        out["steady"] = table["steady"]
+    return out
 
 
 def _search(path, data: dict, params: tuple[Param, ...]) -> dict:
@@ -419,16 +416,15 @@ def load_spec(spec_toml) -> Spec:
     path = Path(spec_toml)
     data = _read(path)
     base, fixed_derived = _base(path, data)
-    shear, count, seeds, stable = _protocol(path, data, base)
+    protocol = _protocol(path, data, base)
+    stable, seeds = protocol["stable_dt"], protocol["seeds"]
     # dt = "stable": a bound is checked at the dt its trial runs at (see apply_values)
     params = _params(path, data, base, fixed_derived, base.dt if stable else None)
     search = _search(path, data, params)
     detection, scale = _detection(path, data)
     spec = Spec(path=path, name=str(data.get("name", path.stem)), base=base,
                 fixed_derived=fixed_derived, params=params, targets=_targets(path, data),
-                shear=shear, count=count, seeds=seeds, stable_dt=stable,
-                detection=detection, scale_with_v_s=scale, **_loading(path, data),
-                **search)  # fmt: skip
+                detection=detection, scale_with_v_s=scale, **protocol, **search)  # fmt: skip
     for seed in seeds:  # the protocol itself must give a valid config
         try:
             trial_config(spec, {p.name: _middle(p) for p in params}, seed)

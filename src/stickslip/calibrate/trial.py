@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from stickslip.analysis.runs import relaxation_steps, run_events
-from stickslip.analysis.slips import SlipDetection, sticking_fraction
+from stickslip.analysis.runs import relaxation_steps
+from stickslip.analysis.slips import SlipDetection, sticking_fraction, wall_slips
 from stickslip.analysis.steady import steady_wall
 from stickslip.calibrate.objective import run_record
 from stickslip.calibrate.spec import counted_time
@@ -16,6 +16,8 @@ from stickslip.model.config import Config
 from stickslip.model.errors import StickslipError
 from stickslip.orchestrate.sweep import exclusive, regime, simulate_point
 from stickslip.store import open_run
+
+WALL_SERIES = ("time", "x", "y", "vx", "spring_force")  # what a trial's record reads
 
 
 def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
@@ -30,9 +32,9 @@ def run_trial_seed(cfg: Config, path: str, detection: SlipDetection) -> dict:
     try:
         with exclusive(Path(path)):
             status = simulate_point(cfg, path)
-        events = run_events(path, detection)  # detected once, for the record and the regime
-        with open_run(path) as run:
-            wall = {k: np.asarray(run.wall[k]) for k in ("time", "vx", "y", "spring_force")}
+        with open_run(path) as run:  # the wall series read once, the slips detected once
+            wall = {k: np.asarray(run.wall[k]) for k in WALL_SERIES}
+        events = wall_slips(wall, detection)
         vx = wall["vx"]
         record = run_record(events, counted_time(cfg), sticking_fraction(vx, events, cfg.v_s))
         peaks = events.table["peak_vx"].to_numpy(float)

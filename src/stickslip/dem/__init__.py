@@ -25,10 +25,11 @@ ENGINE_REVISION = 1
 # ee4f6214cd403325: before the top wall's drag (relax_wall_speed; none: the same arithmetic);
 # e11ea46930f3cd57: before packing.py imported the frame from stickslip.model (the same code)
 # a772f93ecc5a8947: before the flexible top wall (top_wall; rigid: the same arithmetic)
+# 5d5615144975a3f1: before check_state took the wall's top by an array max (the same)
 EQUIVALENT_BUILDS = frozenset({
     "3661077ace61f8f5", "c0a43e67f3360f82", "d7dbf827951f30f0", "200b8c9e2370244a",
     "d36942ca3a0d8cbc", "148ce427e7bcd09b", "11b183e3b22b13d0", "85fded43424a7482",
-    "ee4f6214cd403325", "e11ea46930f3cd57", "a772f93ecc5a8947",
+    "ee4f6214cd403325", "e11ea46930f3cd57", "a772f93ecc5a8947", "5d5615144975a3f1",
 })  # fmt: skip
 SEMANTIC_MODULES = ("damping.py",)  # no kernel, but it sets the kernels' coefficients
 SPLITTING_MODULES = ("threads.py",)  # its one kernel splits a loop's work: never a result

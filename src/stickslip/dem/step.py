@@ -175,12 +175,7 @@ def wall_spin_accelerations(n_sys, tstart, tlist, ft, radius, inv_inertia, acc_s
 @njit(cache=True, nogil=True)
 def check_state(g, gw, limits):
     """(particle, status) of the first non-finite or escaped particle; (-1, OK) if fine."""
-    top = np.inf
-    if gw.shape[1] > 0:
-        top = gw[0, 0, 1]
-        for b in range(1, gw.shape[1]):
-            top = max(top, gw[0, b, 1])
-        top += limits[Y_MARGIN]
+    top = gw[0, :, 1].max() + limits[Y_MARGIN] if gw.shape[1] > 0 else np.inf
     if _all_fine(g, limits[Y_LOW], top):
         return -1, OK
     for i in range(g.shape[1]):
